@@ -1,0 +1,49 @@
+# The full stack, one container per service, all from one image.
+# `lfd up` runs the same services as local processes from this file (tools/launcher.py):
+# the commands, dependencies, health check and stop grace periods below are the single
+# source of truth. Only the network variables (LFD_ROUTER, LFD_ROUTER_LISTEN) differ
+# locally, where everything binds to loopback.
+name: lfd
+
+x-lfd-base: &lfd-base
+  image: lfd:latest
+  build:
+    context: .
+    dockerfile: deploy/Dockerfile
+  working_dir: /app
+  environment:
+    LFD_ROUTER: tcp/router:7447
+    LFD_SESSION: ${LFD_SESSION:-default}
+  volumes:
+    - ./logs:/app/logs
+  stop_signal: SIGTERM
+  stop_grace_period: 10s
+  restart: "no"
+
+x-lfd-service: &lfd-service
+  <<: *lfd-base
+  depends_on:
+    router:
+      condition: service_healthy
+
+services:
+  router:
+    <<: *lfd-base
+    command: ["python", "-m", "services.router"]
+    environment:
+      LFD_ROUTER: tcp/127.0.0.1:7447
+      LFD_ROUTER_LISTEN: tcp/0.0.0.0:7447
+    ports:
+      - "127.0.0.1:7447:7447"
+    healthcheck:
+      test: ["CMD", "python", "-m", "services.router", "--check"]
+      interval: 2s
+      timeout: 5s
+      retries: 15
+      start_period: 2s
+
+  recorder:
+    <<: *lfd-service
+    command: ["python", "-m", "services.recorder", "--out", "logs"]
+    # Long enough to drain its queue, finish the chunk and write the MCAP summary.
+    stop_grace_period: 30s

@@ -1,0 +1,33 @@
+"""Base classes shared by every message on the bus."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+#: Version of the wire contract. The major number is part of every topic key (``lfd/v1/...``).
+SCHEMA_VERSION = "1.0"
+SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
+
+
+class Message(BaseModel):
+    """A message on the bus.
+
+    ``stamp_ns`` is sim time in nanoseconds (never wall time); ``seq`` counts the messages
+    of one publisher on one key, from 0. Bytes fields travel base64-encoded in JSON.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        frozen=False,
+        ser_json_bytes="base64",
+        val_json_bytes="base64",
+        ser_json_inf_nan="strings",
+    )
+
+    #: Fields that carry wall-clock or host-specific values; replay comparison skips them.
+    WALL_CLOCK_FIELDS: ClassVar[frozenset[str]] = frozenset()
+
+    stamp_ns: int = Field(ge=0, description="sim time of the data in this message, ns")
+    seq: int = Field(default=0, ge=0, description="per-publisher sequence number on this key")

@@ -1,0 +1,315 @@
+"""Every message that travels on the bus, one pydantic model per topic family.
+
+Conventions: poses are ``parent_from_child`` transforms in the torso frame (``torso_lift_link``)
+unless a name says otherwise; lengths in metres, angles in radians, times in ns of sim time.
+The 8-D arm sample used by demonstrations and skills is
+``[x, y, z, qx, qy, qz, qw, gripper_opening_m]`` of the tool frame in the torso frame.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from schemas.base import Message
+from schemas.geometry import Pose
+
+Arm = Literal["left", "right"]
+ARMS: tuple[Arm, Arm] = ("left", "right")
+
+
+class _Part(BaseModel):
+    """A nested part of a message (no stamp of its own)."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="strings")
+
+
+# --------------------------------------------------------------------------- clock
+
+
+class Clock(Message):
+    """Sim time, published by the simulator every control tick."""
+
+    WALL_CLOCK_FIELDS: ClassVar[frozenset[str]] = frozenset({"real_time_factor"})
+
+    paused: bool = False
+    mode: Literal["realtime", "fast", "lockstep"] = "realtime"
+    control_period_ns: int = Field(gt=0, description="sim time between control ticks")
+    real_time_factor: float | None = Field(
+        default=None, description="measured sim/wall speed; host-dependent, excluded from replay comparison"
+    )
+
+
+# --------------------------------------------------------------------------- robot
+
+
+class ArmState(_Part):
+    torso_from_tool: Pose
+    gripper_opening_m: float = Field(ge=0.0, description="distance between the finger pads")
+
+
+class RobotState(Message):
+    """Measured robot state at one control tick."""
+
+    joint_names: list[str]
+    joint_positions_rad: list[float]
+    joint_velocities_rad_s: list[float]
+    left: ArmState
+    right: ArmState
+
+
+class JointCommand(Message):
+    """Joint position targets; ``stamp_ns`` is the sim tick they are to be applied at."""
+
+    joint_names: list[str]
+    joint_positions_rad: list[float]
+    left_gripper_opening_m: float | None = Field(default=None, ge=0.0)
+    right_gripper_opening_m: float | None = Field(default=None, ge=0.0)
+    source: Literal["teleop", "skill", "hold"] = "teleop"
+
+
+class EndEffectorTarget(Message):
+    """A tool pose (and gripper opening) for one arm, in the torso frame: teleop and teachers."""
+
+    arm: Arm
+    torso_from_tool: Pose
+    gripper_opening_m: float = Field(ge=0.0)
+
+
+# --------------------------------------------------------------------------- camera
+
+
+class CameraIntrinsics(_Part):
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
+    distortion: list[float] = Field(default_factory=list, description="OpenCV order k1 k2 p1 p2 [k3]")
+
+
+class CameraImage(Message):
+    """One RGB-D frame. ``torso_from_camera`` is the optical frame (z forward, x right, y down)."""
+
+    camera: str = "head"
+    intrinsics: CameraIntrinsics
+    torso_from_camera: Pose
+    color_encoding: Literal["png", "jpeg"]
+    color: bytes
+    depth_encoding: Literal["png16"] | None = None
+    depth: bytes | None = None
+    depth_scale_m: float = Field(default=0.001, gt=0, description="metres per depth unit")
+
+
+# --------------------------------------------------------------------------- objects
+
+
+class ObjectPose(_Part):
+    name: str
+    torso_from_object: Pose | None = Field(default=None, description="None: never seen")
+    visible: bool = False
+    last_seen_ns: int | None = None
+    confidence: float = Field(default=0.0, ge=0.0, le=1.0)
+    marker_ids: list[int] = Field(default_factory=list)
+
+
+class ObjectPoses(Message):
+    """Object poses estimated by perception from fiducials (torso frame)."""
+
+    objects: list[ObjectPose]
+
+
+class GroundTruthObject(_Part):
+    name: str
+    torso_from_object: Pose
+
+
+class GroundTruthPoses(Message):
+    """The simulator's true object poses: evaluation only, never an input to learning or control."""
+
+    task: str
+    config: str | None = None
+    objects: list[GroundTruthObject]
+    success: bool | None = Field(default=None, description="the task's success predicate now")
+
+
+# --------------------------------------------------------------------------- teleop
+
+
+TeleopEventKind = Literal[
+    "demo_start",  # a demonstration (or a correction, with is_correction) begins
+    "demo_end",
+    "arm_switch",  # the demonstrated arm changes to `arm`
+    "stop",  # halt the robot now (also starts a correction when is_correction)
+    "resume",
+    "replay_task",  # ask the planner to perform the learned task
+    "segment",  # ask the segmenter to (re-)segment every demonstration
+]
+
+
+class TeleopEvent(Message):
+    kind: TeleopEventKind
+    arm: Arm | None = None
+    task: str | None = None
+    demo_id: str | None = None
+    is_correction: bool = False
+    note: str = ""
+
+
+# --------------------------------------------------------------------------- sim control
+
+
+class SimControl(Message):
+    command: Literal["reset", "pause", "resume", "step", "set_mode"]
+    task: str | None = None
+    config: str | None = Field(default=None, description="a named configuration of the task")
+    seed: int | None = Field(default=None, description="seed of the task's configuration sampler")
+    steps: int = Field(default=1, ge=1, description="control ticks to advance, with `step`")
+    mode: Literal["realtime", "fast", "lockstep"] | None = None
+
+
+# --------------------------------------------------------------------------- demonstrations
+
+
+class Demonstration(Message):
+    """One assembled demonstration, sampled at 10 Hz (paper 3.2.1)."""
+
+    demo_id: str
+    task: str | None = None
+    is_correction: bool = False
+    start_ns: int
+    end_ns: int
+    times_ns: list[int] = Field(description="(T,) sample times")
+    left: list[list[float]] = Field(description="(T, 8) left tool pose + gripper")
+    right: list[list[float]] = Field(description="(T, 8) right tool pose + gripper")
+    active_arm: list[Arm] = Field(description="(T,) the arm being demonstrated at each sample")
+    object_poses: dict[str, list[list[float] | None]] = Field(
+        default_factory=dict, description="name -> (T, 7) torso_from_object, None where never seen"
+    )
+
+
+class Segment(_Part):
+    start: int = Field(ge=0, description="first sample, inclusive")
+    end: int = Field(description="last sample, exclusive")
+    label: int = Field(ge=0, description="skill id in the arm's library")
+    skill: str = Field(description="stable skill name, e.g. 'left/3' or 'left/3@red_block'")
+    frame: str | None = Field(default=None, description="'torso', an object name, or None")
+
+
+class DemoSegmentation(_Part):
+    demo_id: str
+    arm: Arm
+    labels: list[int]
+    segments: list[Segment]
+
+
+class SegmentRequest(Message):
+    request_id: str
+    demo_ids: list[str] = Field(default_factory=list, description="empty: every demonstration")
+    chains: int | None = Field(default=None, ge=1)
+    iterations: int | None = Field(default=None, ge=1)
+    seed: int | None = None
+
+
+class SegmenterProgress(Message):
+    request_id: str
+    phase: Literal["queued", "preprocessing", "sampling", "frames", "done", "failed"]
+    iteration: int = 0
+    total_iterations: int = 0
+    detail: str = ""
+
+
+class Segmentation(Message):
+    request_id: str
+    demos: list[DemoSegmentation]
+    seed: int
+    chains: int
+    iterations: int
+    log_probability: float
+    chain_log_probabilities: list[float]
+
+
+# --------------------------------------------------------------------------- planner
+
+
+class ExemplarRef(_Part):
+    demo_id: str
+    arm: Arm
+    segment_index: int = Field(ge=0)
+
+
+class FsaNode(_Part):
+    node_id: str
+    skill: str | None = Field(default=None, description="None for the start and end nodes")
+    frame: str | None = None
+    exemplars: list[ExemplarRef] = Field(default_factory=list)
+
+
+class FsaEdge(_Part):
+    source: str
+    target: str
+    count: int = Field(ge=0)
+
+
+class TaskFSA(Message):
+    fsa_id: str
+    variant: Literal["asm", "fsa-basic", "fsa-split", "fsa-ic", "sequence"]
+    nodes: list[FsaNode]
+    edges: list[FsaEdge]
+    start: str
+    end: str
+
+
+class SkillRequest(Message):
+    """Execute one skill: fit a DMP on the exemplar and run it with its goal shifted by the frame."""
+
+    request_id: str
+    arm: Arm
+    skill: str
+    exemplar: ExemplarRef
+    times_s: list[float] = Field(description="(T,) exemplar sample times from 0")
+    trajectory: list[list[float]] = Field(description="(T, 8) exemplar tool pose + gripper, torso frame")
+    frame: str | None = None
+    frame_pose_at_demo_start: Pose | None = None
+    frame_pose_now: Pose | None = None
+
+
+class PlannerStatus(Message):
+    state: Literal["idle", "waiting", "running", "done", "failed", "stopped"]
+    fsa_id: str | None = None
+    node_id: str | None = None
+    detail: str = ""
+
+
+# --------------------------------------------------------------------------- executor
+
+
+class DmpPlan(Message):
+    request_id: str
+    arm: Arm
+    dt_s: float = Field(gt=0)
+    trajectory: list[list[float]] = Field(description="(N, 8) planned tool pose + gripper, torso frame")
+    converged: bool
+
+
+class ExecutorStatus(Message):
+    state: Literal["idle", "teleop", "executing", "stopped", "done", "failed", "refused"]
+    request_id: str | None = None
+    arm: Arm | None = None
+    progress: float = Field(default=0.0, ge=0.0, le=1.0)
+    detail: str = ""
+
+
+# --------------------------------------------------------------------------- logs
+
+
+class LogLine(Message):
+    WALL_CLOCK_FIELDS: ClassVar[frozenset[str]] = frozenset({"wall_time_s"})
+
+    service: str
+    level: Literal["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"]
+    logger: str
+    message: str
+    wall_time_s: float | None = None

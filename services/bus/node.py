@@ -1,0 +1,320 @@
+"""A process on the bus: one Zenoh session, typed publishers and subscribers, liveliness.
+
+Typical use, in a service's ``__main__``::
+
+    with Node("perception", cfg.bus) as node:
+        out = node.publisher(topics.OBJECT_POSES)
+        inbox = node.inbox(consumed_by("perception"))
+        for topic, msg in inbox.messages(stop):
+            ...
+
+Subscriptions that feed one :class:`Inbox` keep the order in which samples arrived, so a
+service that processes its inbox on one thread sees one ordered input stream: the basis of
+the determinism contract (outputs are a function of the ordered inputs).
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import queue
+import threading
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
+
+import zenoh
+from pydantic import ValidationError
+
+from schemas.base import Message
+from schemas.topics import ALIVE_PREFIX, ALL_TOPICS, BY_KEY, Topic, alive_key, control_key
+from services.bus.config import BusConfig
+from services.bus.session import open_session
+
+log = logging.getLogger(__name__)
+
+ENCODING = zenoh.Encoding.APPLICATION_JSON
+
+
+def encode(msg: Message) -> bytes:
+    """The wire form of a message: its JSON."""
+    return msg.model_dump_json().encode()
+
+
+class ValidationCounter:
+    """Counts payloads that failed validation, per key, and logs the first of each key once."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.counts: collections.Counter[str] = collections.Counter()
+
+    def record(self, key: str, error: Exception) -> None:
+        with self._lock:
+            self.counts[key] += 1
+            first = self.counts[key] == 1
+        if first:
+            detail = str(error).splitlines()
+            log.warning("dropping invalid payload on %s (further ones counted silently): %s", key, " | ".join(detail[:3]))
+
+    def total(self) -> int:
+        with self._lock:
+            return sum(self.counts.values())
+
+
+def decode(topic: Topic, payload: bytes, counter: ValidationCounter | None = None) -> Message | None:
+    """Validate ``payload`` against the topic's model; ``None`` (counted, logged once) when invalid."""
+    try:
+        return topic.model.model_validate_json(payload)
+    except (ValidationError, ValueError, UnicodeDecodeError) as exc:
+        if counter is not None:
+            counter.record(topic.key, exc)
+        return None
+
+
+class TypedPublisher:
+    """Publishes one topic's model, numbering messages with its own ``seq``."""
+
+    def __init__(self, session: zenoh.Session, topic: Topic) -> None:
+        self.topic = topic
+        self._pub = session.declare_publisher(
+            topic.key,
+            encoding=ENCODING,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+        self._seq = 0
+        self._lock = threading.Lock()
+        self._matched = threading.Event()
+        self._listener = self._pub.declare_matching_listener(self._on_matching)
+        if self._pub.matching_status.matching:
+            self._matched.set()
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        if status.matching:
+            self._matched.set()
+        else:
+            self._matched.clear()
+
+    def publish(self, msg: Message) -> Message:
+        """Stamp ``seq`` and send. Returns the message as sent."""
+        if not isinstance(msg, self.topic.model):
+            raise TypeError(f"{self.topic.key} carries {self.topic.model.__name__}, not {type(msg).__name__}")
+        with self._lock:
+            msg.seq = self._seq
+            self._seq += 1
+            self._pub.put(encode(msg))
+        return msg
+
+    def put_raw(self, payload: bytes) -> None:
+        """Send a payload as recorded (replay): no validation, ``seq`` untouched."""
+        self._pub.put(payload)
+
+    @property
+    def matching(self) -> bool:
+        return self._matched.is_set()
+
+    def wait_for_subscribers(self, timeout_s: float) -> bool:
+        """Block until at least one subscriber matches (Zenoh drops puts sent before that)."""
+        return self._matched.wait(timeout_s)
+
+    def close(self) -> None:
+        try:
+            self._listener.undeclare()
+            self._pub.undeclare()
+        except zenoh.ZError:
+            pass
+
+
+_STOP = object()
+
+
+class Inbox:
+    """An unbounded FIFO of ``(topic, message)`` fed by several subscriptions in arrival order.
+
+    Never drops: a slow consumer only makes the queue longer. ``processed`` counts messages
+    whose handling finished (the replay comparison waits on it).
+    """
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.received = 0
+        self.processed = 0
+        self._lock = threading.Lock()
+
+    def put(self, topic: Topic, msg: Message) -> None:
+        with self._lock:
+            self.received += 1
+        self._queue.put((topic, msg))
+
+    def close(self) -> None:
+        self._queue.put(_STOP)
+
+    def get(self, timeout_s: float | None = None) -> tuple[Topic, Message] | None:
+        """The next message, or ``None`` on timeout or after :meth:`close`."""
+        try:
+            item = self._queue.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+        if item is _STOP:
+            self._queue.put(_STOP)  # stay closed for other readers
+            return None
+        return item
+
+    def done(self) -> None:
+        """Mark the last message returned by :meth:`get` as handled."""
+        with self._lock:
+            self.processed += 1
+
+    def messages(self, stop: threading.Event, poll_s: float = 0.1) -> Iterator[tuple[Topic, Message]]:
+        """Yield messages until ``stop`` is set or the inbox is closed; counts each as processed
+        when the consumer asks for the next one."""
+        while not stop.is_set():
+            item = self.get(poll_s)
+            if item is None:
+                if self._closed():
+                    return
+                continue
+            yield item
+            self.done()
+
+    def _closed(self) -> bool:
+        try:
+            item = self._queue.get_nowait()
+        except queue.Empty:
+            return False
+        self._queue.put(item)
+        return item is _STOP
+
+
+class Node:
+    """A service's presence on the bus. Use as a context manager; :meth:`close` tears down
+    subscribers, then publishers, then the liveliness token, then the session."""
+
+    def __init__(self, service: str, cfg: BusConfig | None = None, *, instance: str | None = None) -> None:
+        self.service = service
+        self.cfg = cfg or BusConfig()
+        self.instance = instance or uuid.uuid4().hex[:8]
+        self.session = open_session(self.cfg)
+        self.invalid = ValidationCounter()
+        self._subscribers: list[Any] = []
+        self._publishers: list[TypedPublisher] = []
+        self._queryables: list[Any] = []
+        self._inboxes: list[Inbox] = []
+        self._closed = False
+        self._token = self.session.liveliness().declare_token(alive_key(service, self.instance))
+        self._queryables.append(
+            self.session.declare_queryable(control_key(service, f"{self.instance}/stats"), self._answer_stats)
+        )
+        log.debug("%s/%s joined the bus (zid %s)", service, self.instance, self.session.zid())
+
+    # ------------------------------------------------------------------ publishing
+    def publisher(self, topic: Topic) -> TypedPublisher:
+        pub = TypedPublisher(self.session, topic)
+        self._publishers.append(pub)
+        return pub
+
+    # ------------------------------------------------------------------ subscribing
+    def subscribe(self, topic: Topic, callback: Callable[[Topic, Message], None]) -> None:
+        """Call ``callback(topic, msg)`` for every valid message on ``topic`` (on a Zenoh thread)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            msg = decode(topic, sample.payload.to_bytes(), self.invalid)
+            if msg is not None:
+                callback(topic, msg)
+
+        self._subscribers.append(self.session.declare_subscriber(topic.key, on_sample))
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[str, bytes], None]) -> None:
+        """Call ``callback(key, payload)`` for every sample under ``key_expr``, unvalidated."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.payload.to_bytes())
+
+        self._subscribers.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def inbox(self, topics: Iterable[Topic]) -> Inbox:
+        """One ordered queue fed by subscriptions to every topic in ``topics``.
+
+        A single wildcard subscription feeds it, so samples keep the order in which the
+        session received them even across keys.
+        """
+        inbox = Inbox()
+        wanted = {t.key: t for t in topics}
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            topic = wanted.get(key)
+            if topic is None:
+                return
+            msg = decode(topic, sample.payload.to_bytes(), self.invalid)
+            if msg is not None:
+                inbox.put(topic, msg)
+
+        self._subscribers.append(self.session.declare_subscriber(ALL_TOPICS, on_sample))
+        self._inboxes.append(inbox)
+        return inbox
+
+    # ------------------------------------------------------------------ control
+    def _answer_stats(self, query: zenoh.Query) -> None:
+        stats = {
+            "service": self.service,
+            "instance": self.instance,
+            "received": sum(i.received for i in self._inboxes),
+            "processed": sum(i.processed for i in self._inboxes),
+            "invalid": dict(self.invalid.counts),
+        }
+        query.reply(query.key_expr, json.dumps(stats).encode())
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for inbox in self._inboxes:
+            inbox.close()
+        for entity in self._subscribers + self._queryables:
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+        for pub in self._publishers:
+            pub.close()
+        try:
+            self._token.undeclare()
+        except zenoh.ZError:
+            pass
+        self.session.close()
+        if self.invalid.total():
+            log.info("%s: %d invalid payloads dropped: %s", self.service, self.invalid.total(), dict(self.invalid.counts))
+
+    def __enter__(self) -> "Node":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def live_processes(session: zenoh.Session, timeout_s: float = 1.0) -> list[tuple[str, str]]:
+    """``(service, instance)`` of every process that holds a liveliness token."""
+    found: set[tuple[str, str]] = set()
+    prefix = ALIVE_PREFIX
+    for reply in session.liveliness().get(f"{prefix}/**", timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        parts = str(reply.ok.key_expr)[len(prefix) + 1 :].split("/")
+        if len(parts) >= 2:
+            found.add((parts[0], parts[1]))
+    return sorted(found)
+
+
+def query_stats(session: zenoh.Session, service: str, timeout_s: float = 1.0) -> list[dict[str, Any]]:
+    """Stats (received/processed/invalid) of every live instance of ``service``."""
+    out = []
+    for reply in session.get(control_key(service, "*/stats"), timeout=timeout_s):
+        if reply.ok is not None:
+            out.append(json.loads(reply.ok.payload.to_bytes()))
+    return out
+
+
+def known_topic(key: str) -> Topic | None:
+    return BY_KEY.get(key)

@@ -1,0 +1,206 @@
+"""The discrete DMP of the paper (eqs. 1-5) for any number of scalar dimensions.
+
+Transformation system (Pastor et al. 2009), one per dimension, one shared canonical system:
+
+    tau v' = K (g - x) - D v - K (g - x0) s + K f(s),    tau x' = v,    tau s' = -alpha s.
+
+Learning from a demonstration x(t), t in [0, T]: g = x(T), x0 = x(0), tau = T and
+alpha = -ln(1 - convergence) so the phase has decayed by `phase_convergence` at t = T; the
+target forcing term is eq. (1) solved for f,
+
+    f_target = (tau^2 x'' + D tau x') / K - (g - x) + (g - x0) s,
+
+fitted by linear regression on the Fourier features (see `basis`). With
+forcing_scaling = 'goal_offset' the target is divided by (g - x0) (eq. 5 as printed) and the
+forcing term multiplied by the new (g - x0) at plan time. With the default 'none' a goal
+equal to the start is safe: the shape is reproduced and the plan returns to the goal.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.interpolate
+
+from ._checks import check_samples, check_times, check_vector
+from .basis import fit_weights, forcing_values, phase
+from .config import DmpConfig, PlanConfig
+from .errors import TimeStampError
+from .integrate import hold_discretisation, simulate_linear
+from .planning import plan_until_converged, substeps
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DmpPlan:
+    """A rollout: times_s (T,) from 0, positions (T, D), velocities (T, D) in units/s."""
+
+    times_s: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    converged: bool
+
+
+@dataclass(frozen=True)
+class DmpModel:
+    """A fitted multi-dimensional DMP.
+
+    weights (N, D); demo_start, demo_goal (D,) as demonstrated; amplitude (D,) the
+    demonstration's g - x0 where the forcing term is goal-offset scaled and 1 elsewhere;
+    scaled (D,) bool marks those dimensions; tau_s the demonstration's duration.
+    """
+
+    weights: np.ndarray
+    tau_s: float
+    demo_start: np.ndarray
+    demo_goal: np.ndarray
+    scaled: np.ndarray
+    config: DmpConfig
+
+    @property
+    def n_dims(self) -> int:
+        """Number of scalar dimensions D."""
+        return int(self.weights.shape[1])
+
+    def forcing(self, times_s: np.ndarray) -> np.ndarray:
+        """The learned forcing term f at times (M,) seconds -> (M, D), before goal scaling."""
+        return forcing_values(np.asarray(times_s, float) / self.tau_s, self.weights,
+                              alpha=self.config.alpha)
+
+    def _resolve(self, start, goal, start_velocity) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x0 = check_vector(start, default=self.demo_start, name="start")
+        g = check_vector(goal, default=self.demo_goal, name="goal")
+        xd0 = check_vector(start_velocity, default=np.zeros(self.n_dims), name="start_velocity")
+        return x0, g, xd0
+
+    def _input(self, t_grid: np.ndarray, x0: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """w(t) = g - (g - x0) s + a f on the grid (M,) -> (M, D)."""
+        u = t_grid / self.tau_s
+        s = phase(u, alpha=self.config.alpha)[:, None]
+        scale = np.where(self.scaled, g - x0, 1.0)
+        return g - (g - x0) * s + scale * forcing_values(u, self.weights, alpha=self.config.alpha)
+
+    def _simulate(self, *, x0: np.ndarray, g: np.ndarray, xd0: np.ndarray, step_s: float,
+                  n_fine: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cfg = self.config
+        phi, g0, g1 = hold_discretisation(stiffness=cfg.stiffness, damping=cfg.damping_value,
+                                          tau_s=self.tau_s, step_s=step_s)
+        t = np.arange(n_fine + 1) * step_s
+        x, v = simulate_linear(phi=phi, g0=g0, g1=g1, x0=x0, v0=xd0 * self.tau_s,
+                               w=self._input(t, x0, g))
+        return t, x, v / self.tau_s
+
+    def plan(self, *, start: np.ndarray | None = None, goal: np.ndarray | None = None,
+             start_velocity: np.ndarray | None = None, plan: PlanConfig | None = None,
+             goal_threshold: float | np.ndarray | None = None) -> DmpPlan:
+        """Roll out from `start` (D,) to `goal` (D,) at plan.dt_s until within threshold.
+
+        Defaults: the demonstrated start and goal, zero start velocity (units/s), the
+        model's plan settings. `goal_threshold` (scalar or (D,)) overrides the config's.
+        """
+        pc = plan or self.config.plan
+        x0, g, xd0 = self._resolve(start, goal, start_velocity)
+        thr = np.broadcast_to(np.asarray(pc.goal_threshold if goal_threshold is None
+                                         else goal_threshold, float), (self.n_dims,))
+        n_sub = substeps(pc.dt_s, pc.max_substep_s)
+
+        def simulate(n: int):
+            t, x, xd = self._simulate(x0=x0, g=g, xd0=xd0, step_s=pc.dt_s / n_sub, n_fine=n * n_sub)
+            t, x, xd = t[::n_sub], x[::n_sub], xd[::n_sub]
+            t = np.arange(n + 1) * pc.dt_s
+            return (t, x, xd), np.all(np.abs(x - g) <= thr, axis=1)
+
+        (t, x, xd), last, ok = plan_until_converged(simulate=simulate, tau_s=self.tau_s, plan=pc)
+        return DmpPlan(times_s=t[: last + 1], positions=x[: last + 1],
+                       velocities=xd[: last + 1], converged=ok)
+
+    def rollout(self, times_s: np.ndarray, *, start: np.ndarray | None = None,
+                goal: np.ndarray | None = None, start_velocity: np.ndarray | None = None
+                ) -> DmpPlan:
+        """The DMP's trajectory sampled at times (M,) seconds from the start, any spacing.
+
+        Integrates on a uniform grid no coarser than plan.max_substep_s (nor than the
+        median sample spacing) and interpolates with cubic Hermite splines; on uniform
+        times the samples fall on the grid. `converged` tells whether the last sample is
+        within the plan's goal threshold.
+        """
+        times = np.asarray(times_s, dtype=float)
+        if times.ndim != 1 or times.size == 0 or not np.all(np.isfinite(times)):
+            raise TimeStampError(
+                "rollout times must be a non-empty finite 1-D array")
+        if times[0] < 0.0 or np.any(np.diff(times) < 0.0):
+            raise TimeStampError(
+                "rollout times must be non-negative and non-decreasing")
+        x0, g, xd0 = self._resolve(start, goal, start_velocity)
+        t_end = float(times[-1])
+        if t_end == 0.0:
+            pos = np.repeat(x0[None], times.size, axis=0)
+            return DmpPlan(times_s=times, positions=pos,
+                           velocities=np.repeat(xd0[None], times.size, axis=0),
+                           converged=bool(np.all(np.abs(x0 - g) <= self.config.plan.goal_threshold)))
+        spacing = float(np.median(np.diff(times))) if times.size > 1 else t_end
+        spacing = spacing if spacing > 0.0 else t_end
+        step = spacing / substeps(spacing, self.config.plan.max_substep_s)
+        n_fine = max(1, int(round(t_end / step)))
+        t, x, xd = self._simulate(x0=x0, g=g, xd0=xd0, step_s=t_end / n_fine, n_fine=n_fine)
+        spline = scipy.interpolate.CubicHermiteSpline(t, x, xd, axis=0)
+        pos = spline(times)
+        vel = spline(times, 1)
+        return DmpPlan(times_s=times, positions=pos, velocities=vel,
+                       converged=bool(np.all(np.abs(pos[-1] - g) <= self.config.plan.goal_threshold)))
+
+
+def derivatives(times_s: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and second time derivatives of samples (T, D) at times (T,): two (T, D) arrays.
+
+    Second-order finite differences that respect uneven spacing (`numpy.gradient`).
+    """
+    edge = 2 if times_s.shape[0] >= 3 else 1
+    vel = np.gradient(values, times_s, axis=0, edge_order=edge)
+    acc = np.gradient(vel, times_s, axis=0, edge_order=edge)
+    return vel, acc
+
+
+def forcing_target(*, u: np.ndarray, error: np.ndarray, start_error: np.ndarray,
+                   velocity_s: np.ndarray, acceleration_s: np.ndarray, tau_s: float,
+                   config: DmpConfig) -> np.ndarray:
+    """Eq. (1) solved for f: (tau^2 x'' + D tau x') / K - e + e0 s, all (M, D).
+
+    `error` is g - x (or the log-map error of a quaternion DMP), `start_error` (D,) its value
+    at the start, velocities and accelerations in units/s and units/s^2.
+    """
+    s = phase(u, alpha=config.alpha)[:, None]
+    return ((tau_s ** 2 * acceleration_s + config.damping_value * tau_s * velocity_s)
+            / config.stiffness - error + start_error * s)
+
+
+def fit_dmp(times_s: np.ndarray, positions: np.ndarray, config: DmpConfig | None = None
+            ) -> DmpModel:
+    """Learn a DMP from one demonstration: times (T,) s, positions (T, D) -> `DmpModel`.
+
+    Raises `TooFewSamplesError`, `NonFiniteInputError`, `TimeStampError` or
+    `DemonstrationError` for unusable input.
+    """
+    cfg = config or DmpConfig()
+    t = check_times(times_s, min_samples=cfg.min_samples)
+    x = check_samples(positions, n_samples=t.shape[0], name="positions")
+    tau = float(t[-1])
+    x0, g = x[0].copy(), x[-1].copy()
+    vel, acc = derivatives(t, x)
+    u = t / tau
+    f = forcing_target(u=u, error=g - x, start_error=g - x0, velocity_s=vel,
+                       acceleration_s=acc, tau_s=tau, config=cfg)
+    scaled = np.zeros(x.shape[1], dtype=bool)
+    if cfg.forcing_scaling == "goal_offset":
+        amp = g - x0
+        scaled = np.abs(amp) >= cfg.goal_offset_guard
+        if not np.all(scaled):
+            logger.info("goal-offset scaling off for dimensions %s: |g - x0| < %g",
+                        np.flatnonzero(~scaled).tolist(), cfg.goal_offset_guard)
+        f = np.where(scaled, f / np.where(scaled, amp, 1.0), f)
+    weights = fit_weights(u, f, cfg)
+    return DmpModel(weights=weights, tau_s=tau, demo_start=x0, demo_goal=g, scaled=scaled,
+                    config=cfg)

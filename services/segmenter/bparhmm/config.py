@@ -1,0 +1,71 @@
+"""Typed settings of the BP-AR-HMM sampler (ALGORITHMS.md section 2).
+
+Every prior setting and every move of the sampler can be changed here; the defaults are
+the reference settings of Hughes, Fox and Sudderth (2012) unless a field says otherwise.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class SamplerConfig(BaseModel):
+    """All knobs of one BP-AR-HMM MCMC run (model priors, initialisation, moves)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    # ---- emission model ---------------------------------------------------------------
+    order: int = Field(1, ge=1, le=10, description=(
+        "AR order r (steps). The paper and the references use 1; the first r steps of every "
+        "sequence are conditioned on and copy the label of step r."))
+    sigma_prior: Literal["hughes", "fox", "niekum"] = Field("hughes", description=(
+        "How S0 of the inverse-Wishart is set from the pooled first-difference covariance C "
+        "of the data: hughes S0 = s0_scale*C (s0_scale default 0.5); fox S0 = (nu0-D-1)*0.75*C; "
+        "niekum S0 = (nu0-D-1)*5*diag(C) (the robotics adaptation's meanSigma)."))
+    s0_scale: float = Field(0.5, gt=0, description="Scale of C in the 'hughes' S0 (unitless).")
+    nu0_extra: float = Field(2.0, gt=0, description=(
+        "nu0 = D + nu0_extra (degrees of freedom of the IW prior). Reference 2; the robotics "
+        "adaptation suggests 6 when over-segmenting."))
+    k0: float = Field(0.5, gt=0, description=(
+        "Column precision of the matrix-normal prior on A: K0 = k0 * I (Hughes 0.5, Fox 0.1). "
+        "Units: 1/(data units)^2; larger pulls A towards M0 = 0."))
+    # ---- transition model -------------------------------------------------------------
+    alpha: float = Field(1.0, gt=0, description="Initial transition concentration alpha.")
+    kappa: float = Field(25.0, ge=0, description="Initial sticky self-transition bonus kappa.")
+    gamma: float = Field(5.0, gt=0, description="Initial IBP mass gamma (Hughes 5, Fox 0.1).")
+    c: float = Field(1.0, gt=0, description="Initial IBP concentration c.")
+    alpha_prior: tuple[float, float] = Field((1.0, 1.0), description="Gamma(shape, rate) prior on alpha.")
+    kappa_prior: tuple[float, float] = Field((25.0, 1.0), description=(
+        "Gamma(shape, rate) prior on kappa: mean 25 keeps the chain sticky."))
+    gamma_prior: tuple[float, float] = Field((1.0, 1.0), description="Gamma(shape, rate) prior on gamma.")
+    c_prior: tuple[float, float] = Field((1.0, 1.0), description="Gamma(shape, rate) prior on c.")
+    # ---- initialisation ---------------------------------------------------------------
+    init_features: int = Field(4, ge=1, description=(
+        "Features shared by all sequences at the start; z starts as random contiguous blocks."))
+    init_block_steps: int = Field(25, ge=1, description="Mean block length (steps) of the initial z.")
+    # ---- moves ------------------------------------------------------------------------
+    move_shared: bool = Field(True, description="MH flips of shared features (z summed out).")
+    move_unique: bool = Field(True, description="Reversible-jump birth/death of unique features.")
+    move_z: bool = Field(True, description="Blocked resampling of every state sequence.")
+    move_split_merge: bool = Field(True, description="Split-merge with sequential allocation.")
+    split_merge_tries: int = Field(4, ge=0, description="Split-merge proposals per sweep.")
+    move_eta: bool = Field(True, description="Gibbs update of the transition weights.")
+    move_theta: bool = Field(True, description="Gibbs update of the AR parameters (MNIW posterior).")
+    move_alpha_kappa: bool = Field(True, description="MH updates of alpha and kappa.")
+    move_gamma: bool = Field(True, description="Gibbs update of gamma.")
+    move_c: bool = Field(True, description="MH random-walk update of c.")
+    birth_window_steps: tuple[int, int] = Field((15, 100), description=(
+        "Range (steps, inclusive) of the random data window of a data-driven birth proposal."))
+    birth_prior_mix: float = Field(0.5, ge=0, le=1, description=(
+        "Weight of the prior in the birth proposal mixture (the rest is the window posterior)."))
+    hyper_proposal_shape: float = Field(50.0, gt=0, description=(
+        "Shape of the Gamma MH proposals of alpha/kappa (mean = current value); larger = smaller steps."))
+    c_step: float = Field(0.3, gt=0, description="Std of the log-scale random walk on c.")
+    # ---- run --------------------------------------------------------------------------
+    iterations: int = Field(1000, ge=1, description="Sweeps per chain.")
+    chains: int = Field(10, ge=1, description="Independent chains; the best joint log prob wins.")
+    workers: int | None = Field(None, ge=1, description=(
+        "Worker processes (None: min(chains, CPU count)). Results do not depend on it."))
+    trace_every: int = Field(1, ge=1, description="Record the joint log prob every this many sweeps.")

@@ -1,0 +1,19 @@
+"""The segmenter's exception family: every user-facing failure is a `SegmenterError`."""
+
+from __future__ import annotations
+
+
+class SegmenterError(Exception):
+    """Base class of every error raised by the segmenter's logic modules."""
+
+
+class InputDataError(SegmenterError, ValueError):
+    """Input arrays or files are malformed (NaN/inf, wrong shape, too short, unreadable)."""
+
+
+class ConfigError(SegmenterError, ValueError):
+    """A sampler or preprocessing setting is inconsistent with the data."""
+
+
+class LibraryError(SegmenterError):
+    """A skill library file is malformed or does not match the data."""

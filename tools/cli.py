@@ -1,0 +1,83 @@
+"""The `lfd` command line.
+
+Each subcommand lives in its own module under ``tools/`` and exposes two functions::
+
+    register(parser: argparse.ArgumentParser) -> None   # add its arguments
+    run(args: argparse.Namespace) -> int                # do the work, return the exit code
+
+Modules are imported lazily, so ``lfd status`` does not pay for SAPIEN or numba.
+A command with sub-commands of its own (``lfd bench bus``) handles them in its module.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+#: subcommand -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "up": ("tools.launcher_cmd", "start the stack (or some services) as local processes"),
+    "down": ("tools.launcher_cmd", "stop the stack started by `lfd up`"),
+    "status": ("tools.status_cmd", "list the live processes on the bus"),
+    "schemas": ("tools.schemas_cmd", "schema utilities (`lfd schemas dump DIR`)"),
+    "record": ("tools.record_cmd", "run the MCAP recorder alone"),
+    "inspect": ("tools.inspect_cmd", "print topics, counts, rates and time range of an MCAP file"),
+    "replay": ("tools.replay_cmd", "publish a recorded MCAP session back onto the bus"),
+    "teleop": ("tools.teleop_cmd", "send joystick, stop and correction events"),
+    "teach": ("tools.teach_cmd", "run a scripted teacher against the running stack"),
+    "segment": ("tools.segment_cmd", "segment demonstrations offline with the BP-AR-HMM"),
+    "dmp": ("tools.dmp_cmd", "DMP utilities (`lfd dmp reproduce`)"),
+    "experiment": ("tools.experiment_cmd", "run a full learning experiment on the real stack"),
+    "bench": ("tools.bench_cmd", "benchmarks that print JSON (`lfd bench bus|sim|segment|dmp|perception`)"),
+    "demo": ("tools.demo_cmd", "the main job: start the stack, teach, learn, replay (what `make demo` runs)"),
+}
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
+    parser = argparse.ArgumentParser(prog="lfd", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_module, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text)
+    return parser, sub
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser, sub = build_parser()
+    # Parse just the global flags and the command name first, then let the command's
+    # module add its own arguments and parse the full line.
+    known, _rest = parser.parse_known_args(argv)
+    if known.command is None:
+        parser.print_help()
+        return 2
+    module_name, help_text = COMMANDS[known.command]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name == module_name:
+            print(f"lfd {known.command}: not available in this build", file=sys.stderr)
+            return 2
+        raise
+    cmd_parser = argparse.ArgumentParser(prog=f"lfd {known.command}", description=help_text)
+    cmd_parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    module.register(cmd_parser)
+    cmd_parser.set_defaults(command=known.command)
+    cmd_argv = argv[argv.index(known.command) + 1 :]
+    if known.verbose and "-v" not in cmd_argv:
+        cmd_argv.append("-v")
+    args = cmd_parser.parse_args(cmd_argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(module.run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
