@@ -47,3 +47,8 @@ services:
     command: ["python", "-m", "services.recorder", "--out", "logs"]
     # Long enough to drain its queue, finish the chunk and write the MCAP summary.
     stop_grace_period: 30s
+
+  viewer:
+    <<: *lfd-service
+    # Writes logs/<session>.rrd; `--serve` for the web viewer, `--viewer-url` for a native one.
+    command: ["python", "-m", "services.viewer", "--no-images"]

@@ -145,7 +145,6 @@ TeleopEventKind = Literal[
     "stop",  # halt the robot now (also starts a correction when is_correction)
     "resume",
     "replay_task",  # ask the planner to perform the learned task
-    "segment",  # ask the segmenter to (re-)segment every demonstration
 ]
 
 

@@ -35,21 +35,21 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lfd", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_module, help_text) in COMMANDS.items():
-        sub.add_parser(name, help=help_text)
-    return parser, sub
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser, sub = build_parser()
-    # Parse just the global flags and the command name first, then let the command's
-    # module add its own arguments and parse the full line.
-    known, _rest = parser.parse_known_args(argv)
+    parser = build_parser()
+    # Global flags come before the command; everything after it belongs to the command.
+    position = next((i for i, a in enumerate(argv) if not a.startswith("-")), len(argv))
+    known = parser.parse_args(argv[: position + 1])
     if known.command is None:
         parser.print_help()
         return 2
@@ -62,12 +62,13 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         raise
     cmd_parser = argparse.ArgumentParser(prog=f"lfd {known.command}", description=help_text)
-    cmd_parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     module.register(cmd_parser)
+    if "--verbose" not in cmd_parser._option_string_actions:
+        cmd_parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     cmd_parser.set_defaults(command=known.command)
-    cmd_argv = argv[argv.index(known.command) + 1 :]
-    if known.verbose and "-v" not in cmd_argv:
-        cmd_argv.append("-v")
+    cmd_argv = argv[position + 1 :]
+    if known.verbose:
+        cmd_argv.append("--verbose")
     args = cmd_parser.parse_args(cmd_argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,

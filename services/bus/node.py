@@ -255,6 +255,11 @@ class Node:
         self._inboxes.append(inbox)
         return inbox
 
+    def track_inbox(self, inbox: Any) -> None:
+        """Count ``inbox`` (anything with ``received``, ``processed`` and ``close()``) in this
+        node's stats, for a service that queues raw samples itself (the recorder)."""
+        self._inboxes.append(inbox)
+
     # ------------------------------------------------------------------ control
     def _answer_stats(self, query: zenoh.Query) -> None:
         stats = {

@@ -1,0 +1,29 @@
+"""Executor settings."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, Field
+
+from services.bus.config import BusConfig
+
+
+class TeleopTrackingConfig(BaseModel):
+    """How end-effector targets become joint commands."""
+
+    max_joint_speed_rad_s: float = Field(
+        default=1.5, gt=0, description="per-joint speed limit of the command ramp toward an IK solution (smoothness, safety)"
+    )
+    control_period_ns: int = Field(
+        default=10_000_000, gt=0, description="fallback command spacing until the sim clock says otherwise"
+    )
+    ik_position_tolerance_m: float = Field(default=5e-4, gt=0, description="IK counts as solved below this tool position error")
+    ik_orientation_tolerance_rad: float = Field(default=5e-3, gt=0, description="and below this orientation error")
+    ik_max_iterations: int = Field(default=100, gt=0, description="DLS iterations per target (seeded by the last solution)")
+    accept_position_error_m: float = Field(
+        default=5e-3, gt=0, description="an unconverged IK result closer than this is still followed (near the workspace edge)"
+    )
+
+
+class ExecutorConfig(BaseModel):
+    bus: BusConfig = Field(default_factory=BusConfig)
+    teleop: TeleopTrackingConfig = Field(default_factory=TeleopTrackingConfig)

@@ -1,0 +1,27 @@
+"""Simulator service settings."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from services.bus.config import BusConfig
+
+
+class SimulatorConfig(BaseModel):
+    model_config = ConfigDict(arbitrary_types_allowed=True)
+
+    bus: BusConfig = Field(default_factory=BusConfig)
+    task: str | None = Field(default="pick-place", description="task loaded at start (None: wait for a reset)")
+    config: str | None = Field(default=None, description="named configuration of the task at start")
+    seed: int | None = Field(default=None, description="sampler seed of the task at start (if no config)")
+    mode: Literal["realtime", "fast", "lockstep"] = Field(
+        default="realtime",
+        description="realtime: paced to the wall clock; fast: as fast as possible; lockstep: each tick waits "
+        "for the executor's command stamped for it (reproducible runs)",
+    )
+    camera_rate_hz: float = Field(default=5.0, ge=0, description="head camera frames per second of sim time (0: off)")
+    color_encoding: Literal["png", "jpeg"] = Field(default="png", description="png is lossless (marker corners stay sharp)")
+    ground_truth_rate_hz: float = Field(default=5.0, ge=0, description="evaluation topic rate (0: off)")
+    lockstep_warn_s: float = Field(default=5.0, gt=0, description="warn when lockstep has waited this long for a command")

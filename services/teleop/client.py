@@ -1,0 +1,117 @@
+"""The teleop role on the bus: what a person (or a scripted teacher) may publish.
+
+A :class:`TeleopClient` stamps everything with the latest sim time it has seen on the clock
+topic, so its messages line up with the simulator's state in a recording.
+"""
+
+from __future__ import annotations
+
+import threading
+import uuid
+
+from schemas import topics as T
+from schemas.geometry import Pose
+from schemas.messages import Arm, Clock, EndEffectorTarget, RobotState, SegmentRequest, SimControl, TeleopEvent, TeleopEventKind
+from services.bus.config import BusConfig
+from services.bus.node import Node
+
+
+class TeleopError(RuntimeError):
+    pass
+
+
+class TeleopClient:
+    """Publishers for events, end-effector targets, sim control and segment requests."""
+
+    def __init__(self, cfg: BusConfig | None = None, *, service: str = "teleop") -> None:
+        self.node = Node(service, cfg)
+        self._events = self.node.publisher(T.TELEOP_EVENT)
+        self._targets = self.node.publisher(T.EE_TARGET)
+        self._control = self.node.publisher(T.SIM_CONTROL)
+        self._segment = self.node.publisher(T.SEGMENT_REQUEST)
+        self._lock = threading.Lock()
+        self._clock: Clock | None = None
+        self._state: RobotState | None = None
+        self._clock_seen = threading.Event()
+        self._state_seen = threading.Event()
+        self.node.subscribe(T.CLOCK, self._on_clock)
+        self.node.subscribe(T.ROBOT_STATE, self._on_state)
+
+    # ---------------------------------------------------------------- inputs
+    def _on_clock(self, _topic: T.Topic, msg: Clock) -> None:  # type: ignore[override]
+        with self._lock:
+            self._clock = msg
+        self._clock_seen.set()
+
+    def _on_state(self, _topic: T.Topic, msg: RobotState) -> None:  # type: ignore[override]
+        with self._lock:
+            self._state = msg
+        self._state_seen.set()
+
+    @property
+    def now_ns(self) -> int:
+        """Latest sim time seen (0 before the first clock message)."""
+        with self._lock:
+            return self._clock.stamp_ns if self._clock else 0
+
+    def wait_for_clock(self, timeout_s: float = 5.0) -> int:
+        if not self._clock_seen.wait(timeout_s):
+            raise TeleopError(f"no simulator clock on the bus after {timeout_s:.0f} s (is the simulator running?)")
+        return self.now_ns
+
+    def robot_state(self, timeout_s: float = 5.0) -> RobotState:
+        if not self._state_seen.wait(timeout_s):
+            raise TeleopError(f"no robot state on the bus after {timeout_s:.0f} s (is the simulator running?)")
+        with self._lock:
+            assert self._state is not None
+            return self._state
+
+    def wait_for_consumers(self, timeout_s: float = 5.0) -> None:
+        """Block until someone listens to events (Zenoh drops puts sent before a match)."""
+        self._events.wait_for_subscribers(timeout_s)
+
+    def wait_for_target_consumers(self, timeout_s: float = 5.0) -> bool:
+        return self._targets.wait_for_subscribers(timeout_s)
+
+    # ---------------------------------------------------------------- outputs
+    def event(self, kind: TeleopEventKind, *, arm: Arm | None = None, task: str | None = None, demo_id: str | None = None, is_correction: bool = False, note: str = "", stamp_ns: int | None = None) -> TeleopEvent:
+        msg = TeleopEvent(
+            stamp_ns=self.now_ns if stamp_ns is None else stamp_ns,
+            kind=kind,
+            arm=arm,
+            task=task,
+            demo_id=demo_id,
+            is_correction=is_correction,
+            note=note,
+        )
+        return self._events.publish(msg)  # type: ignore[return-value]
+
+    def target(self, arm: Arm, torso_from_tool: Pose, gripper_opening_m: float, *, stamp_ns: int | None = None) -> EndEffectorTarget:
+        msg = EndEffectorTarget(
+            stamp_ns=self.now_ns if stamp_ns is None else stamp_ns,
+            arm=arm,
+            torso_from_tool=torso_from_tool,
+            gripper_opening_m=gripper_opening_m,
+        )
+        return self._targets.publish(msg)  # type: ignore[return-value]
+
+    def sim_control(self, msg: SimControl, *, wait_s: float = 5.0) -> SimControl:
+        if not self._control.wait_for_subscribers(wait_s):
+            raise TeleopError("no simulator listens to sim control (is the simulator running?)")
+        msg.stamp_ns = self.now_ns
+        return self._control.publish(msg)  # type: ignore[return-value]
+
+    def segment(self, *, chains: int | None = None, iterations: int | None = None, seed: int | None = None, wait_s: float = 5.0) -> SegmentRequest:
+        if not self._segment.wait_for_subscribers(wait_s):
+            raise TeleopError("no segmenter listens to segment requests (is the segmenter running?)")
+        msg = SegmentRequest(stamp_ns=self.now_ns, request_id=uuid.uuid4().hex[:8], chains=chains, iterations=iterations, seed=seed)
+        return self._segment.publish(msg)  # type: ignore[return-value]
+
+    def close(self) -> None:
+        self.node.close()
+
+    def __enter__(self) -> "TeleopClient":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,93 @@
+"""Teleop tracking on the real PR2 kinematics (pinocchio), no bus."""
+
+import numpy as np
+import pytest
+
+from schemas import messages as m
+from schemas.geometry import Pose
+from services.executor.teleop import TeleopTracker
+from sim.kinematics import TOP_DOWN_SEED, Pr2Kinematics
+from sim.robot_model import ARM_JOINTS
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return Pr2Kinematics()
+
+
+def _state(kin, stamp_ns, arm_q):
+    names = list(ARM_JOINTS["left"]) + list(ARM_JOINTS["right"])
+    q = list(arm_q["left"]) + list(arm_q["right"])
+    arms = {}
+    for arm in ("left", "right"):
+        T = kin.torso_from_tool(arm, np.asarray(arm_q[arm]))
+        from scipy.spatial.transform import Rotation
+
+        pose = Pose.from_list([*T[:3, 3], *Rotation.from_matrix(T[:3, :3]).as_quat()])
+        arms[arm] = m.ArmState(torso_from_tool=pose, gripper_opening_m=0.02)
+    return m.RobotState(stamp_ns=stamp_ns, joint_names=names, joint_positions_rad=q, joint_velocities_rad_s=[0.0] * 14, **arms)
+
+
+def _target_at(kin, arm, q, stamp_ns, dz=0.0):
+    from scipy.spatial.transform import Rotation
+
+    T = kin.torso_from_tool(arm, q)
+    return m.EndEffectorTarget(
+        stamp_ns=stamp_ns,
+        arm=arm,
+        torso_from_tool=Pose.from_list([T[0, 3], T[1, 3], T[2, 3] + dz, *Rotation.from_matrix(T[:3, :3]).as_quat()]),
+        gripper_opening_m=0.05,
+    )
+
+
+def test_commands_ramp_to_the_target_and_reach_it(kin):
+    q = {a: TOP_DOWN_SEED[a].copy() for a in ("left", "right")}
+    tracker = TeleopTracker(kin)
+    assert tracker.on_state(_state(kin, 0, q)) is None, "nothing to do before a target"
+    assert tracker.on_target(_target_at(kin, "left", q["left"], 0, dz=0.05)) is None
+    last = None
+    for tick in range(1, 400):
+        cmd = tracker.on_state(_state(kin, tick * 10_000_000, q))
+        assert cmd is not None and cmd.stamp_ns == (tick + 1) * 10_000_000
+        assert cmd.left_gripper_opening_m == 0.05
+        new = np.array(cmd.joint_positions_rad)
+        if last is not None:
+            assert np.max(np.abs(new - last)) <= 1.5 * 0.01 + 1e-9, "joint speed limit"
+        last = new
+        q["left"] = new  # a perfect robot
+    T = kin.torso_from_tool("left", q["left"])
+    T0 = kin.torso_from_tool("left", TOP_DOWN_SEED["left"])
+    assert abs(T[2, 3] - (T0[2, 3] + 0.05)) < 1e-3
+    assert np.linalg.norm(T[:2, 3] - T0[:2, 3]) < 1e-3
+
+
+def test_unreachable_target_is_refused_and_arm_holds(kin):
+    q = {a: TOP_DOWN_SEED[a].copy() for a in ("left", "right")}
+    tracker = TeleopTracker(kin)
+    tracker.on_state(_state(kin, 0, q))
+    far = m.EndEffectorTarget(stamp_ns=0, arm="left", torso_from_tool=Pose.from_list([3.0, 0, 0, 0, 0, 0, 1]), gripper_opening_m=0.0)
+    status = tracker.on_target(far)
+    assert status is not None and status.state == "refused" and "unreachable" in status.detail
+    cmd = tracker.on_state(_state(kin, 10_000_000, q))
+    assert cmd is None or not cmd.joint_names
+
+
+def test_stop_freezes_within_one_tick_and_ignores_targets(kin):
+    q = {a: TOP_DOWN_SEED[a].copy() for a in ("left", "right")}
+    tracker = TeleopTracker(kin)
+    tracker.on_state(_state(kin, 0, q))
+    tracker.on_target(_target_at(kin, "left", q["left"], 0, dz=0.1))
+    for tick in range(1, 5):
+        q["left"] = np.array(tracker.on_state(_state(kin, tick * 10_000_000, q)).joint_positions_rad)
+    frozen = q["left"].copy()
+    status = tracker.on_event(m.TeleopEvent(stamp_ns=50_000_000, kind="stop"))
+    assert status.state == "stopped"
+    cmd = tracker.on_state(_state(kin, 50_000_000, q))
+    assert cmd.source == "hold"
+    np.testing.assert_allclose(cmd.joint_positions_rad, frozen)
+    assert tracker.on_target(_target_at(kin, "left", q["left"], 60_000_000, dz=0.1)).state == "refused"
+    for tick in range(6, 10):
+        cmd = tracker.on_state(_state(kin, tick * 10_000_000, q))
+        np.testing.assert_allclose(cmd.joint_positions_rad, frozen)
+    tracker.on_event(m.TeleopEvent(stamp_ns=100_000_000, kind="resume"))
+    assert tracker.on_target(_target_at(kin, "left", q["left"], 100_000_000, dz=0.05)) is None

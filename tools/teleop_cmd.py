@@ -1,0 +1,161 @@
+"""`lfd teleop`: a person at a terminal. Events, jogs, sim control, and a keyboard mode.
+
+    lfd teleop event demo_start --arm left --task pick-place
+    lfd teleop event stop --correction          # halt the robot and start a correction
+    lfd teleop jog --arm left --dz 0.02 --gripper 0.08
+    lfd teleop sim reset --task pick-place --config demo-1
+    lfd teleop segment --chains 4 --iters 300
+    lfd teleop keys --arm left                  # interactive jog (see the key list)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import termios
+import tty
+import typing
+
+from schemas.messages import ARMS, SimControl, TeleopEventKind
+from services.bus.cli import add_bus_args, bus_config_from_args
+from services.bus.errors import BusError
+from services.teleop.client import TeleopClient, TeleopError
+from services.teleop.jog import EVENT_KEYS, KEY_HELP, KEYMAP, JogError, jog_pose
+
+EVENT_KINDS = typing.get_args(TeleopEventKind)
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    add_bus_args(parser)
+    sub = parser.add_subparsers(dest="action", required=True)
+
+    ev = sub.add_parser("event", help="publish one teleop event")
+    ev.add_argument("kind", choices=EVENT_KINDS)
+    ev.add_argument("--arm", choices=ARMS)
+    ev.add_argument("--task")
+    ev.add_argument("--demo-id")
+    ev.add_argument("--correction", action="store_true", help="flag the event as starting/being a correction")
+    ev.add_argument("--note", default="")
+
+    jog = sub.add_parser("jog", help="move one tool relative to its measured pose")
+    jog.add_argument("--arm", choices=ARMS, required=True)
+    for axis in ("dx", "dy", "dz"):
+        jog.add_argument(f"--{axis}", type=float, default=0.0, help="metres, torso axes")
+    for axis in ("droll", "dpitch", "dyaw"):
+        jog.add_argument(f"--{axis}", type=float, default=0.0, help="radians, tool axes")
+    jog.add_argument("--gripper", type=float, help="gripper opening, metres (default: keep)")
+
+    sim = sub.add_parser("sim", help="control the simulator")
+    sim.add_argument("command", choices=["reset", "pause", "resume", "step", "mode"])
+    sim.add_argument("--task")
+    sim.add_argument("--config")
+    sim.add_argument("--seed", type=int)
+    sim.add_argument("--steps", type=int, default=1)
+    sim.add_argument("--mode", choices=["realtime", "fast", "lockstep"])
+
+    seg = sub.add_parser("segment", help="ask the segmenter to segment every demonstration")
+    seg.add_argument("--chains", type=int)
+    seg.add_argument("--iters", type=int)
+    seg.add_argument("--seed", type=int)
+
+    keys = sub.add_parser("keys", help="interactive keyboard jog")
+    keys.add_argument("--arm", choices=ARMS, default="left")
+    keys.add_argument("--step", type=float, default=0.01, help="metres per key press")
+    keys.add_argument("--step-rad", type=float, default=0.05, help="radians per key press")
+    keys.add_argument("--gripper-step", type=float, default=0.01, help="metres per key press")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        with TeleopClient(bus_config_from_args(args)) as client:
+            return ACTIONS[args.action](client, args)
+    except (BusError, TeleopError, JogError) as exc:
+        print(f"lfd teleop: {exc}", file=sys.stderr)
+        return 1
+
+
+def _event(client: TeleopClient, args: argparse.Namespace) -> int:
+    client.wait_for_consumers(3.0)
+    try:
+        client.wait_for_clock(2.0)
+    except TeleopError:
+        print("lfd teleop: no sim clock seen; stamping the event with 0", file=sys.stderr)
+    msg = client.event(args.kind, arm=args.arm, task=args.task, demo_id=args.demo_id, is_correction=args.correction, note=args.note)
+    print(f"sent {msg.kind} at {msg.stamp_ns / 1e9:.3f} s")
+    return 0
+
+
+def _jog(client: TeleopClient, args: argparse.Namespace) -> int:
+    state = client.robot_state()
+    arm_state = getattr(state, args.arm)
+    pose = jog_pose(arm_state.torso_from_tool, dxyz_m=(args.dx, args.dy, args.dz), drpy_rad=(args.droll, args.dpitch, args.dyaw))
+    gripper = arm_state.gripper_opening_m if args.gripper is None else args.gripper
+    client.wait_for_target_consumers(3.0)
+    client.target(args.arm, pose, gripper, stamp_ns=state.stamp_ns)
+    print(f"{args.arm} target {[round(v, 4) for v in pose.as_list()]} gripper {gripper:.3f} m")
+    return 0
+
+
+def _sim(client: TeleopClient, args: argparse.Namespace) -> int:
+    command = "set_mode" if args.command == "mode" else args.command
+    if command == "reset" and not args.task:
+        print("lfd teleop: sim reset needs --task (and --config or --seed)", file=sys.stderr)
+        return 2
+    client.sim_control(SimControl(stamp_ns=0, command=command, task=args.task, config=args.config, seed=args.seed, steps=args.steps, mode=args.mode))
+    print(f"sent sim {command}")
+    return 0
+
+
+def _segment(client: TeleopClient, args: argparse.Namespace) -> int:
+    msg = client.segment(chains=args.chains, iterations=args.iters, seed=args.seed)
+    print(f"segment request {msg.request_id} sent")
+    return 0
+
+
+def _keys(client: TeleopClient, args: argparse.Namespace) -> int:
+    if not sys.stdin.isatty():
+        print("lfd teleop keys: needs a terminal", file=sys.stderr)
+        return 2
+    arm = args.arm
+    print(KEY_HELP)
+    print(f"arm: {arm}")
+    fd = sys.stdin.fileno()
+    saved = termios.tcgetattr(fd)
+    try:
+        tty.setcbreak(fd)
+        while True:
+            key = sys.stdin.read(1)
+            if key == "q":
+                return 0
+            if key in EVENT_KEYS:
+                kind = EVENT_KEYS[key]
+                if kind == "arm_switch":
+                    arm = "right" if arm == "left" else "left"
+                if kind == "stop+correction":
+                    client.event("stop", arm=arm, is_correction=True)
+                    client.event("demo_start", arm=arm, is_correction=True)
+                    print("\rSTOP; correction started")
+                else:
+                    client.event(kind, arm=arm)  # type: ignore[arg-type]
+                    print(f"\r{kind} ({arm})")
+                continue
+            if key in KEYMAP:
+                dxyz, drpy, grip = KEYMAP[key]
+                state = client.robot_state()
+                arm_state = getattr(state, arm)
+                try:
+                    pose = jog_pose(
+                        arm_state.torso_from_tool,
+                        dxyz_m=tuple(v * args.step for v in dxyz),  # type: ignore[arg-type]
+                        drpy_rad=tuple(v * args.step_rad for v in drpy),  # type: ignore[arg-type]
+                    )
+                except JogError as exc:
+                    print(f"\r{exc}")
+                    continue
+                gripper = max(0.0, arm_state.gripper_opening_m + grip * args.gripper_step)
+                client.target(arm, pose, gripper, stamp_ns=state.stamp_ns)
+    finally:
+        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+
+ACTIONS = {"event": _event, "jog": _jog, "sim": _sim, "segment": _segment, "keys": _keys}
