@@ -52,3 +52,11 @@ services:
     <<: *lfd-service
     # Writes logs/<session>.rrd; `--serve` for the web viewer, `--viewer-url` for a native one.
     command: ["python", "-m", "services.viewer", "--no-images"]
+
+  simulator:
+    <<: *lfd-service
+    command: ["python", "-m", "services.simulator", "--mode", "realtime"]
+
+  executor:
+    <<: *lfd-service
+    command: ["python", "-m", "services.executor"]

@@ -271,10 +271,33 @@ class Node:
         }
         query.reply(query.key_expr, json.dumps(stats).encode())
 
+    def flush(self, timeout_s: float = 5.0) -> bool:
+        """Block until the router has taken every message this session has put so far.
+
+        Zenoh drops what is still queued in a session when it closes, so a process that
+        publishes and exits (replay) would lose its last messages. A query travels behind the
+        puts on the same link at the same priority, and the router answers it only after it
+        has dispatched them. Asks the router's stats queryable (``services.router`` is a
+        :class:`Node`), falling back to a liveliness query for another router. ``False`` on
+        timeout.
+        """
+        if self.cfg.mode != "client":
+            return True
+        replies = list(self.session.get(control_key("router", "*/stats"), timeout=timeout_s))
+        if any(r.ok is not None for r in replies):
+            return True
+        replies = list(self.session.liveliness().get(alive_key(self.service, self.instance), timeout=timeout_s))
+        return any(r.ok is not None for r in replies)
+
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
+        if self._publishers:
+            try:
+                self.flush()
+            except zenoh.ZError:
+                pass
         for inbox in self._inboxes:
             inbox.close()
         for entity in self._subscribers + self._queryables:

@@ -7,7 +7,7 @@ import pytest
 from schemas import topics as T
 from schemas.messages import TeleopEvent
 from services.bus import BusConfig, Node, RouterUnreachableError, live_processes, query_stats
-from tests.conftest import free_port
+from tools.local_bus import free_loopback_port as free_port
 
 
 @pytest.fixture()

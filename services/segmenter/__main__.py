@@ -1,0 +1,110 @@
+"""The segmenter: assembles demonstrations from the bus and segments them on request.
+
+Inputs in bus order on one thread: robot state, object poses and teleop events build
+demonstrations (published when they end); a segment request segments every demonstration
+so far from scratch (as the paper does after corrections) and publishes progress and the
+segmentation with frames. Outputs depend only on the ordered inputs, the config and the seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+from schemas import messages as m
+from schemas import topics as T
+from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
+from services.bus.errors import BusError
+from services.bus.node import Node
+from services.bus.signals import stop_on_signals
+from services.segmenter.assembly import DemoAssembler
+from services.segmenter.config import SegmenterConfig
+from services.segmenter.errors import SegmenterError
+from services.segmenter.pipeline import segment_demonstrations
+from services.segmenter.progress import ProgressGate
+
+log = logging.getLogger("segmenter")
+
+
+def main(cfg: SegmenterConfig) -> None:
+    stop = stop_on_signals()
+    assembler = DemoAssembler()
+    demos: list[m.Demonstration] = []
+    with Node("segmenter", cfg.bus) as node:
+        pub_demo = node.publisher(T.DEMONSTRATION)
+        pub_progress = node.publisher(T.SEGMENTER_PROGRESS)
+        pub_seg = node.publisher(T.SEGMENTATION)
+        inbox = node.inbox(T.consumed_by("segmenter"))
+        log.info("segmenter ready")
+        for _topic, msg in inbox.messages(stop):
+            if isinstance(msg, m.RobotState):
+                assembler.on_state(msg)
+            elif isinstance(msg, m.ObjectPoses):
+                assembler.on_objects(msg)
+            elif isinstance(msg, m.TeleopEvent):
+                before = len(assembler.rejected)
+                demo = assembler.on_event(msg)
+                for reason in assembler.rejected[before:]:
+                    log.warning(reason)
+                if demo is not None:
+                    demos.append(demo)
+                    pub_demo.publish(demo)
+                    log.info("demonstration %s: %d samples%s", demo.demo_id, len(demo.times_ns), " (correction)" if demo.is_correction else "")
+            elif isinstance(msg, m.SegmentRequest):
+                _segment(cfg, msg, demos, pub_progress, pub_seg)
+    log.info("segmenter stopped")
+
+
+def _segment(cfg: SegmenterConfig, req: m.SegmentRequest, demos: list[m.Demonstration], pub_progress, pub_seg) -> None:
+    chosen = [d for d in demos if not req.demo_ids or d.demo_id in req.demo_ids]
+    sampler = cfg.sampler.model_copy(
+        update={k: v for k, v in (("chains", req.chains), ("iterations", req.iterations)) if v is not None}
+    )
+    seed = cfg.seed if req.seed is None else req.seed
+
+    def report(phase: str, iteration: int = 0, total: int = 0, detail: str = "") -> None:
+        pub_progress.publish(
+            m.SegmenterProgress(stamp_ns=req.stamp_ns, request_id=req.request_id, phase=phase, iteration=iteration, total_iterations=total, detail=detail)  # type: ignore[arg-type]
+        )
+
+    gate = ProgressGate(chains=sampler.chains, steps=cfg.progress_steps)
+
+    def on_progress(arm: str, chain: int, done: int, total: int) -> None:
+        for arm_, sweeps, total_ in gate.update(arm, chain, done, total):
+            report("sampling", sweeps, total_, detail=arm_)
+
+    report("preprocessing", detail=f"{len(chosen)} demonstrations, seed {seed}")
+    try:
+        seg = segment_demonstrations(
+            chosen,
+            sampler=sampler,
+            preprocess=cfg.preprocess,
+            frames=cfg.frames,
+            seed=seed,
+            request_id=req.request_id,
+            stamp_ns=req.stamp_ns,
+            progress=on_progress,
+        )
+    except SegmenterError as exc:
+        log.error("segmentation %s failed: %s", req.request_id, exc)
+        report("failed", detail=str(exc))
+        return
+    pub_seg.publish(seg)
+    report("done", detail=f"log p {seg.log_probability:.1f}")
+    log.info("segmentation %s: %d demo-arm streams, log p %.1f (seed %d)", req.request_id, len(seg.demos), seg.log_probability, seed)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="python -m services.segmenter", description=__doc__.splitlines()[0])
+    add_bus_args(parser)
+    parser.add_argument("--seed", type=int, default=0, help="run seed when a request gives none")
+    parser.add_argument("--chains", type=int, default=4)
+    parser.add_argument("--iters", type=int, default=300)
+    args = parser.parse_args()
+    setup_logging(args)
+    cfg = SegmenterConfig(bus=bus_config_from_args(args), seed=args.seed)
+    cfg.sampler = cfg.sampler.model_copy(update={"chains": args.chains, "iterations": args.iters})
+    try:
+        main(cfg)
+    except BusError as exc:
+        raise SystemExit(f"segmenter: {exc}") from None

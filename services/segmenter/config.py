@@ -1,0 +1,36 @@
+"""Segmenter service settings: the sampler, preprocessing and frame detection in one place."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from services.bus.config import BusConfig
+from services.segmenter.bparhmm.config import SamplerConfig
+
+
+class FrameConfig(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    threshold_m: float = Field(default=0.05, gt=0, description="cluster radius of segment end points in one frame (paper scale: cm)")
+    min_cluster: int = Field(default=2, ge=1, description="smallest cluster kept; 2 drops singletons as the paper does")
+
+
+class PreprocessConfig(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    rate_hz: float = Field(default=10.0, gt=0, description="segmentation rate, the paper's 10 Hz")
+    idle_speed_m_s: float = Field(default=0.005, ge=0, description="below this tool speed a step may be idle")
+    idle_gripper_m_s: float = Field(default=0.002, ge=0, description="... if the gripper also moves slower than this")
+    idle_min_s: float = Field(default=0.5, ge=0, description="only idle stretches at least this long are removed")
+
+
+class SegmenterConfig(BaseModel):
+    bus: BusConfig = Field(default_factory=BusConfig)
+    sampler: SamplerConfig = Field(
+        default_factory=lambda: SamplerConfig(chains=4, iterations=300),
+        description="BP-AR-HMM settings; the service defaults to 4 chains x 300 sweeps (requests may override)",
+    )
+    preprocess: PreprocessConfig = Field(default_factory=PreprocessConfig)
+    frames: FrameConfig = Field(default_factory=FrameConfig)
+    seed: int = Field(default=0, description="run seed when a request gives none; logged with the result")
+    progress_steps: int = Field(default=10, ge=1, description="progress messages per segmentation (deterministic points)")
