@@ -14,6 +14,7 @@ x-lfd-base: &lfd-base
   environment:
     LFD_ROUTER: tcp/router:7447
     LFD_SESSION: ${LFD_SESSION:-default}
+    LFD_LOG_DIR: /app/logs
   volumes:
     - ./logs:/app/logs
   stop_signal: SIGTERM
@@ -44,7 +45,7 @@ services:
 
   recorder:
     <<: *lfd-service
-    command: ["python", "-m", "services.recorder", "--out", "logs"]
+    command: ["python", "-m", "services.recorder"]
     # Long enough to drain its queue, finish the chunk and write the MCAP summary.
     stop_grace_period: 30s
 

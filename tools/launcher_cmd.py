@@ -16,11 +16,13 @@ from services.bus.errors import BusError
 from services.bus.node import Node, live_processes
 from tools.launcher import REPO_ROOT, LauncherError, ServiceSpec, load_services, start_order
 
-RUN_DIR = REPO_ROOT / "logs" / "run"
-MANIFEST = RUN_DIR / "stack.json"
+DEFAULT_LOG_DIR = Path(os.environ.get("LFD_LOG_DIR", REPO_ROOT / "logs"))
 
 
 def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--logs", type=Path, default=DEFAULT_LOG_DIR, help="folder for service logs, recordings and the run state (default ./logs)"
+    )
     if parser.prog.endswith("up"):
         parser.add_argument("services", nargs="*", help="services to start (default: all), with their dependencies")
         parser.add_argument("--router", default=os.environ.get("LFD_ROUTER", DEFAULT_ROUTER_ENDPOINT), help="router endpoint")
@@ -41,16 +43,21 @@ def run(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------------- state
 
 
-def _load_manifest() -> dict[str, dict]:
+def _manifest_path(logs: Path) -> Path:
+    return logs / "run" / "stack.json"
+
+
+def _load_manifest(logs: Path) -> dict[str, dict]:
     try:
-        return json.loads(MANIFEST.read_text())
+        return json.loads(_manifest_path(logs).read_text())
     except (OSError, ValueError):
         return {}
 
 
-def _save_manifest(entries: dict[str, dict]) -> None:
-    RUN_DIR.mkdir(parents=True, exist_ok=True)
-    MANIFEST.write_text(json.dumps(entries, indent=2))
+def _save_manifest(logs: Path, entries: dict[str, dict]) -> None:
+    path = _manifest_path(logs)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(entries, indent=2))
 
 
 def _alive(pid: int) -> bool:
@@ -117,9 +124,9 @@ def _wait_live(names: list[str], router: str, procs: dict[str, tuple[subprocess.
 def up(args: argparse.Namespace) -> int:
     services = load_services()
     order = start_order(services, args.services)
-    manifest = {n: e for n, e in _load_manifest().items() if _alive(e["pid"])}
-    logs = REPO_ROOT / "logs"
-    logs.mkdir(exist_ok=True)
+    logs = args.logs.resolve()
+    logs.mkdir(parents=True, exist_ok=True)
+    manifest = {n: e for n, e in _load_manifest(logs).items() if _alive(e["pid"])}
     started: dict[str, tuple[subprocess.Popen, Path]] = {}
     try:
         for spec in order:
@@ -127,6 +134,7 @@ def up(args: argparse.Namespace) -> int:
                 print(f"{spec.name}: already running (pid {manifest[spec.name]['pid']})")
                 continue
             env = spec.local_env(args.router)
+            env["LFD_LOG_DIR"] = str(logs)
             if args.session:
                 env["LFD_SESSION"] = args.session
             log_path = logs / f"{spec.name}.log"
@@ -136,16 +144,16 @@ def up(args: argparse.Namespace) -> int:
                 )
             started[spec.name] = (proc, log_path)
             manifest[spec.name] = {"pid": proc.pid, "argv": spec.local_argv(), "grace_s": spec.stop_grace_s, "log": str(log_path)}
-            _save_manifest(manifest)
+            _save_manifest(logs, manifest)
             if spec.healthcheck:
                 _wait_healthy(spec, proc, env, log_path, args.timeout)
-            print(f"{spec.name}: started (pid {proc.pid}, log {log_path.relative_to(REPO_ROOT)})")
+            print(f"{spec.name}: started (pid {proc.pid}, log {log_path})")
         _wait_live([n for n in started if n != "router"], args.router, started, args.timeout)
     except (LauncherError, BusError) as exc:
         print(f"lfd up: {exc}", file=sys.stderr)
         print("lfd up: stopping what was started", file=sys.stderr)
         _stop({n: manifest[n] for n in started}, list(started))
-        _save_manifest({n: e for n, e in manifest.items() if n not in started})
+        _save_manifest(logs, {n: e for n, e in manifest.items() if n not in started})
         return 1
     print("stack up:", ", ".join(s.name for s in order))
     return 0
@@ -175,11 +183,12 @@ def _stop(entries: dict[str, dict], order: list[str]) -> None:
 
 
 def down(args: argparse.Namespace) -> int:
-    manifest = _load_manifest()
+    logs = args.logs.resolve()
+    manifest = _load_manifest(logs)
     names = [n for n in manifest if not args.services or n in args.services]
     unknown = [n for n in args.services if n not in manifest]
     if unknown:
         print(f"lfd down: not running: {', '.join(unknown)}", file=sys.stderr)
     _stop(manifest, names)
-    _save_manifest({n: e for n, e in manifest.items() if n not in names})
+    _save_manifest(logs, {n: e for n, e in manifest.items() if n not in names})
     return 0

@@ -210,7 +210,7 @@ def main(cfg: RecorderConfig) -> None:
 
 def add_recorder_args(parser: argparse.ArgumentParser) -> None:
     """The recorder's flags (shared with ``lfd record``)."""
-    parser.add_argument("--out", type=Path, metavar="DIR", help="output folder (default ./logs)")
+    parser.add_argument("--out", type=Path, metavar="DIR", help="output folder (default $LFD_LOG_DIR or ./logs)")
     parser.add_argument("--rotate-mb", type=float, metavar="MB", help="rotate files above this size (default 512)")
     parser.add_argument("--flush-s", type=float, metavar="S", help="flush period, at most 1 s (default 0.5)")
     parser.add_argument("--no-foxglove", action="store_true", help="do not write the Foxglove pose channels")

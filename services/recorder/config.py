@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 from typing import Literal
@@ -23,7 +24,10 @@ class RecorderConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     bus: BusConfig = Field(default_factory=BusConfig, description="how to join the bus")
-    output_dir: Path = Field(default=Path("logs"), description="folder for the MCAP files (created if missing)")
+    output_dir: Path = Field(
+        default_factory=lambda: Path(os.environ.get("LFD_LOG_DIR", "logs")),
+        description="folder for the MCAP files (created if missing); $LFD_LOG_DIR overrides ./logs",
+    )
     rotate_size_mb: float = Field(
         default=512.0, gt=0, description="start a new file once the current one exceeds this size, MB (10^6 bytes)"
     )

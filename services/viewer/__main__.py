@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 from pathlib import Path
 
 import rerun as rr
@@ -33,7 +34,7 @@ def main(cfg: ViewerConfig) -> None:
         rr.serve_web_viewer(web_port=cfg.web_port, open_browser=False, connect_to=url)
         log.info("web viewer on http://127.0.0.1:%d (data %s)", cfg.web_port, url)
     else:
-        path = cfg.save_path or Path("logs") / f"{cfg.bus.session_id}.rrd"
+        path = cfg.save_path or Path(os.environ.get("LFD_LOG_DIR", "logs")) / f"{cfg.bus.session_id}.rrd"
         path.parent.mkdir(parents=True, exist_ok=True)
         rec.save(path)
         log.info("writing %s", path)
