@@ -69,3 +69,7 @@ class SamplerConfig(BaseModel):
     workers: int | None = Field(None, ge=1, description=(
         "Worker processes (None: min(chains, CPU count)). Results do not depend on it."))
     trace_every: int = Field(1, ge=1, description="Record the joint log prob every this many sweeps.")
+    keep: Literal["best", "last"] = Field("best", description=(
+        "Which sample of a chain represents it: the one with the highest joint log prob seen "
+        "after burn_in sweeps, or the last one."))
+    burn_in: int = Field(0, ge=0, description="Sweeps ignored when keep = 'best'.")

@@ -373,9 +373,79 @@ def seq_log_pz(z, own_count, alpha, kappa):
 
 # ----------------------------------------------------------------------------- split-merge
 @njit(cache=True)
+def _post_init(c, Kinv, M, Sinv, scal, K0inv, M0, S0inv, logdetS0, nu0):
+    Kinv[c, :, :] = K0inv
+    M[c, :, :] = M0
+    Sinv[c, :, :] = S0inv
+    scal[c, 0] = logdetS0
+    scal[c, 1] = nu0
+
+
+@njit(cache=True)
+def _predictive(c, y, x, Kinv, M, Sinv, scal, v, e):
+    """log p(y | x, data so far) of posterior c (multivariate t), filling v = K^-1 x, e = y - M x.
+
+    Returns (log predictive, 1 + x^T K^-1 x, e^T S^-1 e).
+    """
+    D = y.shape[0]
+    P = x.shape[0]
+    cc = 0.0
+    for i in range(P):
+        s = 0.0
+        for j in range(P):
+            s += Kinv[c, i, j] * x[j]
+        v[i] = s
+        cc += s * x[i]
+    for d in range(D):
+        s = y[d]
+        for i in range(P):
+            s -= M[c, d, i] * x[i]
+        e[d] = s
+    q = 0.0
+    for d in range(D):
+        s = 0.0
+        for f in range(D):
+            s += Sinv[c, d, f] * e[f]
+        q += s * e[d]
+    one_c = 1.0 + cc
+    nu = scal[c, 1]
+    lp = (-0.5 * D * LOG_PI - 0.5 * D * math.log(one_c) - 0.5 * scal[c, 0]
+          - 0.5 * (nu + 1.0) * math.log1p(q / one_c)
+          + math.lgamma(0.5 * (nu + 1.0)) - math.lgamma(0.5 * (nu + 1.0 - D)))
+    return lp, one_c, q
+
+
+@njit(cache=True)
+def _post_add(c, y, x, Kinv, M, Sinv, scal, v, e, w):
+    """Rank-one update of posterior c with the pair (y, x) (Sherman-Morrison)."""
+    D = y.shape[0]
+    P = x.shape[0]
+    lp, one_c, q = _predictive(c, y, x, Kinv, M, Sinv, scal, v, e)
+    for i in range(P):
+        for j in range(P):
+            Kinv[c, i, j] -= v[i] * v[j] / one_c
+    for d in range(D):
+        for i in range(P):
+            M[c, d, i] += e[d] * v[i] / one_c
+    for d in range(D):
+        s = 0.0
+        for f in range(D):
+            s += Sinv[c, d, f] * e[f]
+        w[d] = s
+    den = one_c + q
+    for d in range(D):
+        for f in range(D):
+            Sinv[c, d, f] -= w[d] * w[f] / den
+    scal[c, 0] += math.log1p(q / one_c)
+    scal[c, 1] += 1.0
+    return lp
+
+
+@njit(cache=True)
 def sequential_allocation(
     Y, X, steps, seq_ptr, opt_mask, in_set, is_first, alloc, forced, forced_opt,
     anchor_a, anchor_b, alpha, kappa, u, K0, M0K0, M0K0M0, S0, nu0, const0,
+    K0inv, M0, S0inv, logdetS0,
 ):
     """Sequential allocation of the steps of one feature into two (Hughes et al. 2012).
 
@@ -385,50 +455,50 @@ def sequential_allocation(
     step of the feature (anchors included), is_first (T,) the first AR step of a sequence.
     alloc (T,) int8: 0/1 for the anchors on entry; filled with 0 (a) / 1 (b) on exit; in
     forced mode it already holds the labels to score. forced_opt (S,): options to score.
+    The proposal uses exact MNIW predictives, updated by rank-one steps after every step.
     Returns (log q, options (S,), logml a, logml b, logml merged).
     """
     D = Y.shape[1]
     P = X.shape[1]
-    Sxx = np.zeros((2, P, P))
-    Syx = np.zeros((2, D, P))
-    Syy = np.zeros((2, D, D))
-    nn = np.zeros(2)
-    tSxx = np.empty((P, P))
-    tSyx = np.empty((D, P))
-    tSyy = np.empty((D, D))
-    wP = np.empty((P, P))
-    wV = np.empty((P, D))
-    wD = np.empty((D, D))
+    Kinv = np.empty((2, P, P))
+    M = np.empty((2, D, P))
+    Sinv = np.empty((2, D, D))
+    scal = np.empty((2, 2))
+    v = np.empty(P)
+    e = np.empty(D)
+    w = np.empty(D)
+    Sxx = np.zeros((3, P, P))
+    Syx = np.zeros((3, D, P))
+    Syy = np.zeros((3, D, D))
+    nn = np.zeros(3)
+    for c in range(2):
+        _post_init(c, Kinv, M, Sinv, scal, K0inv, M0, S0inv, logdetS0, nu0)
+    _post_add(0, Y[anchor_a], X[anchor_a], Kinv, M, Sinv, scal, v, e, w)
     _add_point(Sxx[0], Syx[0], Syy[0], Y[anchor_a], X[anchor_a], 1.0)
     nn[0] += 1
+    _post_add(1, Y[anchor_b], X[anchor_b], Kinv, M, Sinv, scal, v, e, w)
     _add_point(Sxx[1], Syx[1], Syy[1], Y[anchor_b], X[anchor_b], 1.0)
     nn[1] += 1
-    cur = np.empty(2)
-    for c in range(2):
-        cur[c] = logml(Sxx[c], Syx[c], Syy[c], nn[c], K0, M0K0, M0K0M0, S0, nu0, const0, wP, wV, wD)
     S = seq_ptr.shape[0] - 1
     options = np.empty(S, np.int64)
     logq = 0.0
     ui = 0
-    pred = np.empty(2)
+    score = np.zeros(3)
+    prob = np.zeros(3)
+    cnt = np.zeros((3, 2))
     for s in range(S):
         lo = seq_ptr[s]
         hi = seq_ptr[s + 1]
-        nsteps = hi - lo
         # ---- ownership option, scored with the statistics before this sequence
-        score = np.zeros(3)
+        score[:] = 0.0
         for j in range(lo, hi):
             t = steps[j]
-            for c in range(2):
-                tSxx[:, :] = Sxx[c]
-                tSyx[:, :] = Syx[c]
-                tSyy[:, :] = Syy[c]
-                _add_point(tSxx, tSyx, tSyy, Y[t], X[t], 1.0)
-                pred[c] = logml(tSxx, tSyx, tSyy, nn[c] + 1, K0, M0K0, M0K0M0, S0, nu0, const0, wP, wV, wD) - cur[c]
-            score[0] += pred[0]
-            score[1] += pred[1]
-            mx = max(pred[0], pred[1])
-            score[2] += mx + math.log(0.5 * math.exp(pred[0] - mx) + 0.5 * math.exp(pred[1] - mx))
+            pa = _predictive(0, Y[t], X[t], Kinv, M, Sinv, scal, v, e)[0]
+            pb = _predictive(1, Y[t], X[t], Kinv, M, Sinv, scal, v, e)[0]
+            score[0] += pa
+            score[1] += pb
+            mx = max(pa, pb)
+            score[2] += mx + math.log(0.5 * math.exp(pa - mx) + 0.5 * math.exp(pb - mx))
         n_allowed = 0
         mx = NEG_INF
         for o in range(3):
@@ -436,12 +506,10 @@ def sequential_allocation(
                 n_allowed += 1
                 if score[o] > mx:
                     mx = score[o]
-        prob = np.zeros(3)
         tot = 0.0
         for o in range(3):
-            if opt_mask[s, o]:
-                prob[o] = math.exp(score[o] - mx)
-                tot += prob[o]
+            prob[o] = math.exp(score[o] - mx) if opt_mask[s, o] else 0.0
+            tot += prob[o]
         for o in range(3):
             if opt_mask[s, o]:
                 prob[o] = 0.9 * prob[o] / tot + 0.1 / n_allowed
@@ -453,7 +521,7 @@ def sequential_allocation(
         options[s] = opt
         logq += math.log(prob[opt])
         # ---- allocation of the steps of this sequence
-        cnt = np.zeros((3, 2))
+        cnt[:, :] = 0.0
         for j in range(lo, hi):
             t = steps[j]
             if opt == 2:
@@ -461,39 +529,36 @@ def sequential_allocation(
                     prev = 2
                 else:
                     prev = alloc[t - 1]
-                w = np.empty(2)
-                for c in range(2):
-                    tSxx[:, :] = Sxx[c]
-                    tSyx[:, :] = Syx[c]
-                    tSyy[:, :] = Syy[c]
-                    _add_point(tSxx, tSyx, tSyy, Y[t], X[t], 1.0)
-                    pr = logml(tSxx, tSyx, tSyy, nn[c] + 1, K0, M0K0, M0K0M0, S0, nu0, const0, wP, wV, wD) - cur[c]
-                    tw = alpha + cnt[prev, c] + (kappa if prev == c else 0.0)
-                    w[c] = pr + math.log(tw)
-                mx = max(w[0], w[1])
-                p0 = math.exp(w[0] - mx)
-                p1 = math.exp(w[1] - mx)
+                w0 = _predictive(0, Y[t], X[t], Kinv, M, Sinv, scal, v, e)[0] + math.log(
+                    alpha + cnt[prev, 0] + (kappa if prev == 0 else 0.0))
+                w1 = _predictive(1, Y[t], X[t], Kinv, M, Sinv, scal, v, e)[0] + math.log(
+                    alpha + cnt[prev, 1] + (kappa if prev == 1 else 0.0))
+                mx = max(w0, w1)
+                p0 = math.exp(w0 - mx)
+                p1 = math.exp(w1 - mx)
                 pa = p0 / (p0 + p1)
                 if forced:
                     lab = alloc[t]
                 else:
                     lab = 0 if u[ui] < pa else 1
                 ui += 1
-                # clip to keep log q finite
                 pl = pa if lab == 0 else 1.0 - pa
                 logq += math.log(max(pl, 1e-300))
                 cnt[prev, lab] += 1.0
             else:
                 lab = opt
-                # the anchor rule makes this consistent with forced labels
             alloc[t] = lab
+            _post_add(lab, Y[t], X[t], Kinv, M, Sinv, scal, v, e, w)
             _add_point(Sxx[lab], Syx[lab], Syy[lab], Y[t], X[t], 1.0)
             nn[lab] += 1
-            cur[lab] = logml(Sxx[lab], Syx[lab], Syy[lab], nn[lab], K0, M0K0, M0K0M0, S0, nu0, const0, wP, wV, wD)
-        if nsteps == 0:
-            pass
-    tSxx[:, :] = Sxx[0] + Sxx[1]
-    tSyx[:, :] = Syx[0] + Syx[1]
-    tSyy[:, :] = Syy[0] + Syy[1]
-    merged = logml(tSxx, tSyx, tSyy, nn[0] + nn[1], K0, M0K0, M0K0M0, S0, nu0, const0, wP, wV, wD)
-    return logq, options, cur[0], cur[1], merged
+    wP = np.empty((P, P))
+    wV = np.empty((P, D))
+    wD = np.empty((D, D))
+    Sxx[2] = Sxx[0] + Sxx[1]
+    Syx[2] = Syx[0] + Syx[1]
+    Syy[2] = Syy[0] + Syy[1]
+    nn[2] = nn[0] + nn[1]
+    out = np.empty(3)
+    for c in range(3):
+        out[c] = logml(Sxx[c], Syx[c], Syy[c], nn[c], K0, M0K0, M0K0M0, S0, nu0, const0, wP, wV, wD)
+    return logq, options, out[0], out[1], out[2]

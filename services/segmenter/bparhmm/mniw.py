@@ -17,7 +17,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import multigammaln
 
 logger = logging.getLogger(__name__)
 
@@ -57,12 +56,21 @@ def suff_stats(Y: np.ndarray, X: np.ndarray) -> SuffStats:
     return SuffStats(Sxx=X.T @ X, Syx=Y.T @ X, Syy=Y.T @ Y, n=int(Y.shape[0]))
 
 
+def multigammaln(x: float, D: int) -> float:
+    """log multivariate gamma Gamma_D(x) (scalar; faster than scipy's for small D)."""
+    return 0.25 * D * (D - 1) * math.log(math.pi) + sum(math.lgamma(x - 0.5 * j) for j in range(D))
+
+
 def _sym(a: np.ndarray) -> np.ndarray:
     return 0.5 * (a + a.T)
 
 
 def chol(a: np.ndarray) -> np.ndarray:
     """Lower Cholesky factor of a symmetric positive-definite matrix, with growing jitter."""
+    try:
+        return np.linalg.cholesky(a)
+    except np.linalg.LinAlgError:
+        pass
     a = _sym(a)
     jitter = 0.0
     scale = max(float(np.mean(np.abs(np.diag(a)))), 1e-300)

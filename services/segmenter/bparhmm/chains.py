@@ -1,0 +1,131 @@
+"""Several independent chains in parallel processes, each seeded from the run seed.
+
+Chain j's generator is ``np.random.default_rng(np.random.SeedSequence(seed).spawn(chains)[j])``,
+and a chain depends on nothing else, so the result is bit-for-bit identical for the same seed
+whatever the number of worker processes (1 runs the chains in this process).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import math
+import multiprocessing as mp
+import os
+import queue
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.segmenter.bparhmm.config import SamplerConfig
+from services.segmenter.bparhmm.sampler import ARData, ChainState, FrozenSkills, Sampler, build_ar_data
+
+logger = logging.getLogger(__name__)
+
+#: progress(chain index, sweeps done by that chain, sweeps per chain)
+ProgressFn = Callable[[int, int, int], None]
+
+_PROGRESS_EVERY = 10
+_worker_queue = None
+
+
+@dataclass(frozen=True)
+class ChainOutput:
+    """What one chain hands back: its representative state and its trace.
+
+    ``log_probs`` (iterations // trace_every,) joint log prob per recorded sweep,
+    ``n_features`` the matching feature counts, ``kept_sweep`` the sweep of ``state``.
+    """
+
+    index: int
+    state: ChainState
+    log_prob: float
+    kept_sweep: int
+    log_probs: np.ndarray
+    n_features: np.ndarray
+    acceptance: dict[str, tuple[int, int]]
+
+
+def chain_seeds(seed: int, chains: int) -> list[np.random.SeedSequence]:
+    """The per-chain seed sequences derived from the run seed."""
+    return np.random.SeedSequence(int(seed)).spawn(chains)
+
+
+def run_chain(sequences: list[np.ndarray], config: SamplerConfig, seed_seq: np.random.SeedSequence,
+              index: int, library: FrozenSkills | None = None,
+              progress: ProgressFn | None = None) -> ChainOutput:
+    """Run one chain for ``config.iterations`` sweeps (pure: depends only on its arguments)."""
+    data: ARData = build_ar_data(sequences, config.order)
+    sampler = Sampler(data, config, np.random.default_rng(seed_seq), library=library)
+    best_state, best_lp, best_sweep = None, -math.inf, -1
+    lps, nfs = [], []
+    for sweep in range(config.iterations):
+        sampler.sweep()
+        record = (sweep + 1) % config.trace_every == 0
+        need_lp = record or (config.keep == "best" and sweep >= config.burn_in)
+        lp = sampler.joint_log_prob() if need_lp else math.nan
+        if record:
+            lps.append(lp)
+            nfs.append(sampler.state.K)
+        if config.keep == "best" and sweep >= config.burn_in and lp > best_lp:
+            best_state, best_lp, best_sweep = sampler.state.copy(), lp, sweep
+        if progress is not None and ((sweep + 1) % _PROGRESS_EVERY == 0 or sweep + 1 == config.iterations):
+            progress(index, sweep + 1, config.iterations)
+    if best_state is None:
+        best_state, best_lp, best_sweep = sampler.state.copy(), sampler.joint_log_prob(), config.iterations - 1
+    acceptance = {k: (sampler.moves.accepted.get(k, 0), v) for k, v in sampler.moves.proposed.items()}
+    return ChainOutput(index=index, state=best_state, log_prob=float(best_lp), kept_sweep=best_sweep,
+                       log_probs=np.asarray(lps), n_features=np.asarray(nfs, np.int64),
+                       acceptance=acceptance)
+
+
+def _init_worker(q) -> None:
+    global _worker_queue
+    _worker_queue = q
+
+
+def _queue_progress(index: int, done: int, total: int) -> None:
+    if _worker_queue is not None:
+        _worker_queue.put((index, done, total))
+
+
+def _worker(args) -> ChainOutput:
+    sequences, config, seed_seq, index, library = args
+    return run_chain(sequences, config, seed_seq, index, library, _queue_progress)
+
+
+def run_chains(sequences: list[np.ndarray], config: SamplerConfig, seed: int, *,
+               library: FrozenSkills | None = None, progress: ProgressFn | None = None,
+               mp_context: str = "spawn") -> list[ChainOutput]:
+    """Run ``config.chains`` chains, in ``config.workers`` processes; outputs ordered by index."""
+    seeds = chain_seeds(seed, config.chains)
+    workers = config.workers or min(config.chains, os.cpu_count() or 1)
+    workers = max(1, min(workers, config.chains))
+    if workers == 1:
+        return [run_chain(sequences, config, s, j, library, progress) for j, s in enumerate(seeds)]
+    ctx = mp.get_context(mp_context)
+    q = ctx.Queue()
+    outputs: dict[int, ChainOutput] = {}
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                initargs=(q,)) as pool:
+        futures = [pool.submit(_worker, (sequences, config, s, j, library)) for j, s in enumerate(seeds)]
+        pending = set(futures)
+        while pending:
+            done, pending = cf.wait(pending, timeout=0.2)
+            _drain(q, progress)
+            for f in done:
+                out = f.result()
+                outputs[out.index] = out
+        _drain(q, progress)
+    return [outputs[j] for j in range(config.chains)]
+
+
+def _drain(q, progress: ProgressFn | None) -> None:
+    while True:
+        try:
+            item = q.get_nowait()
+        except queue.Empty:
+            return
+        if progress is not None:
+            progress(*item)

@@ -1,0 +1,108 @@
+"""Coordinate frame detection for segments (paper section 3.2.3, ALGORITHMS.md section 3).
+
+Each segment's final point is expressed in every candidate frame (one per object plus the
+torso). For each skill label and frame, the final points of that label's segments are
+clustered with a Euclidean distance threshold (single linkage); singleton clusters are
+dropped. A segment that lies in a kept cluster of exactly one frame gets that frame; in kept
+clusters of several frames, the frame whose cluster is largest (ties: earlier frame); else
+'none'. Labels whose segments use different frames become distinct (label, frame) skills.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.segmenter.errors import InputDataError
+
+logger = logging.getLogger(__name__)
+
+NO_FRAME = "none"
+
+
+@dataclass(frozen=True)
+class FrameSettings:
+    """Frame detection settings."""
+
+    #: cluster radius (m) for final positions in a frame; paper-scale tasks use a few cm
+    threshold_m: float = 0.05
+    #: smallest cluster kept (segments); 2 = drop singletons as the paper does
+    min_cluster: int = 2
+
+
+@dataclass(frozen=True)
+class FrameAssignment:
+    """frames (S,) frame name per segment; skills (S,) id of the (label, frame) combination;
+    combos: skill id -> (label, frame)."""
+
+    frames: tuple[str, ...]
+    skills: tuple[int, ...]
+    combos: dict[int, tuple[int, str]]
+
+
+def points_in_frames(world_point: np.ndarray, world_from_frames: np.ndarray) -> np.ndarray:
+    """Express a point (3,) given in the world/torso frame in F frames with poses (F, 4, 4)
+    (world_from_frame homogeneous transforms). Returns (F, 3)."""
+    p = np.asarray(world_point, float)
+    T = np.asarray(world_from_frames, float)
+    if p.shape != (3,) or T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise InputDataError(f"expected a (3,) point and (F, 4, 4) poses, got {p.shape} and {T.shape}")
+    R = T[:, :3, :3]
+    t = T[:, :3, 3]
+    return np.einsum("fji,fj->fi", R, p[None] - t)  # R^T (p - t)
+
+
+def _clusters(points: np.ndarray, threshold: float) -> np.ndarray:
+    """Single-linkage cluster ids of points (n, 3) with the given linking distance."""
+    n = points.shape[0]
+    ids = np.arange(n)
+    d = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    adj = d <= threshold
+    for i in range(n):  # union-find by repeated relabelling; n is small (segments per label)
+        for j in np.flatnonzero(adj[i]):
+            a, b = ids[i], ids[j]
+            if a != b:
+                ids[ids == max(a, b)] = min(a, b)
+    return ids
+
+
+def assign_frames(labels: np.ndarray, endpoints: np.ndarray, frame_names: list[str],
+                  settings: FrameSettings = FrameSettings()) -> FrameAssignment:
+    """Frame per segment.
+
+    labels (S,) skill label of each segment; endpoints (S, F, 3) the final position (m) of
+    each segment expressed in each of the F frames named by ``frame_names``.
+    """
+    labels = np.asarray(labels)
+    ep = np.asarray(endpoints, float)
+    if ep.ndim != 3 or ep.shape[2] != 3 or ep.shape[0] != labels.shape[0] or ep.shape[1] != len(frame_names):
+        raise InputDataError(
+            f"endpoints must be (S={labels.shape[0]}, F={len(frame_names)}, 3), got {ep.shape}")
+    if not np.all(np.isfinite(ep)):
+        raise InputDataError("endpoints contain NaN or inf")
+    S, F = labels.shape[0], len(frame_names)
+    # cluster size of each segment in each frame (0 when its cluster is dropped)
+    size = np.zeros((S, F), np.int64)
+    for lab in np.unique(labels):
+        idx = np.flatnonzero(labels == lab)
+        for f in range(F):
+            cid = _clusters(ep[idx, f], settings.threshold_m)
+            counts = {c: int(np.sum(cid == c)) for c in np.unique(cid)}
+            for row, c in zip(idx, cid):
+                size[row, f] = counts[c] if counts[c] >= settings.min_cluster else 0
+    frames = []
+    for s in range(S):
+        good = np.flatnonzero(size[s] > 0)
+        if good.shape[0] == 0:
+            frames.append(NO_FRAME)
+        else:
+            frames.append(frame_names[int(good[np.argmax(size[s, good])])])
+    combos: dict[tuple[int, str], int] = {}
+    skills = []
+    for lab, fr in zip(labels.tolist(), frames):
+        skills.append(combos.setdefault((int(lab), fr), len(combos)))
+    logger.debug("frame assignment: %s", combos)
+    return FrameAssignment(frames=tuple(frames), skills=tuple(skills),
+                           combos={v: k for k, v in combos.items()})

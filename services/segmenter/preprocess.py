@@ -1,0 +1,231 @@
+"""Demonstration preprocessing for segmentation (ALGORITHMS.md section 1). Pure numpy.
+
+Per arm the stream is 8-D: position (3, m, torso frame) + quaternion (4, x y z w) + gripper
+opening (1, m), resampled to 10 Hz. The pipeline for one demonstration::
+
+    streams = split_arm_streams(stamps_ns, left, right, active_arm)   # forced breaks
+    each stream: resample_stream -> quaternion_continuity -> remove_idle
+    normaliser = fit_normaliser(all streams of one arm)                # pooled over demos
+    segment normaliser.apply(stream) for every stream of that arm
+
+`preprocess_demonstrations` runs all of it for a list of demonstrations.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.segmenter.errors import InputDataError
+
+logger = logging.getLogger(__name__)
+
+STREAM_DIM = 8
+QUAT = slice(3, 7)
+
+
+@dataclass(frozen=True)
+class PreprocessSettings:
+    """Preprocessing knobs (units in the names)."""
+
+    rate_hz: float = 10.0            #: segmentation rate, the paper's 10 Hz
+    idle_speed_mps: float = 0.005    #: below this end-effector speed (m/s) a step is idle
+    idle_gripper_mps: float = 0.002  #: ... and the gripper moves slower than this (m/s)
+    idle_min_s: float = 0.5          #: only idle stretches at least this long are removed
+    min_stream_steps: int = 3        #: streams shorter than this after cleaning are dropped
+
+
+@dataclass(frozen=True)
+class ArmStream:
+    """One contiguous stretch of one arm: values (T, 8) at rate_hz, stamps_ns (T,)."""
+
+    arm: str
+    demo: int
+    stamps_ns: np.ndarray
+    values: np.ndarray
+
+
+@dataclass(frozen=True)
+class Normaliser:
+    """y_norm = (y - mean) / scale per dim; scale makes first-difference variance 1."""
+
+    mean: np.ndarray
+    scale: np.ndarray
+
+    def apply(self, values: np.ndarray) -> np.ndarray:
+        return (np.asarray(values, float) - self.mean) / self.scale
+
+    def invert(self, values: np.ndarray) -> np.ndarray:
+        return np.asarray(values, float) * self.scale + self.mean
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {"mean": self.mean.tolist(), "scale": self.scale.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Normaliser":
+        return cls(mean=np.asarray(d["mean"], float), scale=np.asarray(d["scale"], float))
+
+
+def _check(values: np.ndarray, name: str, dim: int | None = None) -> np.ndarray:
+    a = np.asarray(values, float)
+    if a.ndim != 2 or (dim is not None and a.shape[1] != dim):
+        raise InputDataError(f"{name} must be (T, {dim or 'D'}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputDataError(f"{name} contains NaN or inf")
+    return a
+
+
+def quaternion_continuity(quats: np.ndarray) -> np.ndarray:
+    """Flip q_t to -q_t whenever that is closer to q_{t-1}: (T, 4) -> (T, 4)."""
+    q = _check(quats, "quaternions", 4).copy()
+    for t in range(1, q.shape[0]):
+        if np.dot(q[t], q[t - 1]) < 0.0:
+            q[t] = -q[t]
+    return q
+
+
+def resample_stream(stamps_ns: np.ndarray, values: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation of (T, D) samples onto a uniform grid at rate_hz from the first stamp.
+
+    Quaternion columns (3:7 of an 8-D stream) are sign-aligned first and renormalised after.
+    Returns (stamps_ns (T',), values (T', D)).
+    """
+    st = np.asarray(stamps_ns, np.int64)
+    v = _check(values, "values")
+    if st.shape[0] != v.shape[0]:
+        raise InputDataError(f"{st.shape[0]} stamps for {v.shape[0]} samples")
+    if st.shape[0] == 0:
+        return st, v
+    if np.any(np.diff(st) <= 0):
+        raise InputDataError("stamps must be strictly increasing")
+    if v.shape[1] == STREAM_DIM:
+        v = v.copy()
+        v[:, QUAT] = quaternion_continuity(v[:, QUAT])
+    step_ns = int(round(1e9 / rate_hz))
+    grid = np.arange(st[0], st[-1] + 1, step_ns, dtype=np.int64)
+    out = np.column_stack([np.interp(grid, st, v[:, d]) for d in range(v.shape[1])])
+    if v.shape[1] == STREAM_DIM:
+        n = np.linalg.norm(out[:, QUAT], axis=1, keepdims=True)
+        out[:, QUAT] = out[:, QUAT] / np.maximum(n, 1e-12)
+    return grid, out
+
+
+def idle_mask(values: np.ndarray, settings: PreprocessSettings = PreprocessSettings()) -> np.ndarray:
+    """(T,) True for steps to keep: idle runs (slow hand and gripper) of idle_min_s or longer are dropped."""
+    v = _check(values, "values", STREAM_DIM)
+    T = v.shape[0]
+    keep = np.ones(T, bool)
+    if T < 2:
+        return keep
+    dt = 1.0 / settings.rate_hz
+    speed = np.linalg.norm(np.diff(v[:, :3], axis=0), axis=1) / dt
+    grip = np.abs(np.diff(v[:, 7])) / dt
+    idle = np.concatenate([[False], (speed < settings.idle_speed_mps) & (grip < settings.idle_gripper_mps)])
+    min_steps = max(1, int(round(settings.idle_min_s * settings.rate_hz)))
+    t = 0
+    while t < T:
+        if idle[t]:
+            e = t
+            while e < T and idle[e]:
+                e += 1
+            if e - t >= min_steps:
+                keep[t:e] = False
+            t = e
+        else:
+            t += 1
+    return keep
+
+
+def split_arm_streams(stamps_ns: np.ndarray, left: np.ndarray, right: np.ndarray,
+                      active_arm: np.ndarray, *, demo: int = 0) -> list[ArmStream]:
+    """Cut a demonstration into contiguous single-arm stretches (forced breaks at arm switches).
+
+    left/right (T, 8) both arms' streams; active_arm (T,) 'left'/'right' (or 0/1) per sample.
+    """
+    st = np.asarray(stamps_ns, np.int64)
+    arms = np.asarray(active_arm)
+    if arms.dtype.kind in "iu":
+        arms = np.where(arms == 0, "left", "right")
+    L = _check(left, "left", STREAM_DIM)
+    R = _check(right, "right", STREAM_DIM)
+    if not (st.shape[0] == L.shape[0] == R.shape[0] == arms.shape[0]):
+        raise InputDataError("stamps, left, right and active_arm must have the same length")
+    bad = set(np.unique(arms).tolist()) - {"left", "right"}
+    if bad:
+        raise InputDataError(f"active_arm values must be 'left' or 'right', got {sorted(bad)}")
+    out = []
+    start = 0
+    for t in range(1, st.shape[0] + 1):
+        if t == st.shape[0] or arms[t] != arms[start]:
+            arm = str(arms[start])
+            src = L if arm == "left" else R
+            out.append(ArmStream(arm=arm, demo=demo, stamps_ns=st[start:t], values=src[start:t]))
+            start = t
+    return out
+
+
+def clean_stream(stream: ArmStream, settings: PreprocessSettings = PreprocessSettings()) -> ArmStream:
+    """Resample to rate_hz, enforce quaternion continuity, remove idle stretches."""
+    grid, v = resample_stream(stream.stamps_ns, stream.values, settings.rate_hz)
+    keep = idle_mask(v, settings)
+    return ArmStream(arm=stream.arm, demo=stream.demo, stamps_ns=grid[keep], values=v[keep])
+
+
+def fit_normaliser(streams: list[np.ndarray]) -> Normaliser:
+    """Pooled over all streams: mean per dim, scale = std of the first differences per dim.
+
+    Constant dims (zero diff variance) keep scale 1, so they stay constant (the sampler
+    drops constant dims and reports them).
+    """
+    if not streams:
+        raise InputDataError("no streams to normalise")
+    arrs = [_check(s, f"stream {i}") for i, s in enumerate(streams)]
+    allv = np.vstack(arrs)
+    diffs = [np.diff(a, axis=0) for a in arrs if a.shape[0] > 1]
+    mean = allv.mean(axis=0)
+    if diffs:
+        sd = np.vstack(diffs).std(axis=0)
+    else:
+        sd = np.ones(allv.shape[1])
+    scale = np.where(sd > 1e-12, sd, 1.0)
+    return Normaliser(mean=mean, scale=scale)
+
+
+@dataclass(frozen=True)
+class PreprocessedArm:
+    """Everything segmentation needs for one arm: normalised sequences (T_i, 8), their
+    source streams (unnormalised, with stamps) and the normaliser used."""
+
+    arm: str
+    sequences: list[np.ndarray]
+    streams: list[ArmStream]
+    normaliser: Normaliser | None
+    dropped: list[ArmStream] = field(default_factory=list)
+
+
+def preprocess_demonstrations(demos: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                              settings: PreprocessSettings = PreprocessSettings(),
+                              normalisers: dict[str, Normaliser] | None = None) -> dict[str, PreprocessedArm]:
+    """Full pipeline for demonstrations given as (stamps_ns, left (T, 8), right (T, 8), active_arm).
+
+    ``normalisers`` (per arm) reuses a library's normalisation instead of fitting a new one.
+    Returns one `PreprocessedArm` per arm that has data.
+    """
+    by_arm: dict[str, list[ArmStream]] = {}
+    dropped: dict[str, list[ArmStream]] = {}
+    for d, (st, left, right, active) in enumerate(demos):
+        for raw in split_arm_streams(st, left, right, active, demo=d):
+            s = clean_stream(raw, settings)
+            if s.values.shape[0] < settings.min_stream_steps:
+                dropped.setdefault(s.arm, []).append(s)
+                logger.info("dropping a %d-step %s stream of demo %d", s.values.shape[0], s.arm, d)
+                continue
+            by_arm.setdefault(s.arm, []).append(s)
+    out = {}
+    for arm, streams in by_arm.items():
+        norm = (normalisers or {}).get(arm) or fit_normaliser([s.values for s in streams])
+        out[arm] = PreprocessedArm(arm=arm, sequences=[norm.apply(s.values) for s in streams],
+                                   streams=streams, normaliser=norm, dropped=dropped.get(arm, []))
+    return out

@@ -1,0 +1,69 @@
+"""Preprocessing: quaternion continuity, resampling, idle removal, normalisation, arm breaks."""
+
+import numpy as np
+import pytest
+
+from services.segmenter.errors import InputDataError
+from services.segmenter.preprocess import (
+    PreprocessSettings, fit_normaliser, idle_mask, preprocess_demonstrations, quaternion_continuity,
+    resample_stream, split_arm_streams)
+
+
+def _stream(T, rng, moving=True):
+    v = np.zeros((T, 8))
+    v[:, :3] = np.cumsum(rng.normal(0, 0.01 if moving else 0.0, size=(T, 3)), axis=0)
+    v[:, 6] = 1.0
+    v[:, 7] = 0.04
+    return v
+
+
+def test_quaternion_continuity_flips():
+    q = np.array([[0, 0, 0, 1.0], [0, 0, 0.1, -0.99], [0, 0, -0.2, 0.98]])
+    out = quaternion_continuity(q)
+    assert np.all(np.sum(out[1:] * out[:-1], axis=1) > 0)
+    np.testing.assert_allclose(out[1], -q[1])
+
+
+def test_resample_to_10hz():
+    st = np.array([0, 30_000_000, 100_000_000, 250_000_000], np.int64)
+    v = np.tile(np.array([0, 0, 0, 0, 0, 0, 1.0, 0]), (4, 1))
+    v[:, 0] = [0.0, 0.3, 1.0, 2.5]
+    grid, out = resample_stream(st, v, 10.0)
+    np.testing.assert_array_equal(grid, [0, 100_000_000, 200_000_000])
+    np.testing.assert_allclose(out[:, 0], [0.0, 1.0, 2.0])
+    with pytest.raises(InputDataError):
+        resample_stream(st[::-1], v, 10.0)
+
+
+def test_idle_removal():
+    rng = np.random.default_rng(0)
+    v = np.vstack([_stream(20, rng), _stream(15, rng, moving=False) + 0.0, _stream(20, rng)])
+    v[20:35, :3] = v[19, :3]
+    v[35:, :3] += v[19, :3] - v[35, :3]
+    keep = idle_mask(v, PreprocessSettings(idle_min_s=0.5))
+    assert not keep[21:35].any() and keep[:20].all() and keep[36:].all()
+
+
+def test_normaliser_pooled():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(3, 2, size=(50, 2)).cumsum(0), rng.normal(0, 5, size=(30, 2)).cumsum(0)
+    n = fit_normaliser([a, b])
+    d = np.vstack([np.diff(n.apply(a), axis=0), np.diff(n.apply(b), axis=0)])
+    np.testing.assert_allclose(d.std(axis=0), 1.0, rtol=1e-10)
+    np.testing.assert_allclose(np.vstack([n.apply(a), n.apply(b)]).mean(0), 0.0, atol=1e-10)
+
+
+def test_split_at_arm_switches_and_pipeline():
+    rng = np.random.default_rng(2)
+    T = 60
+    st = np.arange(T, dtype=np.int64) * 100_000_000
+    left, right = _stream(T, rng), _stream(T, rng)
+    arm = np.array(["left"] * 20 + ["right"] * 25 + ["left"] * 15)
+    parts = split_arm_streams(st, left, right, arm)
+    assert [(p.arm, p.values.shape[0]) for p in parts] == [("left", 20), ("right", 25), ("left", 15)]
+    np.testing.assert_array_equal(parts[1].values, right[20:45])
+    out = preprocess_demonstrations([(st, left, right, arm)])
+    assert len(out["left"].sequences) == 2 and len(out["right"].sequences) == 1
+    assert out["left"].sequences[0].shape[1] == 8
+    with pytest.raises(InputDataError):
+        split_arm_streams(st, left, right, np.array(["up"] * T))
