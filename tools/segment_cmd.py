@@ -1,9 +1,14 @@
 """`lfd segment FILE...`: offline BP-AR-HMM segmentation of numeric matrix files.
 
-Each FILE is a whitespace-separated numeric matrix, one time step per line (a demonstration
-MCAP will be accepted once the recorder exists). Writes result.json with, per input, the
-label of every step and the segments [start, end) (end exclusive), plus the chosen chain's
-joint log probability, the seed and the full sampler config.
+Each FILE is a whitespace-separated numeric matrix, one time step per line, or a recorded
+session (.mcap). Writes result.json with, per input, the label of every step and the
+segments [start, end) (end exclusive), plus the chosen chain's joint log probability, the
+seed and the full sampler config.
+
+A session is segmented exactly as the segmenter service does it: its demonstrations (the
+recorded ``Demonstration`` messages, or, if the segmenter was not running, demonstrations
+assembled from the recorded robot state, object poses and teleop events), preprocessed and
+segmented per arm, with coordinate frames; one result entry per demonstration and arm.
 """
 
 from __future__ import annotations
@@ -20,22 +25,49 @@ logger = logging.getLogger(__name__)
 
 
 def load_sequences(path: str | Path) -> list[np.ndarray]:
-    """Sequences held in one input file, dispatched on the suffix.
-
-    .mcap: demonstration recordings (not yet supported; wired after the recorder exists);
-    anything else: one whitespace-separated numeric matrix = one (T, D) sequence.
-    """
-    from services.segmenter.errors import InputDataError
+    """The (T, D) sequence of one numeric matrix file (whitespace-separated, a step per line)."""
     from services.segmenter.matrix_io import load_matrix
 
-    p = Path(path)
-    if p.suffix.lower() == ".mcap":
-        raise InputDataError(f"{p}: demonstration MCAP input is not yet supported; export a numeric matrix")
-    return [load_matrix(p)]
+    return [load_matrix(Path(path))]
+
+
+def load_demonstrations(path: str | Path) -> list:
+    """Demonstrations of a recorded session: the recorded ones, else assembled from its inputs."""
+    from schemas import messages as m
+    from schemas import topics as T
+    from services.recorder.errors import RecorderError
+    from services.recorder.mcap_io import read_recording
+    from services.segmenter.assembly import DemoAssembler
+    from services.segmenter.errors import InputDataError
+
+    try:
+        recording = read_recording(Path(path))
+    except (RecorderError, OSError) as exc:
+        raise InputDataError(f"{path}: {exc}") from None
+    wanted = {T.DEMONSTRATION.key} | {t.key for t in T.consumed_by("segmenter")}
+    decoded = []
+    for msg in recording.messages:
+        if msg.topic in wanted:
+            decoded.append(T.topic(msg.topic).model.model_validate_json(msg.data))
+    demos = [d for d in decoded if isinstance(d, m.Demonstration)]
+    if not demos:
+        assembler = DemoAssembler()
+        for d in decoded:
+            if isinstance(d, m.RobotState):
+                assembler.on_state(d)
+            elif isinstance(d, m.ObjectPoses):
+                assembler.on_objects(d)
+            elif isinstance(d, m.TeleopEvent):
+                demo = assembler.on_event(d)
+                if demo is not None:
+                    demos.append(demo)
+    if not demos:
+        raise InputDataError(f"{path}: no demonstrations in this recording (no demo_start/demo_end events)")
+    return demos
 
 
 def register(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("files", nargs="+", metavar="FILE", help="numeric matrix files (one step per line)")
+    parser.add_argument("files", nargs="+", metavar="FILE", help="numeric matrix files (one step per line), or session .mcap files")
     parser.add_argument("--chains", type=int, default=10, help="independent chains (default 10)")
     parser.add_argument("--iters", type=int, default=1000, help="sweeps per chain (default 1000)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
@@ -48,6 +80,12 @@ def run(args: argparse.Namespace) -> int:
     from services.segmenter.bparhmm import SamplerConfig, fit
     from services.segmenter.errors import SegmenterError
 
+    mcaps = [f for f in args.files if Path(f).suffix.lower() == ".mcap"]
+    if mcaps:
+        if len(mcaps) != len(args.files):
+            print("lfd segment: give either numeric matrix files or session .mcap files, not both", file=sys.stderr)
+            return 2
+        return _run_sessions(args)
     try:
         sequences, names = [], []
         for f in args.files:
@@ -103,4 +141,47 @@ def run(args: argparse.Namespace) -> int:
         return 2
     logger.info("wrote %s: %d labels, log prob %.1f (chain %d)", args.out, len(result.features),
                 result.log_prob, result.chosen_chain)
+    return 0
+
+
+def _run_sessions(args: argparse.Namespace) -> int:
+    from services.segmenter.bparhmm import SamplerConfig
+    from services.segmenter.errors import SegmenterError
+    from services.segmenter.pipeline import segment_demonstrations
+
+    try:
+        demos, sources = [], []
+        for f in args.files:
+            for demo in load_demonstrations(f):
+                demos.append(demo)
+                sources.append(f)
+        config = SamplerConfig(order=args.order, iterations=args.iters, chains=args.chains, workers=args.workers)
+        seg = segment_demonstrations(demos, sampler=config, seed=args.seed)
+    except SegmenterError as exc:
+        print(f"lfd segment: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"lfd segment: invalid setting: {exc}", file=sys.stderr)
+        return 2
+    source_of = {d.demo_id: s for d, s in zip(demos, sources)}
+    doc = {
+        "seed": seg.seed,
+        "log_prob": seg.log_probability,
+        "chain_log_probs": seg.chain_log_probabilities,
+        "config": config.model_dump(mode="json"),
+        "inputs": [
+            {
+                "file": f"{source_of[ds.demo_id]}#{ds.demo_id}/{ds.arm}",
+                "labels": ds.labels,
+                "segments": [s.model_dump() for s in ds.segments],
+            }
+            for ds in seg.demos
+        ],
+    }
+    try:
+        Path(args.out).write_text(json.dumps(doc, indent=1))
+    except OSError as exc:
+        print(f"lfd segment: cannot write {args.out}: {exc}", file=sys.stderr)
+        return 2
+    logger.info("wrote %s: %d demonstration streams, log prob %.1f", args.out, len(seg.demos), seg.log_probability)
     return 0

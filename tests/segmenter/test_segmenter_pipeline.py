@@ -88,3 +88,48 @@ def test_progress_gate_is_order_independent():
     a = run([(0, 10), (0, 50), (1, 30), (1, 100), (0, 100)])
     b = run([(1, 30), (0, 10), (1, 100), (0, 50), (0, 100)])
     assert a == b == [("left", 25, 100), ("left", 50, 100), ("left", 75, 100), ("left", 100, 100)]
+
+
+def test_lfd_segment_reads_a_recorded_session(tmp_path):
+    """A session MCAP with only the segmenter's inputs: demonstrations are assembled from it."""
+    import json
+
+    from schemas import topics as T
+    from schemas.geometry import Pose
+    from services.bus.node import encode
+    from services.recorder.mcap_io import SessionWriter
+    from services.recorder.pipeline import channel_specs
+    from tools.cli import main
+
+    rng = np.random.default_rng(1)
+    msgs = []
+    t = 0
+    for k in range(3):
+        demo = _demo(k, rng)
+        msgs.append((T.TELEOP_EVENT, m.TeleopEvent(stamp_ns=t, kind="demo_start", arm="left")))
+        for row in demo.left:
+            arm = m.ArmState(torso_from_tool=Pose.from_list(row[:7]), gripper_opening_m=row[7])
+            other = m.ArmState(torso_from_tool=Pose.from_list([0.3, -0.4, 0.1, 0, 0, 0, 1]), gripper_opening_m=0.0)
+            msgs.append((T.ROBOT_STATE, m.RobotState(stamp_ns=t, joint_names=[], joint_positions_rad=[], joint_velocities_rad_s=[], left=arm, right=other)))
+            t += 100_000_000
+        msgs.append((T.TELEOP_EVENT, m.TeleopEvent(stamp_ns=t, kind="demo_end")))
+        t += 100_000_000
+    with SessionWriter(directory=tmp_path, session_id="s", channels=channel_specs(with_foxglove=False), rotate_size_bytes=1 << 30) as w:
+        for i, (topic, msg) in enumerate(msgs):
+            w.write(topic.key, encode(msg), log_time_ns=i + 1, publish_time_ns=msg.stamp_ns, sequence=i)
+    out = tmp_path / "r.json"
+    assert main(["segment", str(tmp_path / "s.mcap"), "--chains", "1", "--iters", "20", "--workers", "1", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert [e["file"].split("#")[1] for e in doc["inputs"]] == ["demo-001/left", "demo-002/left", "demo-003/left"]
+    assert all(len(e["labels"]) == 58 + k * 2 for k, e in enumerate(doc["inputs"]))
+
+
+def test_lfd_segment_refuses_a_session_without_demonstrations(tmp_path, capsys):
+    from services.recorder.mcap_io import SessionWriter
+    from services.recorder.pipeline import channel_specs
+    from tools.cli import main
+
+    with SessionWriter(directory=tmp_path, session_id="e", channels=channel_specs(with_foxglove=False), rotate_size_bytes=1 << 30):
+        pass
+    assert main(["segment", str(tmp_path / "e.mcap"), "--out", str(tmp_path / "x.json")]) == 2
+    assert "no demonstrations" in capsys.readouterr().err
