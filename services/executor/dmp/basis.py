@@ -32,16 +32,15 @@ def fourier_features(u: np.ndarray, n_bases: int) -> np.ndarray:
     is exact to rounding for |cos a| <= 1 and avoids M * n_bases cosine evaluations.
     """
     u = np.asarray(u, dtype=float)
-    out = np.empty((u.shape[0], n_bases))
-    out[:, 0] = 1.0
+    rows = np.empty((n_bases, u.shape[0]))          # one contiguous row per basis
+    rows[0] = 1.0
     if n_bases > 1:
-        c1 = np.cos(np.pi * u)
-        out[:, 1] = c1
-        two_c1 = 2.0 * c1
+        rows[1] = np.cos(np.pi * u)
+        two_c1 = 2.0 * rows[1]
         for i in range(2, n_bases):
-            np.multiply(two_c1, out[:, i - 1], out=out[:, i])
-            out[:, i] -= out[:, i - 2]
-    return out
+            np.multiply(two_c1, rows[i - 1], out=rows[i])
+            rows[i] -= rows[i - 2]
+    return rows.T
 
 
 def forcing_values(u: np.ndarray, weights: np.ndarray, *, alpha: float) -> np.ndarray:
@@ -58,22 +57,30 @@ def forcing_values(u: np.ndarray, weights: np.ndarray, *, alpha: float) -> np.nd
 def fit_weights(u: np.ndarray, f_target: np.ndarray, config: DmpConfig) -> np.ndarray:
     """Least-squares weights (N, D) so that f(u) matches f_target (M, D) at scaled times u (M,).
 
-    With more bases than samples the solution is the minimum-norm one (as the reference's
-    pseudo-inverse); `config.regression.ridge` adds a relative Tikhonov term.
+    `config.regression.target` 'forcing' regresses f_target on psi_i(u) s(u);
+    'phase_divided' regresses f_target / s on psi_i(u) (the reference code).
     """
-    reg = config.regression
     n = config.n_bases
     psi = fourier_features(u, n)
     s = phase(u, alpha=config.alpha)
-    if reg.target == "forcing":
-        design, rhs = psi * s[:, None], f_target
-    else:
-        design, rhs = psi, f_target / s[:, None]
-    m = design.shape[0]
+    if config.regression.target == "phase_divided":
+        return solve_weights(psi, f_target / s[:, None], config)
+    return solve_weights(psi * s[:, None], f_target, config)
+
+
+def solve_weights(design: np.ndarray, rhs: np.ndarray, config: DmpConfig) -> np.ndarray:
+    """Regularised least squares: design (M, N) @ weights (N, D) ~ rhs (M, D).
+
+    With more bases than samples the solution is the minimum-norm one (as the reference's
+    pseudo-inverse), in the smoothness-weighted norm of `config.regression.smoothness`;
+    `config.regression.ridge` adds a relative Tikhonov term.
+    """
+    reg = config.regression
+    m, n = design.shape
     # Smoothness prior: solve for w~ = w * (1 + i)^p, i.e. the minimum-norm (or ridge)
     # solution in a Sobolev-like norm that charges high frequencies more. Exact least squares
     # with more samples than bases does not change; with more bases than samples it picks the
-    # smoothest interpolant instead of one that aliases energy into high orders.
+    # smoothest fit instead of one that aliases energy into high orders.
     col_scale = (1.0 + np.arange(n)) ** (-reg.smoothness)
     design = design * col_scale
     if reg.ridge > 0.0:
@@ -82,14 +89,20 @@ def fit_weights(u: np.ndarray, f_target: np.ndarray, config: DmpConfig) -> np.nd
             if m >= n:
                 gram = design.T @ design
                 gram[np.diag_indices_from(gram)] += lam
-                w = scipy.linalg.solve(gram, design.T @ rhs, assume_a="pos", check_finite=False)
-                return w * col_scale[:, None]
-            gram = design @ design.T
-            gram[np.diag_indices_from(gram)] += lam
-            w = design.T @ scipy.linalg.solve(gram, rhs, assume_a="pos", check_finite=False)
+                w = _spd_solve(gram, design.T @ rhs)
+            else:
+                gram = design @ design.T
+                gram[np.diag_indices_from(gram)] += lam
+                w = design.T @ _spd_solve(gram, rhs)
             return w * col_scale[:, None]
         except (np.linalg.LinAlgError, scipy.linalg.LinAlgError):
             logger.debug("ridge solve not positive definite; falling back to SVD least squares")
     weights, *_ = scipy.linalg.lstsq(design, rhs, cond=reg.rcond, check_finite=False,
                                      lapack_driver="gelsd")
     return weights * col_scale[:, None]
+
+
+def _spd_solve(gram: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve gram @ x = rhs for a symmetric positive definite gram by Cholesky."""
+    factor = scipy.linalg.cho_factor(gram, check_finite=False)
+    return scipy.linalg.cho_solve(factor, rhs, check_finite=False)

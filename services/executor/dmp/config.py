@@ -19,12 +19,16 @@ class RegressionConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    target: Literal["forcing", "phase_divided"] = Field("forcing", description=(
-        "Least-squares objective. 'forcing': minimise the error of f(s) itself, i.e. regress "
-        "f_target on the features psi_i(s)*s (errors late in the movement, where s is small, "
-        "count as much as early ones). 'phase_divided': the reference code's choice, regress "
-        "f_target/s on psi_i(s); dividing by s (down to 0.05) amplifies the noise of the last "
-        "samples by up to 20x. Both are plain linear regression."))
+    target: Literal["forcing", "phase_divided", "trajectory"] = Field("trajectory", description=(
+        "Least-squares objective, all plain linear regression. 'forcing': the paper's, "
+        "minimise the error of f(s) against f_target of eq. (5), i.e. regress f_target on "
+        "psi_i(s)*s. 'phase_divided': the reference code's, regress f_target/s on psi_i(s) "
+        "(dividing by s, down to 0.05, amplifies the last samples' noise up to 20x). "
+        "'trajectory': minimise the error of the reproduced positions themselves: the "
+        "rollout from the demonstrated start at rest is linear in the weights, so the "
+        "design matrix is each basis function's response through the transformation "
+        "system. Finite-difference accelerations (spiky on real data) then no longer "
+        "dominate the fit, only what they do to the path."))
     ridge: float = Field(1e-9, ge=0.0, description=(
         "Tikhonov weight, relative (unitless): lambda = ridge * trace(X^T X) / n_bases, so it "
         "does not depend on the data's units or length. 0 gives the exact (minimum-norm when "
@@ -36,6 +40,10 @@ class RegressionConfig(BaseModel):
         "which with more bases than samples aliases energy into high orders and makes f "
         "oscillate between the samples; p > 0 picks the smoothest fit instead. With more "
         "samples than bases and ridge = 0 it has no effect."))
+    trajectory_iterations: int = Field(10, ge=0, le=50, description=(
+        "Gauss-Newton steps of the 'trajectory' objective for the quaternion DMP, which is "
+        "nonlinear (the scalar DMP's trajectory fit is exact in one solve). Each costs one "
+        "rollout; a step that does not lower the error ends the refinement."))
     rcond: float = Field(1e-10, gt=0.0, lt=1.0, description=(
         "Relative singular-value cutoff of the minimum-norm solve (as the reference's "
         "pseudo-inverse, 1e-10)."))
@@ -63,6 +71,10 @@ class PlanConfig(BaseModel):
         "Longest internal integration step (s). Plan samples are dt_s apart; the forcing "
         "term is sampled at least this finely between them (high Fourier orders oscillate "
         "faster than dt_s)."))
+    steps_per_basis_period: int = Field(8, ge=2, description=(
+        "The internal step is also short enough that the fastest cosine (period 2 tau / "
+        "(n_bases - 1)) is sampled this many times per period, so fit and plan see the same "
+        "continuous forcing term whatever their grids."))
 
 
 class DmpConfig(BaseModel):

@@ -25,11 +25,11 @@ import numpy as np
 import scipy.interpolate
 
 from ._checks import check_samples, check_times, check_vector
-from .basis import fit_weights, forcing_values, phase
+from .basis import fit_weights, forcing_values, fourier_features, phase, solve_weights
 from .config import DmpConfig, PlanConfig
 from .errors import TimeStampError
 from .integrate import hold_discretisation, simulate_linear
-from .planning import plan_until_converged, substeps
+from .planning import plan_until_converged, step_limit_s, substeps
 
 logger = logging.getLogger(__name__)
 
@@ -70,6 +70,9 @@ class DmpModel:
         return forcing_values(np.asarray(times_s, float) / self.tau_s, self.weights,
                               alpha=self.config.alpha)
 
+    def _step_limit(self, plan: PlanConfig) -> float:
+        return step_limit_s(plan=plan, tau_s=self.tau_s, n_bases=self.config.n_bases)
+
     def _resolve(self, start, goal, start_velocity) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x0 = check_vector(start, default=self.demo_start, name="start")
         g = check_vector(goal, default=self.demo_goal, name="goal")
@@ -93,6 +96,29 @@ class DmpModel:
                                w=self._input(t, x0, g))
         return t, x, v / self.tau_s
 
+    def simulate_plan(self, n_steps: int, *, start: np.ndarray | None = None,
+                      goal: np.ndarray | None = None, start_velocity: np.ndarray | None = None,
+                      plan: PlanConfig | None = None) -> DmpPlan:
+        """Exactly n_steps plan samples after the start (n_steps + 1 in all), no stopping.
+
+        `converged` tells whether the last sample is within the plan's goal threshold.
+        """
+        pc = plan or self.config.plan
+        x0, g, xd0 = self._resolve(start, goal, start_velocity)
+        n_sub = substeps(pc.dt_s, self._step_limit(pc))
+        _, x, xd = self._simulate(x0=x0, g=g, xd0=xd0, step_s=pc.dt_s / n_sub,
+                                  n_fine=n_steps * n_sub)
+        x, xd = x[::n_sub], xd[::n_sub]
+        return DmpPlan(times_s=np.arange(n_steps + 1) * pc.dt_s, positions=x, velocities=xd,
+                       converged=bool(np.all(np.abs(x[-1] - g) <= pc.goal_threshold)))
+
+    def within_goal(self, positions: np.ndarray, goal: np.ndarray | None = None, *,
+                    threshold: float | np.ndarray) -> np.ndarray:
+        """For plan samples (T, D): is every dimension within threshold of the goal? (T,) bool."""
+        g = check_vector(goal, default=self.demo_goal, name="goal")
+        thr = np.broadcast_to(np.asarray(threshold, float), (self.n_dims,))
+        return np.all(np.abs(positions - g) <= thr, axis=1)
+
     def plan(self, *, start: np.ndarray | None = None, goal: np.ndarray | None = None,
              start_velocity: np.ndarray | None = None, plan: PlanConfig | None = None,
              goal_threshold: float | np.ndarray | None = None) -> DmpPlan:
@@ -100,29 +126,27 @@ class DmpModel:
 
         Defaults: the demonstrated start and goal, zero start velocity (units/s), the
         model's plan settings. `goal_threshold` (scalar or (D,)) overrides the config's.
+        The plan holds at least the samples up to t = tau and at most plan.max_steps + 1;
+        `converged` is False when the cap ended it.
         """
         pc = plan or self.config.plan
-        x0, g, xd0 = self._resolve(start, goal, start_velocity)
-        thr = np.broadcast_to(np.asarray(pc.goal_threshold if goal_threshold is None
-                                         else goal_threshold, float), (self.n_dims,))
-        n_sub = substeps(pc.dt_s, pc.max_substep_s)
+        thr = pc.goal_threshold if goal_threshold is None else goal_threshold
 
         def simulate(n: int):
-            t, x, xd = self._simulate(x0=x0, g=g, xd0=xd0, step_s=pc.dt_s / n_sub, n_fine=n * n_sub)
-            t, x, xd = t[::n_sub], x[::n_sub], xd[::n_sub]
-            t = np.arange(n + 1) * pc.dt_s
-            return (t, x, xd), np.all(np.abs(x - g) <= thr, axis=1)
+            out = self.simulate_plan(n, start=start, goal=goal, start_velocity=start_velocity,
+                                     plan=pc)
+            return out, self.within_goal(out.positions, goal, threshold=thr)
 
-        (t, x, xd), last, ok = plan_until_converged(simulate=simulate, tau_s=self.tau_s, plan=pc)
-        return DmpPlan(times_s=t[: last + 1], positions=x[: last + 1],
-                       velocities=xd[: last + 1], converged=ok)
+        out, last, ok = plan_until_converged(simulate=simulate, tau_s=self.tau_s, plan=pc)
+        return DmpPlan(times_s=out.times_s[: last + 1], positions=out.positions[: last + 1],
+                       velocities=out.velocities[: last + 1], converged=ok)
 
     def rollout(self, times_s: np.ndarray, *, start: np.ndarray | None = None,
                 goal: np.ndarray | None = None, start_velocity: np.ndarray | None = None
                 ) -> DmpPlan:
         """The DMP's trajectory sampled at times (M,) seconds from the start, any spacing.
 
-        Integrates on a uniform grid no coarser than plan.max_substep_s (nor than the
+        Integrates on a uniform grid no coarser than the plan's step limit (nor than the
         median sample spacing) and interpolates with cubic Hermite splines; on uniform
         times the samples fall on the grid. `converged` tells whether the last sample is
         within the plan's goal threshold.
@@ -143,7 +167,7 @@ class DmpModel:
                            converged=bool(np.all(np.abs(x0 - g) <= self.config.plan.goal_threshold)))
         spacing = float(np.median(np.diff(times))) if times.size > 1 else t_end
         spacing = spacing if spacing > 0.0 else t_end
-        step = spacing / substeps(spacing, self.config.plan.max_substep_s)
+        step = spacing / substeps(spacing, self._step_limit(self.config.plan))
         n_fine = max(1, int(round(t_end / step)))
         t, x, xd = self._simulate(x0=x0, g=g, xd0=xd0, step_s=t_end / n_fine, n_fine=n_fine)
         spline = scipy.interpolate.CubicHermiteSpline(t, x, xd, axis=0)
@@ -177,6 +201,38 @@ def forcing_target(*, u: np.ndarray, error: np.ndarray, start_error: np.ndarray,
             / config.stiffness - error + start_error * s)
 
 
+def basis_responses(t: np.ndarray, *, x0: np.ndarray, g: np.ndarray, tau_s: float,
+                    config: DmpConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Rollout pieces at demo times t (T,): homogeneous positions (T, D), responses (T, N).
+
+    The rollout from x0 at rest to g is x_h(t) + sum_i R_i(t) a w_i, with x_h the response
+    to the input g - (g - x0) s and R_i the response to the unit forcing s psi_i, both from
+    the plan's own integrator, so a fit on them is exact for the system the plan runs.
+    """
+    spacing = float(np.median(np.diff(t)))
+    step = min(spacing, step_limit_s(plan=config.plan, tau_s=tau_s, n_bases=config.n_bases))
+    n_fine = max(1, int(round(tau_s / step)))
+    step = tau_s / n_fine
+    grid = np.arange(n_fine + 1) * step
+    u = grid / tau_s
+    phi, g0, g1 = hold_discretisation(stiffness=config.stiffness, damping=config.damping_value,
+                                      tau_s=tau_s, step_s=step)
+    s = phase(u, alpha=config.alpha)[:, None]
+    xh, vh = simulate_linear(phi=phi, g0=g0, g1=g1, x0=x0, v0=np.zeros_like(x0),
+                             w=g - (g - x0) * s)
+    unit = fourier_features(u, config.n_bases) * s
+    unit[u >= 1.0] = 0.0
+    zeros = np.zeros(config.n_bases)
+    rx, rv = simulate_linear(phi=phi, g0=g0, g1=g1, x0=zeros, v0=zeros, w=unit)
+    on_grid = np.abs(t / step - np.round(t / step)) < 1e-6
+    if np.all(on_grid):
+        idx = np.round(t / step).astype(int)
+        return xh[idx], rx[idx]
+    base = scipy.interpolate.CubicHermiteSpline(grid, xh, vh / tau_s, axis=0)(t)
+    design = scipy.interpolate.CubicHermiteSpline(grid, rx, rv / tau_s, axis=0)(t)
+    return base, design
+
+
 def fit_dmp(times_s: np.ndarray, positions: np.ndarray, config: DmpConfig | None = None
             ) -> DmpModel:
     """Learn a DMP from one demonstration: times (T,) s, positions (T, D) -> `DmpModel`.
@@ -201,6 +257,11 @@ def fit_dmp(times_s: np.ndarray, positions: np.ndarray, config: DmpConfig | None
             logger.info("goal-offset scaling off for dimensions %s: |g - x0| < %g",
                         np.flatnonzero(~scaled).tolist(), cfg.goal_offset_guard)
         f = np.where(scaled, f / np.where(scaled, amp, 1.0), f)
-    weights = fit_weights(u, f, cfg)
+    if cfg.regression.target == "trajectory":
+        amplitude = np.where(scaled, g - x0, 1.0)
+        base, design = basis_responses(t, x0=x0, g=g, tau_s=tau, config=cfg)
+        weights = solve_weights(design, x - base, cfg) / amplitude
+    else:
+        weights = fit_weights(u, f, cfg)
     return DmpModel(weights=weights, tau_s=tau, demo_start=x0, demo_goal=g, scaled=scaled,
                     config=cfg)

@@ -33,7 +33,7 @@ def simulate_linear(*, phi: np.ndarray, g0: np.ndarray, g1: np.ndarray, x0: np.n
                     v0: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """States on the grid for input samples w (M, D) -> positions (M, D), v (M, D).
 
-    `v0` is the scaled velocity v = tau x' at the first grid point.
+    `v0` (D,) is the scaled velocity v = tau x' at the first grid point.
     """
     m, d = w.shape
     x = np.empty((m, d))
@@ -41,20 +41,27 @@ def simulate_linear(*, phi: np.ndarray, g0: np.ndarray, g1: np.ndarray, x0: np.n
     x[0], v[0] = x0, v0
     if m == 1:
         return x, v
-    dw = w[1:] - w[:-1]
-    # q[k] = g0 w[k] + g1 (w[k+1] - w[k]) for each state component: (M-1, 2, D)
-    q = g0[None, :, None] * w[:-1, None, :] + g1[None, :, None] * dw[:, None, :]
-    z0 = np.stack([x0, v0])                     # (2, D)
-    z1 = phi @ z0 + q[0]
-    x[1], v[1] = z1
+    wt = np.ascontiguousarray(w.T)                   # (D, M): time along the last axis
+    dw = wt[:, 1:] - wt[:, :-1]
+    # q[k] = g0 w[k] + g1 (w[k+1] - w[k]) for each state component, each (D, M-1)
+    qx = g0[0] * wt[:, :-1] + g1[0] * dw
+    qv = g0[1] * wt[:, :-1] + g1[1] * dw
+    x1 = phi[0, 0] * x0 + phi[0, 1] * v0 + qx[:, 0]
+    v1 = phi[1, 0] * x0 + phi[1, 1] * v0 + qv[:, 0]
+    x[1], v[1] = x1, v1
     if m == 2:
         return x, v
-    a1 = float(np.trace(phi))
-    det = float(np.linalg.det(phi))
-    r = q[1:] + np.einsum("ij,kjd->kid", phi - a1 * np.eye(2), q[:-1])   # (M-2, 2, D)
-    den = np.array([1.0, -a1, det])
+    a1 = float(phi[0, 0] + phi[1, 1])
+    det = float(phi[0, 0] * phi[1, 1] - phi[0, 1] * phi[1, 0])
+    # r[k] = q[k+1] + (Phi - a1 I) q[k]; z[k+2] - a1 z[k+1] + det z[k] = r[k]
+    r = np.empty((2 * d, m - 2))
+    r[:d] = qx[:, 1:] + (phi[0, 0] - a1) * qx[:, :-1] + phi[0, 1] * qv[:, :-1]
+    r[d:] = qv[:, 1:] + phi[1, 0] * qx[:, :-1] + (phi[1, 1] - a1) * qv[:, :-1]
+    z0 = np.concatenate([x0, v0])
+    z1 = np.concatenate([x1, v1])
     # initial conditions of the transposed direct form for y[-1] = z1, y[-2] = z0
-    zi = np.stack([a1 * z1 - det * z0, -det * z1])   # (2, 2, D)
-    y, _ = scipy.signal.lfilter([1.0], den, r, axis=0, zi=zi)
-    x[2:], v[2:] = y[:, 0], y[:, 1]
+    zi = np.stack([a1 * z1 - det * z0, -det * z1], axis=1)    # (2D, 2)
+    y, _ = scipy.signal.lfilter([1.0], [1.0, -a1, det], r, axis=-1, zi=zi)
+    x[2:] = y[:d].T
+    v[2:] = y[d:].T
     return x, v

@@ -16,6 +16,12 @@ logger = logging.getLogger(__name__)
 T = TypeVar("T")
 
 
+def step_limit_s(*, plan: PlanConfig, tau_s: float, n_bases: int) -> float:
+    """Longest internal step (s): max_substep_s, and fine enough for the fastest basis."""
+    fastest_period_s = 2.0 * tau_s / max(n_bases - 1, 1)
+    return min(plan.max_substep_s, fastest_period_s / plan.steps_per_basis_period)
+
+
 def substeps(dt_s: float, max_substep_s: float) -> int:
     """Internal integration steps per plan sample so that each is at most max_substep_s."""
     return max(1, math.ceil(dt_s / max_substep_s - 1e-9))
