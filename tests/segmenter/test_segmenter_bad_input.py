@@ -98,7 +98,7 @@ def test_cli_bad_file_exits_cleanly(tmp_path, capsys):
     mcap = tmp_path / "demo.mcap"
     mcap.write_bytes(b"")
     assert segment_cmd.run(parser.parse_args([str(mcap)])) == 2
-    assert "not yet supported" in capsys.readouterr().err
+    assert "not an MCAP file" in capsys.readouterr().err
 
 
 def test_cli_writes_result(tmp_path):
