@@ -11,7 +11,7 @@ class TeleopTrackingConfig(BaseModel):
     """How end-effector targets become joint commands."""
 
     max_joint_speed_rad_s: float = Field(
-        default=1.5, gt=0, description="per-joint speed limit of the command ramp toward an IK solution (smoothness, safety)"
+        default=3.0, gt=0, description="per-joint speed limit of the command ramp toward an IK solution (bounds jumps; teachers move slower)"
     )
     control_period_ns: int = Field(
         default=10_000_000, gt=0, description="fallback command spacing until the sim clock says otherwise"

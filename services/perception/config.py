@@ -13,11 +13,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from schemas.geometry import Pose
 from services.bus.config import BusConfig
 from services.perception.errors import MarkerMapUnavailableError, PerceptionConfigError
+from services.perception.geometry import pose_from_matrix
 
 ArucoDictionaryName = Literal[
     "DICT_4X4_50",
@@ -70,8 +72,11 @@ class DetectorConfig(_Config):
     dictionary: ArucoDictionaryName = Field(
         default="DICT_4X4_50", description="printed marker family; 4x4 bits keep cells large on small markers"
     )
-    corner_refinement: Literal["none", "subpix", "contour", "apriltag"] = Field(
-        default="subpix", description="sub-pixel corners: PnP accuracy depends on them"
+    corner_refinement: Literal["edges", "none", "subpix", "contour", "apriltag"] = Field(
+        default="edges",
+        description="sub-pixel corners (PnP accuracy depends on them): 'edges' fits lines to the four outer edges "
+        "(detect.refine_corners_by_edges); the others are OpenCV's. On 25-50 px markers OpenCV's 'subpix' measured "
+        "0.42 px mean corner error, biased 0.3 px inwards (markers look farther); 'apriltag' 0.14 px but 80 ms a frame",
     )
     min_marker_perimeter_rate: float = Field(
         default=0.02,
@@ -79,12 +84,49 @@ class DetectorConfig(_Config):
         lt=1.0,
         description="smallest marker perimeter as a fraction of the image's larger side (0.02 * 640 = 13 px)",
     )
+    upsample: int = Field(
+        default=2,
+        ge=1,
+        le=4,
+        description="search markers in the image enlarged this many times: on SAPIEN renders of the tasks, 2 found "
+        "24 of 24 markers (3 cm cubes' faces at 0.7 m, 18-30 px, up to 65 deg oblique), 1 found 20 (23 with "
+        "error_correction_rate 1) and costs a third of the time",
+    )
+    bits_pixels_per_cell: int = Field(default=8, ge=2, description="resolution at which a candidate's bits are read")
+    bits_ignored_margin_per_cell: float = Field(
+        default=0.3, ge=0.0, lt=0.5, description="margin of each cell ignored when reading its bit (small markers blur into neighbours)"
+    )
+    threshold_window_min_px: int = Field(default=5, ge=3, description="smallest adaptive-threshold window (search image pixels)")
+    threshold_window_max_px: int = Field(default=29, ge=3, description="largest adaptive-threshold window")
+    threshold_window_step_px: int = Field(default=4, ge=1, description="step between adaptive-threshold windows")
+    error_correction_rate: float = Field(
+        default=1.0,
+        ge=0.0,
+        le=1.0,
+        description="fraction of the dictionary's correctable bit errors to correct (OpenCV's default 0.6 corrects "
+        "none in DICT_4X4_50; 1.0 corrects one and found 68 % instead of 40 % of 3 cm markers at 0.8-1.2 m)",
+    )
+    image_gamma: float = Field(
+        default=2.2,
+        gt=0.0,
+        description="encoding gamma of the colour image (sRGB ~2.2; 1 = linear): edges are located in linear light. "
+        "Measured on SAPIEN renders: with 1, markers came out 3 % small and PnP 20 mm too far",
+    )
     max_reprojection_error_px: float = Field(
         default=2.0, gt=0.0, description="PnP solutions worse than this (RMS over the 4 corners) are discarded"
     )
     opencv_threads: int = Field(
         default=1, ge=0, description="cv2.setNumThreads; 1 keeps the service to one core (0: OpenCV's default)"
     )
+
+    @model_validator(mode="after")
+    def _windows(self) -> "DetectorConfig":
+        if self.threshold_window_min_px > self.threshold_window_max_px:
+            raise ValueError(
+                f"threshold_window_min_px {self.threshold_window_min_px} exceeds threshold_window_max_px "
+                f"{self.threshold_window_max_px}"
+            )
+        return self
 
 
 class DepthConfig(_Config):
@@ -117,6 +159,20 @@ class DepthConfig(_Config):
     max_normal_disagreement_deg: float = Field(
         default=40.0, gt=0.0, le=180.0, description="plane normal further than this from both PnP solutions' normals: keep PnP"
     )
+    joint_refinement: bool = Field(
+        default=True,
+        description="finish with a maximum-likelihood fit of corners and depth points together "
+        "(off: the plane's normal and distance with PnP's in-plane rotation, ar_track_alvar's way)",
+    )
+    corner_sigma_px: float = Field(
+        default=0.15, gt=0.0, description="corner noise assumed by the joint fit when the detector did not measure it"
+    )
+    min_corner_sigma_px: float = Field(
+        default=0.03, gt=0.0, description="floor of the measured corner noise (rendering and lens-model errors the edge scatter misses)"
+    )
+    noise_at_0_4m_m: float = Field(default=0.0012, ge=0.0, description="depth noise at 0.4 m (Kinect v1: Nguyen et al. 2012)")
+    noise_quadratic_m_per_m2: float = Field(default=0.0019, ge=0.0, description="growth of depth noise with (z - 0.4 m)^2")
+    quantization_m: float = Field(default=0.001, ge=0.0, description="depth unit of the sensor (adds step/sqrt(12) noise)")
     seed: int = Field(default=0, description="RANSAC seed; each marker's generator is seeded from (seed, stamp_ns, id)")
 
     @model_validator(mode="after")
@@ -139,22 +195,23 @@ class FusionConfig(_Config):
 
 
 class TrackerConfig(_Config):
-    """Temporal filtering per object.
+    """Temporal filtering per object (see :mod:`services.perception.track`).
 
-    A new observation is accepted when at least ``min_support`` observations of the window
-    (itself included) agree with it within a speed-bounded gate; an unsupported one is a
-    suspected outlier and the last accepted pose is held. The published pose is the mean of
-    the window's observations within the smoothing gate of the newest accepted one, so a
-    still object is averaged and a moving one follows without lag.
+    A new observation is accepted when it agrees with the last accepted pose within a
+    speed-bounded gate, or when ``min_support`` unconfirmed observations (itself included)
+    agree with each other; otherwise it is a suspected outlier and the last accepted pose is
+    held. The published pose is the mean of the window's observations within the smoothing
+    gate of the newest accepted one, so a still object is averaged and a moving one follows
+    without lag.
     """
 
     window: int = Field(default=5, ge=1, description="observations kept per object")
     min_support: int = Field(
-        default=2, ge=1, description="agreeing observations (itself included) to accept one; 1 disables outlier rejection"
+        default=2, ge=1, description="agreeing unconfirmed observations (itself included) to accept a jump or a first sighting; 1 disables outlier rejection"
     )
     position_gate_m: float = Field(default=0.02, gt=0.0, description="agreement gate at zero elapsed time (noise)")
     angle_gate_deg: float = Field(default=8.0, gt=0.0, description="agreement gate at zero elapsed time (noise)")
-    max_speed_m_s: float = Field(default=0.5, ge=0.0, description="the gate grows with elapsed time at this speed (a carried object)")
+    max_speed_m_s: float = Field(default=0.5, ge=0.0, description="the gate grows with elapsed time at this speed (a carried object; teleoperated demonstrations stay below)")
     max_angular_speed_deg_s: float = Field(default=90.0, ge=0.0, description="the gate grows at this angular speed")
     max_position_gate_m: float = Field(default=0.25, gt=0.0, description="cap of the grown gate")
     max_angle_gate_deg: float = Field(default=60.0, gt=0.0, description="cap of the grown gate")
@@ -258,32 +315,70 @@ def load_config(path: Path | None = None, **overrides: Any) -> PerceptionConfig:
         raise PerceptionConfigError("marker_map must map object names to marker lists")
     if "marker_map" in data:
         data["marker_map"] = parse_marker_map(data["marker_map"])
+    if isinstance(data.get("bus"), BusConfig):
+        data["bus"] = data["bus"].model_dump()
     try:
         return PerceptionConfig.model_validate(data)
     except ValidationError as exc:
-        lines = [f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()]
+        lines = [
+            f"{'.'.join(map(str, e['loc']))}: {e['msg']}" if e["loc"] else str(e["msg"]).removeprefix("Value error, ")
+            for e in exc.errors()
+        ]
         raise PerceptionConfigError("bad perception config: " + "; ".join(lines)) from None
 
 
 def marker_map_for_task(task_name: str | None = None) -> MarkerMap:
-    """The marker map of a simulated task, from the ``sim.tasks`` registry (imported lazily:
-    perception does not depend on SAPIEN unless asked for a task's map).
+    """The marker map of a simulated task, read from the ``sim.tasks`` registry (imported lazily:
+    perception needs SAPIEN only when asked for a task's map).
 
-    Interface expected of ``sim.tasks``: ``marker_map(task_name)`` returning
-    ``{object: [{"id", "side_m", "object_from_marker"}]}`` (see :func:`parse_marker_map`);
-    ``task_name=None`` asks for the union over every task (ids are unique across tasks).
+    ``task_name=None`` gives the union over every registered task; an id used by two tasks
+    for different objects makes that union ambiguous and raises (name the task then).
+    Uses ``sim.tasks.make_task(name).objects(config)``: each object's ``fiducials``
+    (``marker_id``, ``size_m``, ``object_from_marker`` ``(4, 4)``). Fiducials do not move
+    between configurations, so any configuration (``seed-0``) gives them.
     """
     try:
         tasks = importlib.import_module("sim.tasks")
     except ImportError as exc:
         raise MarkerMapUnavailableError(f"no task registry to take the marker map from (sim.tasks: {exc})") from None
-    provider = getattr(tasks, "marker_map", None)
-    if not callable(provider):
-        raise MarkerMapUnavailableError("sim.tasks has no marker_map(task_name) function yet; pass --marker-map FILE")
-    try:
-        raw = provider(task_name)
-    except Exception as exc:  # the registry's own error family (unknown task, ...)
-        raise MarkerMapUnavailableError(f"sim.tasks cannot give the marker map of {task_name!r}: {exc}") from None
-    if not isinstance(raw, Mapping):
-        raise MarkerMapUnavailableError(f"sim.tasks.marker_map({task_name!r}) returned {type(raw).__name__}, not a mapping")
-    return parse_marker_map(raw)
+    make_task = getattr(tasks, "make_task", None)
+    task_names = getattr(tasks, "task_names", None)
+    if not callable(make_task) or not callable(task_names):
+        raise MarkerMapUnavailableError("sim.tasks has no make_task()/task_names(); pass --marker-map FILE")
+    names = list(task_names()) if task_name is None else [task_name]
+    if not names:
+        raise MarkerMapUnavailableError("sim.tasks has no registered task")
+    merged: MarkerMap = {}
+    owner: dict[int, tuple[str, str]] = {}
+    for name in names:
+        try:
+            task = make_task(name)
+            objects = task.objects(task.configuration("seed-0"))
+        except Exception as exc:  # the registry's own error family (unknown task, ...)
+            raise MarkerMapUnavailableError(f"sim.tasks cannot describe task {name!r}: {exc}") from None
+        for obj in objects:
+            fiducials = tuple(getattr(obj, "fiducials", ()) or ())
+            if not fiducials:
+                continue
+            specs = []
+            for fid in fiducials:
+                marker_id = int(fid.marker_id)
+                previous = owner.get(marker_id)
+                if previous is not None and previous[1] != obj.name:
+                    raise MarkerMapUnavailableError(
+                        f"marker {marker_id} is {previous[1]!r} in {previous[0]!r} but {obj.name!r} in {name!r}: "
+                        "choose one task (--task)"
+                    )
+                owner[marker_id] = (name, obj.name)
+                specs.append(
+                    MarkerSpec(id=marker_id, side_m=float(fid.size_m), object_from_marker=_pose_of(fid.object_from_marker))
+                )
+            known = {m.id for m in merged.get(obj.name, [])}
+            merged.setdefault(obj.name, []).extend(m for m in specs if m.id not in known)
+    if not merged:
+        raise MarkerMapUnavailableError(f"no object of {', '.join(names)} carries a fiducial")
+    return merged
+
+
+def _pose_of(transform: Any) -> Pose:
+    return pose_from_matrix(np.asarray(transform, dtype=float))

@@ -52,7 +52,7 @@ def test_commands_ramp_to_the_target_and_reach_it(kin):
         assert cmd.left_gripper_opening_m == 0.05
         new = np.array(cmd.joint_positions_rad)
         if last is not None:
-            assert np.max(np.abs(new - last)) <= 1.5 * 0.01 + 1e-9, "joint speed limit"
+            assert np.max(np.abs(new - last)) <= 3.0 * 0.01 + 1e-9, "joint speed limit"
         last = new
         q["left"] = new  # a perfect robot
     T = kin.torso_from_tool("left", q["left"])

@@ -1,0 +1,152 @@
+"""Several markers per object, fused robustly; the marker map and its loaders."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from services.perception.config import (
+    FusionConfig,
+    PerceptionConfig,
+    load_config,
+    marker_map_for_task,
+    parse_marker_map,
+)
+from services.perception.errors import MarkerMapUnavailableError, PerceptionConfigError
+from services.perception.fuse import _Vote, fuse_votes
+from services.perception.geometry import make_transform, rotation_angle_rad
+
+
+def _pose(position, yaw_deg=0.0):
+    return make_transform(Rotation.from_euler("z", yaw_deg, degrees=True).as_matrix(), np.asarray(position, float))
+
+
+def test_perception_fusion_rejects_the_disagreeing_marker() -> None:
+    votes = [
+        _Vote(1, _pose([0.5, 0.1, 0.0], 10.0), 0.9),
+        _Vote(2, _pose([0.502, 0.1, 0.0], 11.0), 0.8),
+        _Vote(3, _pose([0.5, 0.099, 0.001], 9.5), 0.7),
+        _Vote(4, _pose([0.56, 0.1, 0.0], 60.0), 0.95),  # a misread or flipped marker
+    ]
+    fused = fuse_votes("board", votes, FusionConfig())
+    assert fused.marker_ids == (1, 2, 3) and fused.rejected_ids == (4,)
+    assert np.linalg.norm(fused.torso_from_object[:3, 3] - [0.5007, 0.0997, 0.0003]) < 0.001
+    assert np.degrees(rotation_angle_rad(fused.torso_from_object, _pose([0, 0, 0], 10.2))) < 0.6
+    assert 0.0 < fused.quality <= 1.0
+
+
+def test_perception_fusion_of_one_marker_is_that_marker() -> None:
+    vote = _Vote(5, _pose([0.4, 0.0, 0.1], 30.0), 0.6)
+    fused = fuse_votes("cup", [vote], FusionConfig())
+    assert fused.marker_ids == (5,) and fused.quality == 0.6
+    np.testing.assert_array_equal(fused.torso_from_object, vote.torso_from_object)
+
+
+def test_perception_marker_map_rejects_duplicates_and_foreign_ids() -> None:
+    with pytest.raises(ValueError, match="both"):
+        PerceptionConfig(marker_map=parse_marker_map({"a": [{"id": 1, "side_m": 0.05}], "b": [{"id": 1, "side_m": 0.05}]}))
+    with pytest.raises(ValueError, match="DICT_4X4_50"):
+        PerceptionConfig(marker_map=parse_marker_map({"a": [{"id": 50, "side_m": 0.05}]}))
+    with pytest.raises(PerceptionConfigError):
+        parse_marker_map({"a": [{"id": 1, "side_m": -0.05}]})
+    with pytest.raises(PerceptionConfigError):
+        parse_marker_map({"a": [{"id": 1, "side_m": 0.05, "object_from_marker": [1, 2, 3]}]})
+
+
+def test_perception_load_config_reads_files_and_reports_errors(tmp_path) -> None:
+    good = tmp_path / "perception.json"
+    good.write_text(json.dumps({"marker_map": {"cup": [{"id": 7, "side_m": 0.04}]}, "tracker": {"window": 7}}))
+    cfg = load_config(good)
+    assert cfg.tracker.window == 7 and cfg.marker_owner()[7][0] == "cup"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"tracker": {"window": 0}}))
+    with pytest.raises(PerceptionConfigError, match="tracker.window"):
+        load_config(bad)
+    with pytest.raises(PerceptionConfigError, match="cannot read"):
+        load_config(tmp_path / "missing.json")
+    (tmp_path / "broken.json").write_text("{not json")
+    with pytest.raises(PerceptionConfigError, match="cannot parse"):
+        load_config(tmp_path / "broken.json")
+
+
+class _Fiducial:
+    def __init__(self, marker_id, size_m, object_from_marker):
+        self.marker_id, self.size_m, self.object_from_marker = marker_id, size_m, object_from_marker
+
+
+class _Spec:
+    def __init__(self, name, fiducials):
+        self.name, self.fiducials = name, fiducials
+
+
+class _Task:
+    def __init__(self, specs):
+        self._specs = specs
+
+    def configuration(self, name):
+        return name
+
+    def objects(self, config):
+        return self._specs
+
+
+def _fake_tasks(monkeypatch, tasks):
+    module = types.ModuleType("sim.tasks")
+
+    def make_task(name):
+        if name not in tasks:
+            raise KeyError(f"unknown task {name}")
+        return tasks[name]
+
+    module.make_task = make_task
+    module.task_names = lambda: tuple(sorted(tasks))
+    monkeypatch.setitem(sys.modules, "sim.tasks", module)
+
+
+def test_perception_marker_map_from_the_task_registry(monkeypatch) -> None:
+    top = make_transform(np.eye(3), np.array([0.0, 0.0, 0.02]))
+    _fake_tasks(monkeypatch, {
+        "stack": _Task([_Spec("table", ()), _Spec("red", (_Fiducial(0, 0.03, top), _Fiducial(1, 0.03, np.eye(4))))]),
+        "board": _Task([_Spec("box", (_Fiducial(2, 0.05, np.eye(4)),))]),
+        "clash": _Task([_Spec("blue", (_Fiducial(0, 0.03, np.eye(4)),))]),
+    })
+    stack = marker_map_for_task("stack")
+    assert list(stack) == ["red"] and [m.id for m in stack["red"]] == [0, 1]
+    assert stack["red"][0].side_m == 0.03 and stack["red"][0].object_from_marker.position.z == pytest.approx(0.02)
+    with pytest.raises(MarkerMapUnavailableError, match="unknown task"):
+        marker_map_for_task("nope")
+    with pytest.raises(MarkerMapUnavailableError, match="choose one task"):
+        marker_map_for_task(None)  # marker 0 is "red" in one task and "blue" in another
+
+
+def test_perception_marker_map_unavailable_without_a_registry(monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "sim.tasks", None)  # import fails
+    with pytest.raises(MarkerMapUnavailableError, match="no task registry"):
+        marker_map_for_task("pick-place")
+
+
+def test_perception_service_flags_choose_the_marker_map(monkeypatch, tmp_path) -> None:
+    import argparse
+    import importlib
+
+    main_module = importlib.import_module("services.perception.__main__")
+    _fake_tasks(monkeypatch, {"stack": _Task([_Spec("red", (_Fiducial(0, 0.03, np.eye(4)),))]),
+                              "board": _Task([_Spec("box", (_Fiducial(2, 0.05, np.eye(4)),))])})
+    marker_file = tmp_path / "markers.json"
+    marker_file.write_text(json.dumps({"cup": [{"id": 7, "side_m": 0.04}]}))
+
+    def args(**kw):
+        base = {"config": None, "task": None, "marker_map": None, "connect": ["tcp/127.0.0.1:7999"], "session": None}
+        return argparse.Namespace(**{**base, **kw})
+
+    assert list(main_module.config_from_args(args(marker_map=marker_file)).marker_map) == ["cup"]
+    assert list(main_module.config_from_args(args(task="stack")).marker_map) == ["red"]
+    union = main_module.config_from_args(args())
+    assert sorted(union.marker_map) == ["box", "red"] and union.bus.connect == ["tcp/127.0.0.1:7999"]
+    with pytest.raises(MarkerMapUnavailableError):
+        main_module.config_from_args(args(task="nope"))

@@ -1,0 +1,105 @@
+"""`lfd teach TASK --config NAME|--seed S [--speed F]`: a scripted teacher demonstrates a task
+through the running stack, as a person at the teleop console would.
+
+It resets the simulator to the configuration, waits until the reset shows on the evaluation
+topic, then steps the teacher on every robot state it receives and publishes its
+end-effector targets and teleop events; the executor turns the targets into joint commands.
+At the end it reports the task's success predicate from the simulator's evaluation topic.
+Exit 0 when the task succeeded, 1 when it did not, 2 on a usage or bus error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+
+from schemas import messages as m
+from schemas import topics as T
+from schemas.conversions import matrix_from_pose
+from services.bus.cli import add_bus_args, bus_config_from_args
+from services.bus.errors import BusError
+from services.teleop.client import TeleopClient, TeleopError
+
+
+class ObservedRobot:
+    """The teacher's view of a RobotState message: tool poses (4, 4) and gripper openings."""
+
+    def __init__(self, state: m.RobotState) -> None:
+        self.torso_from_tool = {arm: matrix_from_pose(getattr(state, arm).torso_from_tool) for arm in m.ARMS}
+        self.gripper_opening_m = {arm: getattr(state, arm).gripper_opening_m for arm in m.ARMS}
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    add_bus_args(parser)
+    parser.add_argument("task", help="task name (e.g. pick-place)")
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--config", help="a named configuration (e.g. demo-1)")
+    which.add_argument("--seed", type=int, help="a configuration drawn from the task's sampler")
+    parser.add_argument("--speed", type=float, default=1.0, help="demonstration speed factor (default 1)")
+    parser.add_argument("--teacher-seed", type=int, default=0, help="seed of the teacher's speed variation")
+    parser.add_argument("--timeout", type=float, default=180.0, help="give up after this many sim seconds")
+    parser.add_argument("--settle", type=float, default=1.0, help="sim seconds to wait after the demonstration")
+
+
+def run(args: argparse.Namespace) -> int:
+    from sim.errors import SimError
+    from sim.tasks import make_task
+    from sim.teachers import make_teacher
+
+    try:
+        task = make_task(args.task)
+        config = task.configuration(args.config) if args.config is not None else task.sample(args.seed)
+        teacher = make_teacher(args.task, config, seed=args.teacher_seed, speed=args.speed)
+    except SimError as exc:
+        print(f"lfd teach: {exc}", file=sys.stderr)
+        return 2
+    try:
+        with TeleopClient(bus_config_from_args(args)) as client:
+            return _teach(client, teacher, config, args)
+    except (BusError, TeleopError) as exc:
+        print(f"lfd teach: {exc}", file=sys.stderr)
+        return 2
+
+
+def _teach(client: TeleopClient, teacher, config, args: argparse.Namespace) -> int:
+    states = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH])
+    stop = threading.Event()
+    if not client.wait_for_target_consumers(10.0):
+        raise TeleopError("no executor listens to end-effector targets (is the executor running?)")
+    client.wait_for_consumers(5.0)
+    client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=config.task, config=config.name, seed=None))
+    print(f"teaching {config.task} {config.name} (speed x{teacher.speed:.2f})", file=sys.stderr)
+    start_ns: int | None = None
+    end_ns: int | None = None
+    success: bool | None = None
+    for topic, msg in states.messages(stop, poll_s=10.0):
+        if isinstance(msg, m.GroundTruthPoses):
+            if start_ns is None and msg.task == config.task and msg.config == config.name:
+                start_ns = msg.stamp_ns  # the reset is in effect from here on
+            elif end_ns is not None and msg.stamp_ns >= end_ns + int(args.settle * 1e9):
+                success = msg.success
+                break
+            continue
+        if start_ns is None or msg.stamp_ns < start_ns:
+            continue
+        if (msg.stamp_ns - start_ns) * 1e-9 > args.timeout:
+            print(f"lfd teach: the demonstration did not finish within {args.timeout:.0f} s of sim time", file=sys.stderr)
+            return 1
+        if teacher.done:
+            continue
+        for out in teacher.step(msg.stamp_ns, ObservedRobot(msg)):
+            if isinstance(out, m.TeleopEvent):
+                client.event(out.kind, arm=out.arm, task=out.task, demo_id=out.demo_id, is_correction=out.is_correction, stamp_ns=out.stamp_ns)
+            else:
+                client.target(out.arm, out.torso_from_tool, out.gripper_opening_m, stamp_ns=out.stamp_ns)
+        if teacher.done:
+            end_ns = msg.stamp_ns
+    else:
+        print("lfd teach: the simulator went quiet (no robot state for 10 s)", file=sys.stderr)
+        return 1
+    duration = (end_ns - start_ns) * 1e-9 if end_ns is not None and start_ns is not None else float("nan")
+    print(f"{config.task} {config.name}: demonstration {duration:.1f} s, success {success}")
+    return 0 if success else 1
+
+
