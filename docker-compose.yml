@@ -57,7 +57,19 @@ services:
   simulator:
     <<: *lfd-service
     command: ["python", "-m", "services.simulator", "--mode", "realtime"]
+    labels:
+      # `lfd down` stops the data source first, so every other service can finish what it
+      # was sent before it stops and the recording holds the outputs of every input.
+      lfd.stop-first: "true"
 
   executor:
     <<: *lfd-service
     command: ["python", "-m", "services.executor"]
+
+  perception:
+    <<: *lfd-service
+    command: ["python", "-m", "services.perception"]
+
+  segmenter:
+    <<: *lfd-service
+    command: ["python", "-m", "services.segmenter"]

@@ -36,6 +36,8 @@ class ServiceSpec:
     depends_on: tuple[str, ...] = ()
     healthcheck: tuple[str, ...] | None = None
     stop_grace_s: float = 10.0
+    #: label ``lfd.stop-first``: a data source that `lfd down` stops before everything else
+    stop_first: bool = False
 
     def local_argv(self) -> list[str]:
         """The command with ``python`` replaced by this interpreter."""
@@ -90,6 +92,9 @@ def load_services(path: Path = COMPOSE_FILE) -> dict[str, ServiceSpec]:
         if isinstance(env, list):
             env = dict(item.split("=", 1) for item in env)
         depends = body.get("depends_on") or {}
+        labels = body.get("labels") or {}
+        if isinstance(labels, list):
+            labels = dict(item.split("=", 1) for item in labels)
         health = (body.get("healthcheck") or {}).get("test")
         if health and health[0] in ("CMD", "CMD-SHELL"):
             health = health[1:]
@@ -100,8 +105,15 @@ def load_services(path: Path = COMPOSE_FILE) -> dict[str, ServiceSpec]:
             depends_on=tuple(depends),
             healthcheck=tuple(health) if health else None,
             stop_grace_s=_duration_s(body.get("stop_grace_period"), 10.0),
+            stop_first=str(labels.get("lfd.stop-first", "false")).lower() == "true",
         )
     return services
+
+
+def stop_order(started: list[str], services: dict[str, ServiceSpec]) -> list[str]:
+    """Data sources (``lfd.stop-first``) first, then the rest in reverse start order."""
+    first = [n for n in reversed(started) if n in services and services[n].stop_first]
+    return first + [n for n in reversed(started) if n not in first]
 
 
 def start_order(services: dict[str, ServiceSpec], wanted: list[str] | None = None) -> list[ServiceSpec]:

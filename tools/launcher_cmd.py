@@ -14,7 +14,7 @@ from pathlib import Path
 from services.bus.config import DEFAULT_ROUTER_ENDPOINT, BusConfig
 from services.bus.errors import BusError
 from services.bus.node import Node, live_processes
-from tools.launcher import REPO_ROOT, LauncherError, ServiceSpec, load_services, start_order
+from tools.launcher import REPO_ROOT, LauncherError, ServiceSpec, load_services, start_order, stop_order
 
 DEFAULT_LOG_DIR = Path(os.environ.get("LFD_LOG_DIR", REPO_ROOT / "logs"))
 
@@ -162,9 +162,14 @@ def up(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------------- down
 
 
-def _stop(entries: dict[str, dict], order: list[str]) -> None:
-    """SIGTERM in reverse start order; SIGKILL after each service's grace period."""
-    for name in reversed(order):
+def _stop(entries: dict[str, dict], started: list[str]) -> None:
+    """SIGTERM in stop order (see :func:`tools.launcher.stop_order`); SIGKILL after each
+    service's grace period."""
+    try:
+        services = load_services()
+    except LauncherError:
+        services = {}
+    for name in stop_order(started, services):
         entry = entries[name]
         pid = entry["pid"]
         if not _alive(pid):

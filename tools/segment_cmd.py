@@ -54,13 +54,12 @@ def load_demonstrations(path: str | Path) -> list:
         assembler = DemoAssembler()
         for d in decoded:
             if isinstance(d, m.RobotState):
-                assembler.on_state(d)
+                demos += assembler.on_state(d)
             elif isinstance(d, m.ObjectPoses):
-                assembler.on_objects(d)
+                demos += assembler.on_objects(d)
             elif isinstance(d, m.TeleopEvent):
-                demo = assembler.on_event(d)
-                if demo is not None:
-                    demos.append(demo)
+                demos += assembler.on_event(d)
+        demos += assembler.flush()  # the recording is all there is
     if not demos:
         raise InputDataError(f"{path}: no demonstrations in this recording (no demo_start/demo_end events)")
     return demos

@@ -140,6 +140,7 @@ class Inbox:
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self.received = 0
         self.processed = 0
+        self._closed = False
         self._lock = threading.Lock()
 
     def put(self, topic: Topic, msg: Message) -> None:
@@ -148,6 +149,7 @@ class Inbox:
         self._queue.put((topic, msg))
 
     def close(self) -> None:
+        self._closed = True
         self._queue.put(_STOP)
 
     def get(self, timeout_s: float | None = None) -> tuple[Topic, Message] | None:
@@ -166,25 +168,35 @@ class Inbox:
         with self._lock:
             self.processed += 1
 
-    def messages(self, stop: threading.Event, poll_s: float = 0.1) -> Iterator[tuple[Topic, Message]]:
-        """Yield messages until ``stop`` is set or the inbox is closed; counts each as processed
-        when the consumer asks for the next one."""
+    def backlog(self) -> int:
+        """Messages received and not yet handled."""
+        with self._lock:
+            return self.received - self.processed
+
+    def messages(self, stop: threading.Event, poll_s: float = 0.1, *, drain_on_stop: bool = True) -> Iterator[tuple[Topic, Message]]:
+        """Yield messages in arrival order until ``stop`` is set or the inbox is closed; each
+        counts as processed when the consumer asks for the next one.
+
+        With ``drain_on_stop`` the messages already queued when ``stop`` is seen are still
+        handed out (a service stopped after its producers handles everything it was sent,
+        so a recording holds the outputs of every recorded input); later arrivals are not.
+        """
         while not stop.is_set():
             item = self.get(poll_s)
             if item is None:
-                if self._closed():
+                if self._closed:
                     return
                 continue
             yield item
             self.done()
-
-    def _closed(self) -> bool:
-        try:
-            item = self._queue.get_nowait()
-        except queue.Empty:
-            return False
-        self._queue.put(item)
-        return item is _STOP
+        if not drain_on_stop:
+            return
+        for _ in range(self.backlog()):
+            item = self.get(0)
+            if item is None:
+                return
+            yield item
+            self.done()
 
 
 class Node:

@@ -36,22 +36,28 @@ def main(cfg: SegmenterConfig) -> None:
         pub_seg = node.publisher(T.SEGMENTATION)
         inbox = node.inbox(T.consumed_by("segmenter"))
         log.info("segmenter ready")
+        deferred: list[m.SegmentRequest] = []
         for _topic, msg in inbox.messages(stop):
+            finished: list[m.Demonstration] = []
             if isinstance(msg, m.RobotState):
-                assembler.on_state(msg)
+                finished = assembler.on_state(msg)
             elif isinstance(msg, m.ObjectPoses):
-                assembler.on_objects(msg)
+                finished = assembler.on_objects(msg)
             elif isinstance(msg, m.TeleopEvent):
                 before = len(assembler.rejected)
-                demo = assembler.on_event(msg)
+                finished = assembler.on_event(msg)
                 for reason in assembler.rejected[before:]:
                     log.warning(reason)
-                if demo is not None:
-                    demos.append(demo)
-                    pub_demo.publish(demo)
-                    log.info("demonstration %s: %d samples%s", demo.demo_id, len(demo.times_ns), " (correction)" if demo.is_correction else "")
             elif isinstance(msg, m.SegmentRequest):
-                _segment(cfg, msg, demos, pub_progress, pub_seg)
+                deferred.append(msg)
+            for demo in finished:
+                demos.append(demo)
+                pub_demo.publish(demo)
+                log.info("demonstration %s: %d samples%s", demo.demo_id, len(demo.times_ns), " (correction)" if demo.is_correction else "")
+            # A request waits for demonstrations still waiting on perception, so it always
+            # covers every demonstration that ended before it.
+            while deferred and not assembler.pending:
+                _segment(cfg, deferred.pop(0), demos, pub_progress, pub_seg)
     log.info("segmenter stopped")
 
 

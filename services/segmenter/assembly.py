@@ -1,14 +1,26 @@
 """Assemble demonstrations from the bus: robot state, object poses and teleop events (pure).
 
 A demonstration starts at a ``demo_start`` event (a correction when the event is flagged so)
-and ends at ``demo_end``. While one is open, the latest robot state is sampled every
-``sample_period_ns`` of sim time (10 Hz, as in the paper) together with the latest object
-poses; ``arm_switch`` events change the demonstrated arm from the next sample on. A ``stop``
-event flagged as a correction closes nothing: the correction is the demonstration that follows.
+and ends at ``demo_end``. Its samples are the robot states on a 10 Hz grid from the start
+(the first state at or after each grid point), with the object poses perception had
+published for that instant; ``arm_switch`` events change the demonstrated arm from their
+stamp on.
+
+Everything is decided by sim-time stamps, not by the order in which the three streams
+(simulator, perception, teleop) happen to interleave on arrival, so replaying a recording
+gives the same demonstrations even if the recorder saw a different interleaving:
+
+- a ``demo_start`` that arrives after some of its states takes them from a short buffer;
+- a finished demonstration waits until perception has published for its end time (or, if
+  perception stays silent, until robot states show ``perception_wait_ns`` more of sim time),
+  so object poses come from every perception message stamped within it. If no object poses
+  were ever received, it is finished at once.
 """
 
 from __future__ import annotations
 
+import bisect
+import collections
 from dataclasses import dataclass, field
 
 from schemas.messages import Arm, ArmState, Demonstration, ObjectPoses, RobotState, TeleopEvent
@@ -22,63 +34,78 @@ def arm_sample(state: ArmState) -> list[float]:
 
 
 @dataclass
-class _Open:
+class _Demo:
     demo_id: str
     task: str | None
     is_correction: bool
     start_ns: int
     arm: Arm
     next_sample_ns: int
-    times_ns: list[int] = field(default_factory=list)
-    left: list[list[float]] = field(default_factory=list)
-    right: list[list[float]] = field(default_factory=list)
-    active_arm: list[Arm] = field(default_factory=list)
-    objects: dict[str, list[list[float] | None]] = field(default_factory=dict)
+    end_ns: int | None = None
+    end_event_stamp_ns: int = 0
+    states: list[RobotState] = field(default_factory=list)
+    switches: list[tuple[int, Arm | None]] = field(default_factory=list)
+
+    def take(self, state: RobotState, period_ns: int) -> None:
+        if state.stamp_ns < self.next_sample_ns or (self.end_ns is not None and state.stamp_ns > self.end_ns):
+            return
+        self.states.append(state)
+        periods = (state.stamp_ns - self.start_ns) // period_ns + 1
+        self.next_sample_ns = self.start_ns + periods * period_ns
 
 
 @dataclass
 class DemoAssembler:
-    """Feed it messages in bus order; :meth:`on_event` returns a finished demonstration."""
+    """Feed it messages in bus order; each ``on_*`` returns the demonstrations it finished."""
 
     sample_period_ns: int = SAMPLE_PERIOD_NS
     min_samples: int = 3
     default_arm: Arm = "left"
+    #: robot states kept for a demo_start that arrives late (sim time)
+    state_buffer_ns: int = 2_000_000_000
+    #: how much sim time past a demonstration's end to wait for perception to catch up
+    perception_wait_ns: int = 5_000_000_000
     count: int = 0
-    _open: _Open | None = None
-    _objects: dict[str, list[float] | None] = field(default_factory=dict)
     rejected: list[str] = field(default_factory=list)
+    _recent: collections.deque = field(default_factory=collections.deque)
+    _open: _Demo | None = None
+    _closing: list[_Demo] = field(default_factory=list)
+    _object_stamps: list[int] = field(default_factory=list)
+    _object_msgs: list[ObjectPoses] = field(default_factory=list)
+    _latest_state_ns: int = -1
 
     @property
     def recording(self) -> bool:
         return self._open is not None
 
-    def on_objects(self, msg: ObjectPoses) -> None:
-        for obj in msg.objects:
-            self._objects[obj.name] = obj.torso_from_object.as_list() if obj.torso_from_object is not None else None
+    @property
+    def pending(self) -> bool:
+        """A finished demonstration is waiting for perception to catch up."""
+        return bool(self._closing)
 
-    def on_state(self, msg: RobotState) -> None:
-        demo = self._open
-        if demo is None or msg.stamp_ns < demo.next_sample_ns:
-            return
-        n = len(demo.times_ns)
-        demo.times_ns.append(msg.stamp_ns)
-        demo.left.append(arm_sample(msg.left))
-        demo.right.append(arm_sample(msg.right))
-        demo.active_arm.append(demo.arm)
-        for name in self._objects.keys() - demo.objects.keys():
-            demo.objects[name] = [None] * n
-        for name, series in demo.objects.items():
-            series.append(self._objects.get(name))
-        # Next sample on the 10 Hz grid that starts at the demonstration's start.
-        periods = (msg.stamp_ns - demo.start_ns) // self.sample_period_ns + 1
-        demo.next_sample_ns = demo.start_ns + periods * self.sample_period_ns
+    # ------------------------------------------------------------------ inputs
+    def on_objects(self, msg: ObjectPoses) -> list[Demonstration]:
+        if not self._object_stamps or msg.stamp_ns >= self._object_stamps[-1]:
+            self._object_stamps.append(msg.stamp_ns)
+            self._object_msgs.append(msg)
+        self._trim_objects()
+        return self._finish_ready()
 
-    def on_event(self, event: TeleopEvent) -> Demonstration | None:
+    def on_state(self, msg: RobotState) -> list[Demonstration]:
+        self._latest_state_ns = max(self._latest_state_ns, msg.stamp_ns)
+        self._recent.append(msg)
+        while self._recent and self._recent[0].stamp_ns < msg.stamp_ns - self.state_buffer_ns:
+            self._recent.popleft()
+        for demo in ([self._open] if self._open else []) + self._closing:
+            demo.take(msg, self.sample_period_ns)
+        return self._finish_ready()
+
+    def on_event(self, event: TeleopEvent) -> list[Demonstration]:
         if event.kind == "demo_start":
             if self._open is not None:
                 self.rejected.append(f"{self._open.demo_id}: a new demo_start arrived before demo_end; discarded")
             self.count += 1
-            self._open = _Open(
+            demo = _Demo(
                 demo_id=event.demo_id or f"demo-{self.count:03d}",
                 task=event.task,
                 is_correction=event.is_correction,
@@ -86,26 +113,89 @@ class DemoAssembler:
                 arm=event.arm or self.default_arm,
                 next_sample_ns=event.stamp_ns,
             )
-            return None
-        if event.kind == "arm_switch" and self._open is not None:
-            self._open.arm = event.arm or ("right" if self._open.arm == "left" else "left")
-            return None
-        if event.kind == "demo_end" and self._open is not None:
+            for state in self._recent:  # states that arrived before the event
+                demo.take(state, self.sample_period_ns)
+            self._open = demo
+        elif event.kind == "arm_switch" and self._open is not None:
+            self._open.switches.append((event.stamp_ns, event.arm))
+        elif event.kind == "demo_end" and self._open is not None:
             demo, self._open = self._open, None
-            if len(demo.times_ns) < self.min_samples:
-                self.rejected.append(f"{demo.demo_id}: only {len(demo.times_ns)} samples; discarded")
-                return None
-            return Demonstration(
-                stamp_ns=event.stamp_ns,
-                demo_id=demo.demo_id,
-                task=demo.task,
-                is_correction=demo.is_correction,
-                start_ns=demo.start_ns,
-                end_ns=event.stamp_ns,
-                times_ns=demo.times_ns,
-                left=demo.left,
-                right=demo.right,
-                active_arm=demo.active_arm,
-                object_poses=demo.objects,
-            )
-        return None
+            demo.end_ns = event.stamp_ns
+            demo.end_event_stamp_ns = event.stamp_ns
+            demo.states = [s for s in demo.states if s.stamp_ns <= event.stamp_ns]
+            self._closing.append(demo)
+        return self._finish_ready()
+
+    def flush(self) -> list[Demonstration]:
+        """Finish every ended demonstration now (the input is over: nothing more will come)."""
+        done = [d for d in (self._finish(c) for c in self._closing) if d is not None]
+        self._closing.clear()
+        return done
+
+    # ------------------------------------------------------------------ finishing
+    def _perception_ready(self, demo: _Demo) -> bool:
+        if not self._object_stamps:
+            return True
+        assert demo.end_ns is not None
+        if self._object_stamps[-1] >= demo.end_ns:
+            return True
+        return self._latest_state_ns >= demo.end_ns + self.perception_wait_ns
+
+    def _finish_ready(self) -> list[Demonstration]:
+        done: list[Demonstration] = []
+        while self._closing and self._perception_ready(self._closing[0]):
+            demo = self._finish(self._closing.pop(0))
+            if demo is not None:
+                done.append(demo)
+        return done
+
+    def _objects_at(self, stamp_ns: int) -> ObjectPoses | None:
+        i = bisect.bisect_right(self._object_stamps, stamp_ns) - 1
+        return self._object_msgs[i] if i >= 0 else None
+
+    def _trim_objects(self) -> None:
+        """Forget object poses no open or closing demonstration can need any more."""
+        starts = [d.start_ns for d in ([self._open] if self._open else []) + self._closing]
+        horizon = min(starts) if starts else (self._object_stamps[-1] if self._object_stamps else 0)
+        keep_from = max(0, bisect.bisect_right(self._object_stamps, horizon) - 1)
+        if keep_from > 0:
+            del self._object_stamps[:keep_from]
+            del self._object_msgs[:keep_from]
+
+    def _finish(self, demo: _Demo) -> Demonstration | None:
+        if len(demo.states) < self.min_samples:
+            self.rejected.append(f"{demo.demo_id}: only {len(demo.states)} samples; discarded")
+            return None
+        switches = sorted(demo.switches, key=lambda s: s[0])
+        active: list[Arm] = []
+        arm, k = demo.arm, 0
+        for state in demo.states:
+            while k < len(switches) and switches[k][0] <= state.stamp_ns:
+                arm = switches[k][1] or ("right" if arm == "left" else "left")
+                k += 1
+            active.append(arm)
+        names: set[str] = set()
+        per_sample: list[dict[str, list[float] | None]] = []
+        for state in demo.states:
+            poses = self._objects_at(state.stamp_ns)
+            sample = {}
+            if poses is not None:
+                for obj in poses.objects:
+                    sample[obj.name] = obj.torso_from_object.as_list() if obj.torso_from_object is not None else None
+            names |= sample.keys()
+            per_sample.append(sample)
+        objects = {name: [s.get(name) for s in per_sample] for name in sorted(names)}
+        assert demo.end_ns is not None
+        return Demonstration(
+            stamp_ns=demo.end_event_stamp_ns,
+            demo_id=demo.demo_id,
+            task=demo.task,
+            is_correction=demo.is_correction,
+            start_ns=demo.start_ns,
+            end_ns=demo.end_ns,
+            times_ns=[s.stamp_ns for s in demo.states],
+            left=[arm_sample(s.left) for s in demo.states],
+            right=[arm_sample(s.right) for s in demo.states],
+            active_arm=active,
+            object_poses=objects,
+        )

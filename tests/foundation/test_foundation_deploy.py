@@ -86,3 +86,15 @@ def test_ci_runs_the_readme_test_command():
     assert "make test" in readme and "make demo" in readme
     assert "make test" in ci
     assert shutil.which("bash")
+
+
+def test_down_stops_the_data_source_first():
+    from tools.launcher import stop_order
+
+    services = load_services()
+    assert services["simulator"].stop_first
+    started = [s.name for s in start_order(services)]
+    order = stop_order(started, services)
+    assert order[0] == "simulator"
+    assert order[-2:] == ["recorder", "router"]
+    assert sorted(order) == sorted(started)

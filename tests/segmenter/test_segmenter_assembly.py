@@ -1,3 +1,5 @@
+import itertools
+
 from schemas import messages as m
 from schemas.geometry import Pose
 from services.segmenter.assembly import DemoAssembler
@@ -8,36 +10,88 @@ def _state(t_ns, x):
     return m.RobotState(stamp_ns=t_ns, joint_names=[], joint_positions_rad=[], joint_velocities_rad_s=[], left=arm, right=arm)
 
 
+def _objects(t_ns, x):
+    return m.ObjectPoses(stamp_ns=t_ns, objects=[m.ObjectPose(name="red", torso_from_object=Pose.from_list([x, 0, 0, 0, 0, 0, 1]), visible=True)])
+
+
+def _feed(assembler, stream):
+    out = []
+    for msg in stream:
+        if isinstance(msg, m.RobotState):
+            out += assembler.on_state(msg)
+        elif isinstance(msg, m.ObjectPoses):
+            out += assembler.on_objects(msg)
+        else:
+            out += assembler.on_event(msg)
+    return out
+
+
+def _streams():
+    """(states, perception, events) of one demonstration, each in its own publisher's order."""
+    states = [_state(5_000_000 + i * 10_000_000, i * 0.001) for i in range(0, 130)]
+    perception = [_objects(5_000_000 + i * 200_000_000, 0.5 + i * 0.01) for i in range(0, 7)]
+    events = [
+        m.TeleopEvent(stamp_ns=5_000_000, kind="demo_start", arm="left", task="pick-place"),
+        m.TeleopEvent(stamp_ns=605_000_000, kind="arm_switch", arm="right"),
+        m.TeleopEvent(stamp_ns=1_205_000_000, kind="demo_end"),
+    ]
+    return states, perception, events
+
+
+def _interleave(states, perception, events, *, perception_lag, event_lag):
+    """One arrival order: each stream keeps its order; perception and events arrive late."""
+    timed = [(s.stamp_ns, 0, s) for s in states]
+    timed += [(p.stamp_ns + perception_lag, 1, p) for p in perception]
+    timed += [(e.stamp_ns + event_lag, 2, e) for e in events]
+    return [msg for _, _, msg in sorted(timed, key=lambda x: (x[0], x[1]))]
+
+
 def test_samples_at_10hz_with_arm_switches_and_objects():
-    a = DemoAssembler()
-    a.on_state(_state(0, 0.0))  # before the demo: ignored
-    a.on_event(m.TeleopEvent(stamp_ns=5_000_000, kind="demo_start", arm="left", task="pick-place"))
-    for tick in range(1, 120):  # 100 Hz states
-        t = 5_000_000 + tick * 10_000_000
-        if tick == 30:
-            a.on_objects(m.ObjectPoses(stamp_ns=t, objects=[m.ObjectPose(name="red", torso_from_object=Pose(), visible=True)]))
-        if tick == 60:
-            a.on_event(m.TeleopEvent(stamp_ns=t, kind="arm_switch", arm="right"))
-        a.on_state(_state(t, tick * 0.001))
-    demo = a.on_event(m.TeleopEvent(stamp_ns=1_200_000_000, kind="demo_end"))
-    assert demo is not None and demo.demo_id == "demo-001" and demo.task == "pick-place"
-    # Samples are the first states at or after each 100 ms grid point from the start (5 ms):
-    # the first state came 10 ms after the start, every later one sits on the grid.
-    assert demo.times_ns[0] == 15_000_000
-    assert all(t == 5_000_000 + k * 100_000_000 for k, t in enumerate(demo.times_ns[1:], start=1))
-    assert len(demo.times_ns) == len(demo.left) == len(demo.active_arm) == len(demo.object_poses["red"])
-    assert demo.active_arm[0] == "left" and demo.active_arm[-1] == "right"
-    assert demo.object_poses["red"][0] is None and demo.object_poses["red"][-1] is not None
+    states, perception, events = _streams()
+    done = _feed(DemoAssembler(), _interleave(states, perception, events, perception_lag=0, event_lag=0))
+    assert len(done) == 1
+    demo = done[0]
+    assert demo.demo_id == "demo-001" and demo.task == "pick-place"
+    assert demo.times_ns == [5_000_000 + k * 100_000_000 for k in range(13)]
+    assert len(demo.left) == len(demo.active_arm) == len(demo.object_poses["red"]) == 13
+    assert demo.active_arm[:6] == ["left"] * 6 and demo.active_arm[6:] == ["right"] * 7
+    assert demo.object_poses["red"][0][0] == 0.5 and demo.object_poses["red"][-1][0] == 0.56
     assert len(demo.left[0]) == 8
+
+
+def test_the_same_demonstration_whatever_the_interleaving():
+    states, perception, events = _streams()
+    results = []
+    for perception_lag, event_lag in itertools.product([0, 35_000_000, 700_000_000], [0, 15_000_000, 45_000_000]):
+        stream = _interleave(states, perception, events, perception_lag=perception_lag, event_lag=event_lag)
+        done = _feed(DemoAssembler(), stream)
+        assert len(done) == 1, (perception_lag, event_lag)
+        results.append(done[0].model_dump())
+    assert all(r == results[0] for r in results)
+
+
+def test_waits_for_perception_then_gives_up():
+    a = DemoAssembler(perception_wait_ns=1_000_000_000)
+    a.on_objects(_objects(0, 0.5))
+    a.on_event(m.TeleopEvent(stamp_ns=0, kind="demo_start"))
+    for i in range(10):
+        assert a.on_state(_state(i * 100_000_000, 0)) == []
+    assert a.on_event(m.TeleopEvent(stamp_ns=900_000_000, kind="demo_end")) == []
+    assert a.pending
+    out = []
+    for i in range(10, 21):
+        out += a.on_state(_state(i * 100_000_000, 0))
+    assert len(out) == 1 and not a.pending
+    assert len(out[0].times_ns) == 10
 
 
 def test_too_short_or_unfinished_demos_are_discarded():
     a = DemoAssembler()
     a.on_event(m.TeleopEvent(stamp_ns=0, kind="demo_start"))
     a.on_state(_state(0, 0))
-    assert a.on_event(m.TeleopEvent(stamp_ns=1, kind="demo_end")) is None
+    assert a.on_event(m.TeleopEvent(stamp_ns=1, kind="demo_end")) == []
     assert a.rejected and "only 1 samples" in a.rejected[0]
-    assert a.on_event(m.TeleopEvent(stamp_ns=2, kind="demo_end")) is None  # nothing open
+    assert a.on_event(m.TeleopEvent(stamp_ns=2, kind="demo_end")) == []  # nothing open
 
 
 def test_correction_flag_is_carried():
@@ -45,5 +99,17 @@ def test_correction_flag_is_carried():
     a.on_event(m.TeleopEvent(stamp_ns=0, kind="demo_start", is_correction=True))
     for i in range(5):
         a.on_state(_state(i * 100_000_000, 0))
-    demo = a.on_event(m.TeleopEvent(stamp_ns=500_000_000, kind="demo_end"))
+    (demo,) = a.on_event(m.TeleopEvent(stamp_ns=500_000_000, kind="demo_end"))
     assert demo.is_correction
+
+
+def test_flush_finishes_what_waits_for_perception():
+    a = DemoAssembler()
+    a.on_objects(_objects(0, 0.5))
+    a.on_event(m.TeleopEvent(stamp_ns=0, kind="demo_start"))
+    for i in range(5):
+        a.on_state(_state(i * 100_000_000, 0))
+    assert a.on_event(m.TeleopEvent(stamp_ns=400_000_000, kind="demo_end")) == []
+    (demo,) = a.flush()
+    assert demo.object_poses["red"] == [[0.5, 0, 0, 0, 0, 0, 1]] * 5
+    assert not a.pending
