@@ -73,3 +73,7 @@ services:
   segmenter:
     <<: *lfd-service
     command: ["python", "-m", "services.segmenter"]
+
+  planner:
+    <<: *lfd-service
+    command: ["python", "-m", "services.planner"]

@@ -107,6 +107,10 @@ def _sim(client: TeleopClient, args: argparse.Namespace) -> int:
 
 
 def _segment(client: TeleopClient, args: argparse.Namespace) -> int:
+    try:
+        client.wait_for_clock(2.0)
+    except TeleopError:
+        print("lfd teleop: no sim clock seen; stamping the request with 0", file=sys.stderr)
     msg = client.segment(chains=args.chains, iterations=args.iters, seed=args.seed)
     print(f"segment request {msg.request_id} sent")
     return 0

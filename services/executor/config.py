@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydantic import BaseModel, Field
 
 from services.bus.config import BusConfig
+from services.executor.skill_config import SkillConfig
 
 
 class TeleopTrackingConfig(BaseModel):
@@ -27,3 +28,4 @@ class TeleopTrackingConfig(BaseModel):
 class ExecutorConfig(BaseModel):
     bus: BusConfig = Field(default_factory=BusConfig)
     teleop: TeleopTrackingConfig = Field(default_factory=TeleopTrackingConfig)
+    skill: SkillConfig = Field(default_factory=SkillConfig, description="DMP skill execution (plans, IK, safety limits)")

@@ -95,6 +95,10 @@ def _segment(cfg: SegmenterConfig, req: m.SegmentRequest, demos: list[m.Demonstr
         log.error("segmentation %s failed: %s", req.request_id, exc)
         report("failed", detail=str(exc))
         return
+    except Exception as exc:  # a bug must not take the service (and its demonstrations) down
+        log.exception("segmentation %s failed unexpectedly", req.request_id)
+        report("failed", detail=f"internal error: {type(exc).__name__}: {exc}")
+        return
     pub_seg.publish(seg)
     report("done", detail=f"log p {seg.log_probability:.1f}")
     log.info("segmentation %s: %d demo-arm streams, log p %.1f (seed %d)", req.request_id, len(seg.demos), seg.log_probability, seed)

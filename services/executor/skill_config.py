@@ -1,0 +1,117 @@
+"""Settings of skill execution: a skill request -> DMP plan -> joint commands at the control rate.
+
+Every threshold here is a safety or quality bound of :mod:`services.executor.skill`; each field
+says its unit and what it protects against. Nothing here is task-specific.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from services.executor.dmp import DmpConfig, PoseDmpConfig
+
+
+def _skill_dmp() -> PoseDmpConfig:
+    """The pose DMP of a skill: the forcing term scaled by the goal offset (paper eq. 5).
+
+    Unscaled forcing (the DMP library's default) keeps the demonstration's absolute shape: with
+    the goal moved 20-30 cm, a reach whose last part is a vertical descent starts descending
+    before it is over the object and lands its fingers on it. Measured with a hand-built
+    pick-place demonstration replayed in seed configurations on the SAPIEN PR2: unscaled 2 of 5
+    (seeds 4-8), scaled 6 of 6 (seeds 1-6). Dimensions whose demonstrated displacement is below
+    2 cm stay unscaled (a tiny displacement would scale the shape without bound);
+    ``max_plan_excursion_m`` refuses what scaling still blows up.
+    """
+    return PoseDmpConfig(dmp=DmpConfig(forcing_scaling="goal_offset", goal_offset_guard=0.02))
+
+
+class SkillIkConfig(BaseModel):
+    """Inverse kinematics of each plan sample (damped least squares, seeded by the previous one)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    position_tolerance_m: float = Field(default=5e-4, gt=0, description="a solve stops (converged) below this tool position error")
+    orientation_tolerance_rad: float = Field(default=5e-3, gt=0, description="... and below this tool rotation error")
+    max_iterations: int = Field(default=100, gt=0, description="DLS iterations per plan sample; the seed is the previous sample's solution")
+    accept_position_error_m: float = Field(
+        default=3e-3, gt=0, description="an unconverged solve closer than this still counts as a hit (near the workspace edge)"
+    )
+    accept_orientation_error_rad: float = Field(default=0.03, gt=0, description="... if its rotation error is also below this")
+
+
+class SkillSafetyConfig(BaseModel):
+    """When a skill is refused instead of run, and how fast it may move."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    min_exemplar_samples: int = Field(
+        default=3, ge=3, description="fewest exemplar samples (10 Hz) accepted: fewer give no acceleration to fit the DMP on"
+    )
+    same_pose_position_m: float = Field(
+        default=2e-3, gt=0, description="start and goal closer than this in position ..."
+    )
+    same_pose_rotation_rad: float = Field(default=0.02, gt=0, description="... and in rotation ...")
+    same_pose_gripper_m: float = Field(
+        default=2e-3, gt=0, description="... and in gripper opening count as the same pose: nothing to do, refused"
+    )
+    max_ik_miss_fraction: float = Field(
+        default=0.25, ge=0, le=1, description="refuse when more than this fraction of plan samples has no IK solution"
+    )
+    max_consecutive_ik_misses: int = Field(
+        default=5, ge=0, description="refuse when more consecutive plan samples than this (0.1 s each) miss: a gap too long to bridge"
+    )
+    max_plan_joint_step_rad: float = Field(
+        default=0.5,
+        gt=0,
+        description="refuse when a joint moves more than this between two plan samples (an IK branch flip, not a motion)",
+    )
+    max_plan_excursion_m: float = Field(
+        default=0.05,
+        gt=0,
+        description=(
+            "refuse a Cartesian plan that leaves, by more than this, the box spanned by the start, the goal and the exemplar "
+            "moved to start at the start and to end at the goal (a forcing term blown up by goal scaling)"
+        ),
+    )
+    max_joint_speed_rad_s: float = Field(
+        default=1.0, gt=0, description="every joint's commanded speed stays below this: the plan is slowed down uniformly to fit"
+    )
+    unframed_goal: Literal["unchanged", "refuse"] = Field(
+        default="unchanged",
+        description=(
+            "a request whose frame is None (no frame found for the segment): 'unchanged' runs it with the demonstrated goal "
+            "(as the torso frame), 'refuse' refuses it"
+        ),
+    )
+
+
+class SkillConfig(BaseModel):
+    """Skill execution in the executor (DMP fit, plan, IK, interpolation, completion)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    dmp: PoseDmpConfig = Field(default_factory=_skill_dmp, description="the pose DMP fitted on each exemplar (see _skill_dmp)")
+    ik: SkillIkConfig = Field(default_factory=SkillIkConfig)
+    safety: SkillSafetyConfig = Field(default_factory=SkillSafetyConfig)
+    gripper_squeeze_m: float = Field(
+        default=0.01,
+        ge=0,
+        description=(
+            "gripper commands are this much below the plan's opening (not below 0): demonstrations record the measured pad "
+            "gap, which while holding equals the object's width, and commanding exactly that grips with no force"
+        ),
+    )
+    control_period_ns: int = Field(
+        default=10_000_000, gt=0, description="command spacing until the sim clock says otherwise (10 ms ticks)"
+    )
+    settle_tolerance_rad: float = Field(
+        default=0.02, gt=0, description="after the last command, the skill is done once every arm joint is this close to it"
+    )
+    settle_timeout_s: float = Field(
+        default=2.0, ge=0, description="... or once this much sim time has passed holding it (reported as not settled)"
+    )
+    progress_period_ticks: int = Field(
+        default=10, gt=0, description="an 'executing' status with the progress fraction every this many ticks (10 Hz at 10 ms)"
+    )

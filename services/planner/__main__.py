@@ -1,0 +1,45 @@
+"""The planner: replays the learned task with Algorithm 1 (paper 3.2.4).
+
+One thread takes the inbox in bus order (demonstrations, segmentations, object poses, robot
+state, teleop events, executor status); :class:`services.planner.replay.PlannerCore` decides,
+so the outputs (task FSA, skill requests, planner status) are a function of the ordered inputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+from schemas import topics as T
+from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
+from services.bus.errors import BusError
+from services.bus.node import Node
+from services.bus.signals import stop_on_signals
+from services.planner.config import PlannerConfig
+from services.planner.replay import PlannerCore
+
+log = logging.getLogger("planner")
+
+
+def main(cfg: PlannerConfig) -> None:
+    stop = stop_on_signals()
+    core = PlannerCore(cfg.replay)
+    with Node("planner", cfg.bus) as node:
+        publishers = {t.key: node.publisher(t) for t in T.produced_by("planner")}
+        inbox = node.inbox(T.consumed_by("planner"))
+        log.info("planner ready")
+        for _topic, msg in inbox.messages(stop):
+            for topic, out in core.handle(msg):
+                publishers[topic.key].publish(out)
+    log.info("planner stopped")
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="python -m services.planner", description=__doc__.splitlines()[0])
+    add_bus_args(parser)
+    args = parser.parse_args()
+    setup_logging(args)
+    try:
+        main(PlannerConfig(bus=bus_config_from_args(args)))
+    except BusError as exc:
+        raise SystemExit(f"planner: {exc}") from None

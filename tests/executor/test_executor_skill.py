@@ -1,0 +1,323 @@
+"""Skill execution on the real PR2 kinematics (pinocchio), no bus: DMP plan -> IK -> ticks.
+
+The robot is a first-order lag on the joint commands (each tick it covers half of the way to
+the command it was given), so completion waits for the arm to settle as on the simulator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from schemas import messages as m
+from schemas.conversions import matrix_from_pose, pose_from_matrix
+from schemas.geometry import Pose
+from services.executor.__main__ import ExecutorCore
+from services.executor.config import ExecutorConfig
+from services.executor.dmp import shift_goal_pose
+from services.executor.skill import SkillRefused, SkillRunner, check_plan_excursion, plan_skill
+from services.executor.skill_config import SkillConfig, SkillSafetyConfig
+from sim.kinematics import TOP_DOWN_SEED, Pr2Kinematics
+from sim.robot_model import ARM_JOINTS
+
+PERIOD_NS = 10_000_000
+
+
+@pytest.fixture(scope="module")
+def kin() -> Pr2Kinematics:
+    return Pr2Kinematics()
+
+
+class LagRobot:
+    """Both arms' joints; each tick they move ``gain`` of the way to the last command."""
+
+    def __init__(self, kin: Pr2Kinematics, gain: float = 0.5) -> None:
+        self.kin = kin
+        self.gain = gain
+        self.q = {a: TOP_DOWN_SEED[a].copy() for a in m.ARMS}
+        self.target = {a: self.q[a].copy() for a in m.ARMS}
+        self.gripper = {a: 0.08 for a in m.ARMS}
+        self.stamp_ns = 0
+
+    def state(self) -> m.RobotState:
+        arms = {
+            a: m.ArmState(torso_from_tool=pose_from_matrix(self.kin.torso_from_tool(a, self.q[a])), gripper_opening_m=self.gripper[a])
+            for a in m.ARMS
+        }
+        return m.RobotState(
+            stamp_ns=self.stamp_ns,
+            joint_names=[*ARM_JOINTS["left"], *ARM_JOINTS["right"]],
+            joint_positions_rad=[*self.q["left"], *self.q["right"]],
+            joint_velocities_rad_s=[0.0] * 14,
+            **arms,
+        )
+
+    def apply(self, cmd: m.JointCommand) -> None:
+        assert cmd.stamp_ns == self.stamp_ns + PERIOD_NS, "commands are stamped for the next tick"
+        for a in m.ARMS:
+            idx = [cmd.joint_names.index(n) for n in ARM_JOINTS[a] if n in cmd.joint_names]
+            if idx:
+                self.target[a] = np.array([cmd.joint_positions_rad[i] for i in idx])
+        if cmd.left_gripper_opening_m is not None:
+            self.gripper["left"] = cmd.left_gripper_opening_m
+        if cmd.right_gripper_opening_m is not None:
+            self.gripper["right"] = cmd.right_gripper_opening_m
+
+    def step(self) -> None:
+        for a in m.ARMS:
+            self.q[a] = self.q[a] + self.gain * (self.target[a] - self.q[a])
+        self.stamp_ns += PERIOD_NS
+
+    def tool(self, arm: m.Arm) -> np.ndarray:
+        return self.kin.torso_from_tool(arm, self.q[arm])
+
+
+def reach_exemplar(kin: Pr2Kinematics, offset_m=(-0.10, -0.08, -0.06), *, duration_s: float = 3.0, n: int = 31):
+    """A min-jerk-like reach from the top-down seed pose by ``offset_m``, gripper 0.08 -> 0.02 m."""
+    t0 = kin.torso_from_tool("left", TOP_DOWN_SEED["left"])
+    times = np.linspace(0.0, duration_s, n)
+    s = (1.0 - np.cos(np.pi * times / duration_s)) / 2.0
+    positions = t0[:3, 3][None] + s[:, None] * np.asarray(offset_m)
+    quats = np.tile(Rotation.from_matrix(t0[:3, :3]).as_quat(), (n, 1))
+    gripper = 0.08 - 0.06 * s
+    return times, np.column_stack([positions, quats, gripper])
+
+
+def request(times, traj, *, request_id="r1", frame="torso", at_start=None, now=None, arm="left") -> m.SkillRequest:
+    return m.SkillRequest(
+        stamp_ns=0,
+        request_id=request_id,
+        arm=arm,
+        skill=f"{arm}/0",
+        exemplar=m.ExemplarRef(demo_id="d0", arm=arm, segment_index=0),
+        times_s=list(map(float, times)),
+        trajectory=np.asarray(traj).tolist(),
+        frame=frame,
+        frame_pose_at_demo_start=at_start,
+        frame_pose_now=now,
+    )
+
+
+def run(runner: SkillRunner, robot: LagRobot, max_ticks: int = 2000):
+    commands, statuses = [], []
+    for _ in range(max_ticks):
+        if runner.finished:
+            break
+        tick = runner.on_state(robot.state())
+        if tick.command is not None:
+            robot.apply(tick.command)
+            commands.append(tick.command)
+        if tick.status is not None:
+            statuses.append(tick.status)
+        robot.step()
+    return commands, statuses
+
+
+def test_skill_reproduces_a_constructed_reach(kin):
+    times, traj = reach_exemplar(kin)
+    robot = LagRobot(kin)
+    cfg = SkillConfig()
+    plan = plan_skill(request(times, traj), robot.state(), kinematics=kin, config=cfg)
+    assert plan.ik_misses == 0 and plan.converged
+    np.testing.assert_allclose(plan.commands.positions_rad[0], TOP_DOWN_SEED["left"])
+    # The Cartesian plan reproduces the exemplar (same start and goal), at its own times.
+    np.testing.assert_allclose(plan.dmp_poses[: len(times), :3], traj[:, :3], atol=2e-3)
+    runner = SkillRunner(plan, cfg)
+    commands, statuses = run(runner, robot)
+    assert statuses[-1].state == "done" and statuses[-1].progress == 1.0 and "settled" in statuses[-1].detail
+    assert all(s.state == "executing" for s in statuses[:-1]) and statuses
+    tool = robot.tool("left")
+    assert np.linalg.norm(tool[:3, 3] - traj[-1, :3]) < 1e-3
+    assert np.degrees(Rotation.from_matrix(tool[:3, :3] @ matrix_from_pose(Pose.from_list(traj[-1, :7]))[:3, :3].T).magnitude()) < 1.0
+    # Commands follow the plan tick by tick and never exceed the joint speed limit.
+    q = np.array([c.joint_positions_rad for c in commands])
+    assert np.max(np.abs(np.diff(q, axis=0))) <= cfg.safety.max_joint_speed_rad_s * PERIOD_NS * 1e-9 * 1.001
+    assert all(c.source == "skill" and c.right_gripper_opening_m is None for c in commands)
+    # The gripper follows the plan's gripper dimension (less the squeeze), synchronised with the arm.
+    grip = np.array([c.left_gripper_opening_m for c in commands]) + cfg.gripper_squeeze_m
+    half = int(round(1.5 / 0.01)) - 1  # command for t = 1.5 s, half way through the exemplar
+    assert abs(grip[half] - 0.05) < 5e-3 and abs(grip[-1] - 0.02) < 1e-3
+    assert runner.max_tracking_error_rad < 0.05
+    msg = plan.dmp_plan_message(0)
+    assert msg.converged and msg.dt_s == pytest.approx(0.1) and len(msg.trajectory) == plan.dmp_poses.shape[0]
+
+
+def test_skill_converges_to_a_goal_moved_with_its_frame(kin):
+    times, traj = reach_exemplar(kin)
+    block_demo = np.eye(4)
+    block_demo[:3, 3] = traj[-1, :3] + [0.02, 0.0, -0.10]
+    block_now = np.eye(4)
+    block_now[:3, :3] = Rotation.from_euler("z", 0.3).as_matrix()
+    block_now[:3, 3] = block_demo[:3, 3] + [0.04, -0.05, 0.0]
+    req = request(times, traj, frame="red_block", at_start=pose_from_matrix(block_demo), now=pose_from_matrix(block_now))
+    expected = shift_goal_pose(traj[-1], torso_from_object_demo=block_demo, torso_from_object_now=block_now)
+    robot = LagRobot(kin)
+    plan = plan_skill(req, robot.state(), kinematics=kin, config=SkillConfig())
+    np.testing.assert_allclose(plan.goal_pose, expected)
+    commands, statuses = run(SkillRunner(plan, SkillConfig()), robot)
+    assert statuses[-1].state == "done"
+    tool = robot.tool("left")
+    goal = matrix_from_pose(Pose.from_list(expected[:7]))
+    assert np.linalg.norm(tool[:3, 3] - goal[:3, 3]) < 1e-3
+    assert np.degrees(Rotation.from_matrix(tool[:3, :3] @ goal[:3, :3].T).magnitude()) < 1.0
+    # The goal moved by the object's motion, rotation included (6-DOF, not a translation only).
+    assert np.linalg.norm(goal[:3, 3] - traj[-1, :3]) > 0.05
+    assert abs(commands[-1].left_gripper_opening_m - (0.02 - SkillConfig().gripper_squeeze_m)) < 1e-3
+
+
+def test_fast_exemplar_is_slowed_to_the_joint_speed_limit(kin):
+    times, traj = reach_exemplar(kin, offset_m=(-0.15, -0.15, -0.05), duration_s=0.6, n=7)
+    robot = LagRobot(kin)
+    cfg = SkillConfig(safety=SkillSafetyConfig(max_joint_speed_rad_s=0.5))
+    plan = plan_skill(request(times, traj), robot.state(), kinematics=kin, config=cfg)
+    assert plan.commands.time_scale > 1.0
+    steps = np.abs(np.diff(plan.commands.positions_rad, axis=0))
+    assert steps.max() <= 0.5 * PERIOD_NS * 1e-9 * 1.001
+    assert plan.dmp_plan_message(0).dt_s == pytest.approx(0.1 * plan.commands.time_scale)
+
+
+def _nan_traj(traj):
+    bad = traj.copy()
+    bad[3, 1] = np.nan
+    return bad
+
+
+@pytest.mark.parametrize(
+    ("make", "reason"),
+    [
+        (lambda t, x: request(t[:2], x[:2]), "at least 3"),
+        (lambda t, x: request(t, _nan_traj(x)), "NaN"),
+        (lambda t, x: request(t, np.tile(x[0], (len(t), 1))), "nothing to do"),
+        (lambda t, x: request(t, x, frame="red_block", at_start=Pose.from_list(x[0, :7])), "never seen"),
+        (lambda t, x: request(t[::-1], x), "increasing"),
+    ],
+    ids=["too-few-samples", "non-finite", "goal-equals-start", "frame-without-pose", "bad-times"],
+)
+def test_bad_requests_are_refused_with_the_reason(kin, make, reason):
+    times, traj = reach_exemplar(kin)
+    with pytest.raises(SkillRefused, match=reason):
+        plan_skill(make(times, traj), LagRobot(kin).state(), kinematics=kin, config=SkillConfig())
+
+
+def test_plan_straying_from_the_demonstrated_region_is_refused():
+    exemplar = np.column_stack([np.linspace(0.0, 0.1, 11), np.zeros(11), np.zeros(11)])
+    safety = SkillSafetyConfig(max_plan_excursion_m=0.05)
+    start, goal = np.zeros(3), np.array([0.3, 0.0, 0.0])
+    inside = np.column_stack([np.linspace(0.0, 0.3, 20), np.full(20, 0.04), np.zeros(20)])
+    check_plan_excursion(inside, exemplar, start_m=start, goal_m=goal, safety=safety)
+    outside = inside.copy()
+    outside[10, 2] = 0.12
+    with pytest.raises(SkillRefused, match="leaves the demonstrated region by 12.0 cm"):
+        check_plan_excursion(outside, exemplar, start_m=start, goal_m=goal, safety=safety)
+
+
+def test_unframed_goal_policy(kin):
+    times, traj = reach_exemplar(kin)
+    state = LagRobot(kin).state()
+    plan = plan_skill(request(times, traj, frame=None), state, kinematics=kin, config=SkillConfig())
+    np.testing.assert_allclose(plan.goal_pose, traj[-1])
+    refuse = SkillConfig(safety=SkillSafetyConfig(unframed_goal="refuse"))
+    with pytest.raises(SkillRefused, match="no coordinate frame"):
+        plan_skill(request(times, traj, frame=None), state, kinematics=kin, config=refuse)
+
+
+# ------------------------------------------------------------------ through the executor's core
+
+
+def feed(core: ExecutorCore, robot: LagRobot, ticks: int):
+    """Run ``ticks`` control ticks; returns the outputs of each."""
+    outputs = []
+    for _ in range(ticks):
+        out = core.handle(robot.state())
+        for _topic, msg in out:
+            if isinstance(msg, m.JointCommand):
+                robot.apply(msg)
+        outputs.append(out)
+        robot.step()
+    return outputs
+
+
+def _of(outputs, kind):
+    return [msg for out in outputs for _t, msg in out if isinstance(msg, kind)]
+
+
+def test_unreachable_goal_is_refused_and_the_arm_stays_still(kin):
+    times, traj = reach_exemplar(kin, offset_m=(0.9, 0.0, 0.0))  # 1.7 m in front of the torso
+    core = ExecutorCore(kin, ExecutorConfig(), SkillConfig())
+    robot = LagRobot(kin)
+    before = robot.q["left"].copy()
+    feed(core, robot, 1)
+    out = core.handle(request(times, traj))
+    assert [type(msg) for _t, msg in out] == [m.ExecutorStatus]
+    status = out[0][1]
+    assert status.state == "refused" and status.request_id == "r1" and "unreachable" in status.detail
+    later = feed(core, robot, 20)
+    assert not _of(later, m.JointCommand)
+    np.testing.assert_array_equal(robot.q["left"], before)
+
+
+def test_stop_halts_the_skill_within_one_tick(kin):
+    times, traj = reach_exemplar(kin)
+    core = ExecutorCore(kin, ExecutorConfig(), SkillConfig())
+    robot = LagRobot(kin)
+    feed(core, robot, 1)
+    started = core.handle(request(times, traj))
+    assert [type(msg) for _t, msg in started] == [m.DmpPlan, m.ExecutorStatus]
+    assert started[1][1].state == "executing"
+    feed(core, robot, 60)
+    moving = np.abs(robot.target["left"] - robot.q["left"]).max()
+    assert moving > 1e-4, "the arm is moving when the stop comes"
+    out = core.handle(m.TeleopEvent(stamp_ns=robot.stamp_ns, kind="stop"))
+    assert [(msg.state, msg.request_id) for _t, msg in out] == [("stopped", "r1")]
+    measured = robot.q["left"].copy()
+    after = feed(core, robot, 1)
+    hold = _of(after, m.JointCommand)
+    assert len(hold) == 1 and hold[0].source == "hold"
+    np.testing.assert_allclose(hold[0].joint_positions_rad, measured)
+    quiet = feed(core, robot, 30)
+    assert not _of(quiet, m.JointCommand), "nothing more is commanded after the hold"
+    np.testing.assert_allclose(robot.q["left"], measured, atol=1e-9)
+    refused = core.handle(request(times, traj, request_id="r2"))
+    assert refused[0][1].state == "refused" and "resume" in refused[0][1].detail
+    core.handle(m.TeleopEvent(stamp_ns=robot.stamp_ns, kind="resume"))
+    times2, traj2 = reach_exemplar(kin, offset_m=(-0.05, 0.0, 0.0))
+    out = core.handle(request(times2, traj2, request_id="r3"))
+    assert out[-1][1].state == "executing"
+
+
+def test_teleop_is_ignored_during_a_skill_and_restarts_from_the_measured_arm(kin):
+    times, traj = reach_exemplar(kin, duration_s=1.0, n=11)
+    core = ExecutorCore(kin, ExecutorConfig(), SkillConfig())
+    robot = LagRobot(kin)
+    feed(core, robot, 1)
+    # A teleop target before the skill: the left arm starts moving up.
+    t0 = robot.tool("left")
+    up = t0.copy()
+    up[2, 3] += 0.05
+    target = m.EndEffectorTarget(stamp_ns=robot.stamp_ns, arm="left", torso_from_tool=pose_from_matrix(up), gripper_opening_m=0.08)
+    assert core.handle(target) == []
+    feed(core, robot, 5)
+    core.handle(request(times, traj))
+    ignored = core.handle(target.model_copy(update={"stamp_ns": robot.stamp_ns}))
+    assert ignored[0][1].state == "refused" and "running" in ignored[0][1].detail
+    outputs = feed(core, robot, 400)
+    done = [s for s in _of(outputs, m.ExecutorStatus) if s.state == "done"]
+    assert len(done) == 1 and core.runner is None
+    end = robot.q["left"].copy()
+    quiet = feed(core, robot, 10)
+    assert not _of(quiet, m.JointCommand), "teleop does not drive the arm back to its old target"
+    np.testing.assert_allclose(robot.q["left"], end, atol=1e-6)
+
+
+def test_outputs_are_a_function_of_the_ordered_inputs(kin):
+    def session() -> list[str]:
+        times, traj = reach_exemplar(kin, duration_s=1.0, n=11)
+        core = ExecutorCore(kin, ExecutorConfig(), SkillConfig())
+        robot = LagRobot(kin)
+        out = feed(core, robot, 1)
+        out.append(core.handle(request(times, traj)))
+        out += feed(core, robot, 150)
+        return [msg.model_dump_json() for tick in out for _t, msg in tick]
+
+    assert session() == session()
