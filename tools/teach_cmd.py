@@ -13,12 +13,14 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+from dataclasses import dataclass
 
 from schemas import messages as m
 from schemas import topics as T
 from schemas.conversions import matrix_from_pose
 from services.bus.cli import add_bus_args, bus_config_from_args
 from services.bus.errors import BusError
+from services.bus.node import Inbox
 from services.teleop.client import TeleopClient, TeleopError
 
 
@@ -62,30 +64,46 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
 
-def _teach(client: TeleopClient, teacher, config, args: argparse.Namespace) -> int:
-    states = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH])
+@dataclass
+class TeachOutcome:
+    success: bool | None
+    start_ns: int | None
+    end_ns: int | None
+    timed_out: bool = False
+
+    @property
+    def duration_s(self) -> float:
+        if self.start_ns is None or self.end_ns is None:
+            return float("nan")
+        return (self.end_ns - self.start_ns) * 1e-9
+
+
+def teach_once(client: TeleopClient, states: Inbox, teacher, config, *, timeout_s: float = 180.0, settle_s: float = 1.0) -> TeachOutcome:
+    """Reset the simulator to ``config`` and let ``teacher`` demonstrate it through the bus.
+
+    ``states`` is an inbox of robot states and ground truth on the client's node. The reset
+    counts from the first ground-truth message of the new configuration; the outcome's
+    success is the task predicate ``settle_s`` of sim time after the demonstration ended.
+    """
     stop = threading.Event()
     if not client.wait_for_target_consumers(10.0):
         raise TeleopError("no executor listens to end-effector targets (is the executor running?)")
     client.wait_for_consumers(5.0)
-    client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=config.task, config=config.name, seed=None))
-    print(f"teaching {config.task} {config.name} (speed x{teacher.speed:.2f})", file=sys.stderr)
-    start_ns: int | None = None
-    end_ns: int | None = None
-    success: bool | None = None
-    for topic, msg in states.messages(stop, poll_s=10.0):
+    client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=config.task, config=config.name))
+    outcome = TeachOutcome(success=None, start_ns=None, end_ns=None)
+    for _topic, msg in states.messages(stop, poll_s=10.0, drain_on_stop=False):
         if isinstance(msg, m.GroundTruthPoses):
-            if start_ns is None and msg.task == config.task and msg.config == config.name:
-                start_ns = msg.stamp_ns  # the reset is in effect from here on
-            elif end_ns is not None and msg.stamp_ns >= end_ns + int(args.settle * 1e9):
-                success = msg.success
-                break
+            if outcome.start_ns is None and msg.task == config.task and msg.config == config.name:
+                outcome.start_ns = msg.stamp_ns  # the reset is in effect from here on
+            elif outcome.end_ns is not None and msg.stamp_ns >= outcome.end_ns + int(settle_s * 1e9):
+                outcome.success = msg.success
+                return outcome
             continue
-        if start_ns is None or msg.stamp_ns < start_ns:
+        if not isinstance(msg, m.RobotState) or outcome.start_ns is None or msg.stamp_ns < outcome.start_ns:
             continue
-        if (msg.stamp_ns - start_ns) * 1e-9 > args.timeout:
-            print(f"lfd teach: the demonstration did not finish within {args.timeout:.0f} s of sim time", file=sys.stderr)
-            return 1
+        if (msg.stamp_ns - outcome.start_ns) * 1e-9 > timeout_s:
+            outcome.timed_out = True
+            return outcome
         if teacher.done:
             continue
         for out in teacher.step(msg.stamp_ns, ObservedRobot(msg)):
@@ -94,12 +112,16 @@ def _teach(client: TeleopClient, teacher, config, args: argparse.Namespace) -> i
             else:
                 client.target(out.arm, out.torso_from_tool, out.gripper_opening_m, stamp_ns=out.stamp_ns)
         if teacher.done:
-            end_ns = msg.stamp_ns
-    else:
-        print("lfd teach: the simulator went quiet (no robot state for 10 s)", file=sys.stderr)
+            outcome.end_ns = msg.stamp_ns
+    raise TeleopError("the simulator went quiet (no robot state for 10 s)")
+
+
+def _teach(client: TeleopClient, teacher, config, args: argparse.Namespace) -> int:
+    states = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH])
+    print(f"teaching {config.task} {config.name} (speed x{teacher.speed:.2f})", file=sys.stderr)
+    outcome = teach_once(client, states, teacher, config, timeout_s=args.timeout, settle_s=args.settle)
+    if outcome.timed_out:
+        print(f"lfd teach: the demonstration did not finish within {args.timeout:.0f} s of sim time", file=sys.stderr)
         return 1
-    duration = (end_ns - start_ns) * 1e-9 if end_ns is not None and start_ns is not None else float("nan")
-    print(f"{config.task} {config.name}: demonstration {duration:.1f} s, success {success}")
-    return 0 if success else 1
-
-
+    print(f"{config.task} {config.name}: demonstration {outcome.duration_s:.1f} s, success {outcome.success}")
+    return 0 if outcome.success else 1

@@ -1,0 +1,231 @@
+"""`lfd experiment pick-place`: the paper's experiment 1 on the real stack.
+
+Starts a private stack (router, recorder, simulator, perception, executor, segmenter,
+planner) as local processes, lets the scripted teacher demonstrate the task in the task's
+demonstration configurations (the paper's Figure 4), segments the demonstrations with the
+BP-AR-HMM and detects frames, then replays the task (Algorithm 1) in novel configurations
+drawn from the seed and reports, per trial, the simulator's success predicate. Everything
+goes through the bus and is recorded; the report names the MCAP file.
+
+    lfd experiment pick-place [--demos 5] [--trials N] [--seed S] [--json OUT]
+
+Writes ``<out>/result.json`` and ``<out>/segmentation.png`` (one coloured bar per skill per
+demonstration, like the paper's Figure 5). Exit 0 when every trial succeeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from schemas import messages as m
+from schemas import topics as T
+from services.bus.config import BusConfig
+from services.bus.errors import BusError
+from services.bus.node import Inbox
+from services.teleop.client import TeleopClient, TeleopError
+from tools.launcher import REPO_ROOT
+from tools.local_bus import free_loopback_port
+
+log = logging.getLogger("experiment")
+
+STACK = ["recorder", "simulator", "perception", "executor", "segmenter", "planner"]
+TASKS = {"pick-place": "demo"}  # task -> its configuration set of demonstrations
+
+
+class ExperimentError(RuntimeError):
+    pass
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("task", choices=sorted(TASKS), help="the task")
+    parser.add_argument("--demos", type=int, default=5, help="demonstrations, in the task's demonstration configurations")
+    parser.add_argument("--trials", type=int, default=20, help="novel configurations to replay in")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the novel configurations and of the segmentation")
+    parser.add_argument("--chains", type=int, default=4, help="BP-AR-HMM chains")
+    parser.add_argument("--iters", type=int, default=300, help="BP-AR-HMM sweeps per chain")
+    parser.add_argument("--out", type=Path, help="output folder (default logs/experiments/<task>-seed<S>)")
+    parser.add_argument("--json", type=Path, help="also write the result JSON here")
+    parser.add_argument("--perception-settle", type=float, default=1.5, help="sim seconds perception gets after a reset")
+    parser.add_argument("--trial-timeout", type=float, default=150.0, help="sim seconds a replay may take")
+
+
+def novel_configurations(seed: int, trials: int) -> list[str]:
+    """Names (``seed-<n>``) of ``trials`` novel configurations drawn from ``seed``."""
+    draws = np.random.SeedSequence([int(seed), 1]).generate_state(trials)
+    return [f"seed-{int(d) % 1_000_000 + 10_000}" for d in draws]
+
+
+class Harness:
+    """The experimenter's view of the bus: one teleop client and ordered inboxes."""
+
+    def __init__(self, client: TeleopClient) -> None:
+        self.client = client
+        self.world = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH])
+        self.results = client.node.inbox([T.SEGMENTATION, T.SEGMENTER_PROGRESS, T.PLANNER_STATUS, T.ROBOT_STATE, T.GROUND_TRUTH])
+        self.stop = threading.Event()
+
+    def _drain(self, inbox: Inbox) -> None:
+        while inbox.get(0) is not None:
+            inbox.done()
+
+    def segment(self, *, chains: int, iters: int, seed: int, timeout_s: float) -> m.Segmentation:
+        self._drain(self.results)
+        request = self.client.segment(chains=chains, iterations=iters, seed=seed)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            item = self.results.get(1.0)
+            if item is None:
+                continue
+            self.results.done()
+            msg = item[1]
+            if isinstance(msg, m.SegmenterProgress) and msg.request_id == request.request_id:
+                print(f"  segmenter: {msg.phase} {msg.iteration}/{msg.total_iterations} {msg.detail}", file=sys.stderr)
+                if msg.phase == "failed":
+                    raise ExperimentError(f"segmentation failed: {msg.detail}")
+            elif isinstance(msg, m.Segmentation) and msg.request_id == request.request_id:
+                return msg
+        raise ExperimentError(f"no segmentation after {timeout_s:.0f} s")
+
+    def reset_and_settle(self, task: str, config: str, settle_s: float) -> int:
+        """Reset to ``config``; returns the sim time once perception has had ``settle_s``."""
+        self._drain(self.world)
+        self.client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=task, config=config))
+        start_ns = None
+        for _topic, msg in self.world.messages(self.stop, poll_s=10.0, drain_on_stop=False):
+            if isinstance(msg, m.GroundTruthPoses) and start_ns is None and msg.config == config:
+                start_ns = msg.stamp_ns
+            if start_ns is not None and msg.stamp_ns >= start_ns + int(settle_s * 1e9):
+                return msg.stamp_ns
+        raise ExperimentError("the simulator went quiet after a reset")
+
+    def replay(self, task: str, *, timeout_s: float, settle_s: float = 1.0) -> tuple[bool | None, str]:
+        """Ask the planner to perform the task; the predicate ``settle_s`` after it ends."""
+        self._drain(self.results)
+        event = self.client.event("replay_task", task=task)
+        end_ns = None
+        detail = ""
+        for _topic, msg in self.results.messages(self.stop, poll_s=10.0, drain_on_stop=False):
+            if isinstance(msg, m.PlannerStatus) and msg.stamp_ns >= event.stamp_ns:
+                if msg.state in ("done", "failed", "stopped"):
+                    end_ns, detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
+            elif isinstance(msg, m.RobotState) and end_ns is None and (msg.stamp_ns - event.stamp_ns) * 1e-9 > timeout_s:
+                return False, f"timed out after {timeout_s:.0f} s"
+            elif isinstance(msg, m.GroundTruthPoses) and end_ns is not None and msg.stamp_ns >= end_ns + int(settle_s * 1e9):
+                return msg.success, detail
+        raise ExperimentError("the simulator went quiet during a replay")
+
+
+def run(args: argparse.Namespace) -> int:
+    from sim.errors import SimError
+    from sim.tasks import make_task
+    from tools import launcher_cmd
+
+    try:
+        task = make_task(args.task)
+        demo_names = task.configuration_sets()[TASKS[args.task]][: args.demos]
+    except SimError as exc:
+        print(f"lfd experiment: {exc}", file=sys.stderr)
+        return 2
+    if args.demos < 1 or args.trials < 0:
+        print("lfd experiment: needs at least one demonstration and a non-negative number of trials", file=sys.stderr)
+        return 2
+    out_dir = (args.out or REPO_ROOT / "logs" / "experiments" / f"{args.task}-seed{args.seed}").resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    session = f"{args.task}-seed{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    up = argparse.Namespace(services=STACK, router=endpoint, session=session, timeout=180.0, logs=out_dir)
+    if launcher_cmd.up(up) != 0:
+        return 1
+    result: dict = {"task": args.task, "seed": args.seed, "session": session}
+    try:
+        with TeleopClient(BusConfig(connect=[endpoint], session_id=session)) as client:
+            result.update(_experiment(Harness(client), task, demo_names, args))
+    except (BusError, TeleopError, ExperimentError, SimError) as exc:
+        print(f"lfd experiment: {exc}", file=sys.stderr)
+        result["error"] = str(exc)
+    finally:
+        launcher_cmd.down(argparse.Namespace(services=[], logs=out_dir))
+    result["mcap"] = str(out_dir / f"{session}.mcap")
+    if "segmentation" in result:
+        result["figure"] = str(_plot(result["segmentation"], out_dir / "segmentation.png"))
+    text = json.dumps(result, indent=1)
+    (out_dir / "result.json").write_text(text)
+    if args.json:
+        args.json.write_text(text)
+    print(json.dumps({k: result.get(k) for k in ("task", "seed", "successes", "trials", "all_segments_framed", "mcap", "figure", "error")}, indent=1))
+    return 0 if result.get("trials") and result.get("successes") == result.get("trials") else 1
+
+
+def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
+    from sim.teachers import make_teacher
+    from tools.teach_cmd import teach_once
+
+    states = h.world
+    demos = []
+    for i, name in enumerate(demo_names):
+        config = task.configuration(name)
+        teacher = make_teacher(args.task, config, seed=args.seed * 100 + i)
+        print(f"demonstration {i + 1}/{len(demo_names)}: {name} (speed x{teacher.speed:.2f})", file=sys.stderr)
+        outcome = teach_once(h.client, states, teacher, config)
+        demos.append({"config": name, "success": outcome.success, "duration_s": round(outcome.duration_s, 2)})
+        if not outcome.success:
+            raise ExperimentError(f"the teacher failed its demonstration in {name}")
+    print(f"segmenting {len(demos)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
+    seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=1800.0)
+    segmentation = [
+        {
+            "demo_id": d.demo_id,
+            "arm": d.arm,
+            "segments": [{"start": s.start, "end": s.end, "label": s.label, "skill": s.skill, "frame": s.frame} for s in d.segments],
+        }
+        for d in seg.demos
+    ]
+    framed = all(s.frame is not None for d in seg.demos for s in d.segments)
+    trials = []
+    for k, name in enumerate(novel_configurations(args.seed, args.trials)):
+        h.reset_and_settle(args.task, name, args.perception_settle)
+        success, detail = h.replay(args.task, timeout_s=args.trial_timeout)
+        trials.append({"config": name, "success": bool(success), "detail": detail})
+        print(f"trial {k + 1}/{args.trials} {name}: {'success' if success else 'FAILED'} ({detail})", file=sys.stderr)
+    return {
+        "demonstrations": demos,
+        "segmentation": segmentation,
+        "segmentation_log_probability": seg.log_probability,
+        "all_segments_framed": framed,
+        "trials": len(trials),
+        "successes": sum(t["success"] for t in trials),
+        "trial_results": trials,
+    }
+
+
+def _plot(segmentation: list[dict], path: Path) -> Path:
+    """One row per demonstration and arm, one coloured bar per segment (the paper's Figure 5)."""
+    import cv2
+
+    rows = [d for d in segmentation if d["segments"]]
+    length = max((d["segments"][-1]["end"] for d in rows), default=1)
+    scale, left, row_h, top = 4, 260, 34, 40
+    width = left + length * scale + 20
+    height = top + row_h * len(rows) + 20
+    img = np.full((height, width, 3), 255, np.uint8)
+    labels = sorted({s["label"] for d in rows for s in d["segments"]})
+    palette = [tuple(int(c) for c in cv2.cvtColor(np.uint8([[[int(180 * i / max(1, len(labels))), 200, 230]]]), cv2.COLOR_HSV2BGR)[0, 0]) for i in range(len(labels))]
+    colour = dict(zip(labels, palette))
+    cv2.putText(img, "time (tenths of a second)", (left, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    for r, d in enumerate(rows):
+        y = top + r * row_h
+        cv2.putText(img, f"{d['demo_id'][-28:]} {d['arm']}", (6, y + 20), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        for s in d["segments"]:
+            x0, x1 = left + s["start"] * scale, left + s["end"] * scale
+            cv2.rectangle(img, (x0, y + 4), (x1, y + row_h - 6), colour[s["label"]], -1)
+            cv2.putText(img, str(s["label"]), (x0 + 2, y + 21), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.imwrite(str(path), img)
+    return path
