@@ -86,6 +86,7 @@ def _segment(cfg: SegmenterConfig, req: m.SegmentRequest, demos: list[m.Demonstr
             sampler=sampler,
             preprocess=cfg.preprocess,
             frames=cfg.frames,
+            min_segment_samples=cfg.min_segment_samples,
             seed=seed,
             request_id=req.request_id,
             stamp_ns=req.stamp_ns,

@@ -22,6 +22,9 @@ class PreprocessConfig(BaseModel):
     idle_speed_m_s: float = Field(default=0.005, ge=0, description="below this tool speed a step may be idle")
     idle_gripper_m_s: float = Field(default=0.002, ge=0, description="... if the gripper also moves slower than this")
     idle_min_s: float = Field(default=0.5, ge=0, description="only idle stretches at least this long are removed")
+    smooth_sigma_samples: float = Field(
+        default=1.0, ge=0, description="Gaussian smoothing of the 10 Hz streams (std, samples), as the paper smoothed them"
+    )
 
 
 class SegmenterConfig(BaseModel):
@@ -32,5 +35,6 @@ class SegmenterConfig(BaseModel):
     )
     preprocess: PreprocessConfig = Field(default_factory=PreprocessConfig)
     frames: FrameConfig = Field(default_factory=FrameConfig)
+    min_segment_samples: int = Field(default=3, ge=1, description="shorter runs are absorbed into a neighbouring skill")
     seed: int = Field(default=0, description="run seed when a request gives none; logged with the result")
     progress_steps: int = Field(default=10, ge=1, description="progress messages per segmentation (deterministic points)")

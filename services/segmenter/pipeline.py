@@ -3,7 +3,8 @@
 Per arm (a separate skill library each): preprocess every demonstration's stretches of that
 arm (forced breaks at arm switches), segment them together with the BP-AR-HMM, map the
 labels back onto the demonstrations' 10 Hz samples (idle samples removed before sampling
-take the label of the nearest kept sample before them), then detect each segment's frame
+take the label of the nearest kept sample before them), absorb runs shorter than a skill
+can be (a few samples) into their neighbours, then detect each segment's frame
 from its final tool position expressed in the torso frame and in every object's frame (the
 object's pose at the start of that demonstration, as the DMP goal shift uses it).
 """
@@ -81,12 +82,43 @@ def _runs(labels: np.ndarray) -> list[tuple[int, int, int]]:
     return runs
 
 
+def absorb_short_runs(labels: np.ndarray, min_samples: int) -> np.ndarray:
+    """Relabel runs shorter than ``min_samples`` (labels >= 0) with the label of their longer
+    neighbouring run (the earlier one on a tie), shortest first, until none is left; runs of
+    -1 (the other arm) are boundaries, never merged into. A skill needs a few samples for a
+    DMP; one- and two-sample flickers between two long skills are not skills."""
+    out = np.asarray(labels, np.int64).copy()
+    if min_samples <= 1:
+        return out
+    while True:
+        runs = _runs(out)
+        short = [(end - start, i) for i, (start, end, _) in enumerate(runs) if end - start < min_samples]
+        if not short:
+            return out
+        changed = False
+        for _length, i in sorted(short):
+            start, end, _label = runs[i]
+            neighbours = []
+            if i > 0 and runs[i - 1][1] == start:
+                neighbours.append((runs[i - 1][1] - runs[i - 1][0], 1, runs[i - 1][2]))
+            if i + 1 < len(runs) and runs[i + 1][0] == end:
+                neighbours.append((runs[i + 1][1] - runs[i + 1][0], 0, runs[i + 1][2]))
+            if not neighbours:
+                continue
+            out[start:end] = max(neighbours)[2]
+            changed = True
+            break  # runs changed: recompute
+        if not changed:
+            return out
+
+
 def segment_demonstrations(
     demos: list[m.Demonstration],
     *,
     sampler: SamplerConfig,
     preprocess: PreprocessConfig = PreprocessConfig(),
     frames: FrameConfig = FrameConfig(),
+    min_segment_samples: int = 3,
     seed: int = 0,
     request_id: str = "",
     stamp_ns: int = 0,
@@ -100,6 +132,7 @@ def segment_demonstrations(
         idle_speed_mps=preprocess.idle_speed_m_s,
         idle_gripper_mps=preprocess.idle_gripper_m_s,
         idle_min_s=preprocess.idle_min_s,
+        smooth_sigma_samples=preprocess.smooth_sigma_samples,
     )
     raw = [
         (np.asarray(d.times_ns, np.int64), np.asarray(d.left, float), np.asarray(d.right, float), np.asarray(d.active_arm))
@@ -129,6 +162,7 @@ def segment_demonstrations(
             times = np.asarray(demo.times_ns, np.int64)
             mask = np.asarray(demo.active_arm) == arm
             labels = _labels_on_samples(times, mask, [data.streams[i].stamps_ns for i in idx], [result.labels[i] for i in idx])
+            labels = absorb_short_runs(labels, min_segment_samples)
             per_demo[(d, arm)] = (labels, _runs(labels))
 
     # Frame detection over every segment of one arm, across demonstrations.

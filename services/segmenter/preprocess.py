@@ -34,6 +34,10 @@ class PreprocessSettings:
     idle_speed_mps: float = 0.005    #: below this end-effector speed (m/s) a step is idle
     idle_gripper_mps: float = 0.002  #: ... and the gripper moves slower than this (m/s)
     idle_min_s: float = 0.5          #: only idle stretches at least this long are removed
+    #: Gaussian smoothing (std in samples at rate_hz) after resampling; the paper smoothed its
+    #: 10 Hz streams. Tracking jitter in dims that barely move would otherwise be scaled up to
+    #: unit first-difference variance and dominate the AR fit. 0 turns it off.
+    smooth_sigma_samples: float = 1.0
     min_stream_steps: int = 3        #: streams shorter than this after cleaning are dropped
 
 
@@ -112,6 +116,21 @@ def resample_stream(stamps_ns: np.ndarray, values: np.ndarray, rate_hz: float) -
     return grid, out
 
 
+def smooth_stream(values: np.ndarray, sigma_samples: float) -> np.ndarray:
+    """Gaussian smoothing along time of a (T, D) stream (edges held); quaternion columns of an
+    8-D stream are renormalised after. ``sigma_samples`` <= 0 returns the input."""
+    v = _check(values, "values")
+    if sigma_samples <= 0 or v.shape[0] < 2:
+        return v
+    from scipy.ndimage import gaussian_filter1d
+
+    out = gaussian_filter1d(v, sigma=sigma_samples, axis=0, mode="nearest")
+    if v.shape[1] == STREAM_DIM:
+        n = np.linalg.norm(out[:, QUAT], axis=1, keepdims=True)
+        out[:, QUAT] = out[:, QUAT] / np.maximum(n, 1e-12)
+    return out
+
+
 def idle_mask(values: np.ndarray, settings: PreprocessSettings = PreprocessSettings()) -> np.ndarray:
     """(T,) True for steps to keep: idle runs (slow hand and gripper) of idle_min_s or longer are dropped."""
     v = _check(values, "values", STREAM_DIM)
@@ -167,8 +186,9 @@ def split_arm_streams(stamps_ns: np.ndarray, left: np.ndarray, right: np.ndarray
 
 
 def clean_stream(stream: ArmStream, settings: PreprocessSettings = PreprocessSettings()) -> ArmStream:
-    """Resample to rate_hz, enforce quaternion continuity, remove idle stretches."""
+    """Resample to rate_hz (quaternion continuity), smooth, remove idle stretches."""
     grid, v = resample_stream(stream.stamps_ns, stream.values, settings.rate_hz)
+    v = smooth_stream(v, settings.smooth_sigma_samples)
     keep = idle_mask(v, settings)
     return ArmStream(arm=stream.arm, demo=stream.demo, stamps_ns=grid[keep], values=v[keep])
 

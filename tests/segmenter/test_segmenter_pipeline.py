@@ -133,3 +133,24 @@ def test_lfd_segment_refuses_a_session_without_demonstrations(tmp_path, capsys):
         pass
     assert main(["segment", str(tmp_path / "e.mcap"), "--out", str(tmp_path / "x.json")]) == 2
     assert "no demonstrations" in capsys.readouterr().err
+
+
+def test_short_runs_are_absorbed_by_the_longer_neighbour():
+    from services.segmenter.pipeline import absorb_short_runs
+
+    labels = np.array([0] * 6 + [1] + [0] * 2 + [2] * 8 + [3, 3] + [2] * 3 + [-1] * 4 + [5] + [4] * 5)
+    out = absorb_short_runs(labels, 3)
+    expected = np.array([0] * 9 + [2] * 13 + [-1] * 4 + [4] * 6)
+    np.testing.assert_array_equal(out, expected)
+    np.testing.assert_array_equal(absorb_short_runs(labels, 1), labels)
+
+
+def test_smoothing_keeps_quaternions_unit_and_edges():
+    from services.segmenter.preprocess import smooth_stream
+
+    rng = np.random.default_rng(0)
+    v = np.hstack([np.cumsum(rng.normal(0, 0.01, (50, 3)), 0), np.tile([0, 0, 0, 1.0], (50, 1)) + rng.normal(0, 0.01, (50, 4)), np.ones((50, 1))])
+    out = smooth_stream(v, 1.0)
+    np.testing.assert_allclose(np.linalg.norm(out[:, 3:7], axis=1), 1.0)
+    assert np.diff(out[:, :3], 2, axis=0).std() < np.diff(v[:, :3], 2, axis=0).std()
+    np.testing.assert_array_equal(smooth_stream(v, 0), v)
