@@ -42,6 +42,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--teacher-seed", type=int, default=0, help="seed of the teacher's speed variation")
     parser.add_argument("--timeout", type=float, default=180.0, help="give up after this many sim seconds")
     parser.add_argument("--settle", type=float, default=1.0, help="sim seconds to wait after the demonstration")
+    parser.add_argument("--observe", type=float, default=1.0, help="sim seconds to look at the scene before starting")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -67,8 +68,9 @@ def run(args: argparse.Namespace) -> int:
 @dataclass
 class TeachOutcome:
     success: bool | None
-    start_ns: int | None
-    end_ns: int | None
+    start_ns: int | None  #: the teacher's first step
+    end_ns: int | None  #: the demonstration's end
+    reset_ns: int | None = None  #: the reset took effect
     timed_out: bool = False
 
     @property
@@ -78,12 +80,23 @@ class TeachOutcome:
         return (self.end_ns - self.start_ns) * 1e-9
 
 
-def teach_once(client: TeleopClient, states: Inbox, teacher, config, *, timeout_s: float = 180.0, settle_s: float = 1.0) -> TeachOutcome:
+def teach_once(
+    client: TeleopClient,
+    states: Inbox,
+    teacher,
+    config,
+    *,
+    timeout_s: float = 180.0,
+    settle_s: float = 1.0,
+    observe_s: float = 1.0,
+) -> TeachOutcome:
     """Reset the simulator to ``config`` and let ``teacher`` demonstrate it through the bus.
 
     ``states`` is an inbox of robot states and ground truth on the client's node. The reset
-    counts from the first ground-truth message of the new configuration; the outcome's
-    success is the task predicate ``settle_s`` of sim time after the demonstration ended.
+    counts from the first ground-truth message of the new configuration; the teacher starts
+    ``observe_s`` of sim time later (as a person looks at the table first: perception has
+    seen the new scene by then, so the demonstration's first object poses are the new ones);
+    the outcome's success is the task predicate ``settle_s`` after the demonstration ended.
     """
     stop = threading.Event()
     if not client.wait_for_target_consumers(10.0):
@@ -93,14 +106,18 @@ def teach_once(client: TeleopClient, states: Inbox, teacher, config, *, timeout_
     outcome = TeachOutcome(success=None, start_ns=None, end_ns=None)
     for _topic, msg in states.messages(stop, poll_s=10.0, drain_on_stop=False):
         if isinstance(msg, m.GroundTruthPoses):
-            if outcome.start_ns is None and msg.task == config.task and msg.config == config.name:
-                outcome.start_ns = msg.stamp_ns  # the reset is in effect from here on
+            if outcome.reset_ns is None and msg.task == config.task and msg.config == config.name:
+                outcome.reset_ns = msg.stamp_ns  # the reset is in effect from here on
             elif outcome.end_ns is not None and msg.stamp_ns >= outcome.end_ns + int(settle_s * 1e9):
                 outcome.success = msg.success
                 return outcome
             continue
-        if not isinstance(msg, m.RobotState) or outcome.start_ns is None or msg.stamp_ns < outcome.start_ns:
+        if not isinstance(msg, m.RobotState) or outcome.reset_ns is None:
             continue
+        if msg.stamp_ns < outcome.reset_ns + int(observe_s * 1e9):
+            continue
+        if outcome.start_ns is None:
+            outcome.start_ns = msg.stamp_ns
         if (msg.stamp_ns - outcome.start_ns) * 1e-9 > timeout_s:
             outcome.timed_out = True
             return outcome
@@ -119,7 +136,7 @@ def teach_once(client: TeleopClient, states: Inbox, teacher, config, *, timeout_
 def _teach(client: TeleopClient, teacher, config, args: argparse.Namespace) -> int:
     states = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH])
     print(f"teaching {config.task} {config.name} (speed x{teacher.speed:.2f})", file=sys.stderr)
-    outcome = teach_once(client, states, teacher, config, timeout_s=args.timeout, settle_s=args.settle)
+    outcome = teach_once(client, states, teacher, config, timeout_s=args.timeout, settle_s=args.settle, observe_s=args.observe)
     if outcome.timed_out:
         print(f"lfd teach: the demonstration did not finish within {args.timeout:.0f} s of sim time", file=sys.stderr)
         return 1
