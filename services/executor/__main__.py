@@ -23,7 +23,7 @@ from services.bus.errors import BusError
 from services.bus.node import Node
 from services.bus.signals import stop_on_signals
 from services.executor.config import ExecutorConfig
-from services.executor.skill import SkillRefused, SkillRunner, plan_skill
+from services.executor.skill import SkillAlreadyDone, SkillRefused, SkillRunner, plan_skill
 from services.executor.skill_config import SkillConfig
 from services.executor.teleop import TeleopTracker
 from sim.kinematics import Pr2Kinematics
@@ -100,6 +100,10 @@ class ExecutorCore:
             plan = plan_skill(
                 req, self.last_state, kinematics=self.kinematics, config=self.skill_config, control_period_ns=self.control_period_ns
             )
+        except SkillAlreadyDone as exc:
+            # An idle segment (or a goal the arm is already at): nothing to move, and nothing failed.
+            done = m.ExecutorStatus(stamp_ns=req.stamp_ns, state="done", request_id=req.request_id, arm=req.arm, progress=1.0, detail=str(exc))
+            return [(T.EXECUTOR_STATUS, done)]
         except SkillRefused as exc:
             log.warning("skill %s refused: %s", req.request_id, exc)
             return [self._refusal(req.stamp_ns, str(exc), req=req)]

@@ -64,6 +64,10 @@ class SkillRefused(SkillError):
     """A skill request that will not be run; the message is the reason (sent as the status detail)."""
 
 
+class SkillAlreadyDone(SkillError):
+    """The skill's (frame-shifted) goal is where the arm already is: done without moving."""
+
+
 # --------------------------------------------------------------------------- inputs
 
 
@@ -364,7 +368,7 @@ def plan_skill(
         and rotation_angle_rad(goal[3:7], start_pose[3:7]) < safety.same_pose_rotation_rad
         and abs(goal[7] - start_pose[7]) < safety.same_pose_gripper_m
     ):
-        raise SkillRefused("the goal equals the current pose: nothing to do")
+        raise SkillAlreadyDone("the goal equals the current pose: nothing to do")
     try:
         dmp_plan = model.plan(start=start_pose, goal=goal)
     except DmpError as exc:

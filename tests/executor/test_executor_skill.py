@@ -188,16 +188,25 @@ def _nan_traj(traj):
     [
         (lambda t, x: request(t[:2], x[:2]), "at least 3"),
         (lambda t, x: request(t, _nan_traj(x)), "NaN"),
-        (lambda t, x: request(t, np.tile(x[0], (len(t), 1))), "nothing to do"),
         (lambda t, x: request(t, x, frame="red_block", at_start=Pose.from_list(x[0, :7])), "never seen"),
         (lambda t, x: request(t[::-1], x), "increasing"),
     ],
-    ids=["too-few-samples", "non-finite", "goal-equals-start", "frame-without-pose", "bad-times"],
+    ids=["too-few-samples", "non-finite", "frame-without-pose", "bad-times"],
 )
 def test_bad_requests_are_refused_with_the_reason(kin, make, reason):
     times, traj = reach_exemplar(kin)
     with pytest.raises(SkillRefused, match=reason):
         plan_skill(make(times, traj), LagRobot(kin).state(), kinematics=kin, config=SkillConfig())
+
+
+def test_a_goal_equal_to_the_current_pose_is_done_without_moving(kin):
+    from services.executor.skill import SkillAlreadyDone
+
+    times, traj = reach_exemplar(kin)
+    state = LagRobot(kin).state()
+    still = np.tile(traj[0], (len(times), 1))
+    with pytest.raises(SkillAlreadyDone, match="nothing to do"):
+        plan_skill(request(times, still), state, kinematics=kin, config=SkillConfig())
 
 
 def test_plan_straying_from_the_demonstrated_region_is_refused():
@@ -321,3 +330,15 @@ def test_outputs_are_a_function_of_the_ordered_inputs(kin):
         return [msg.model_dump_json() for tick in out for _t, msg in tick]
 
     assert session() == session()
+
+
+def test_executor_reports_a_no_motion_skill_done_and_commands_nothing(kin):
+    times, traj = reach_exemplar(kin)
+    core = ExecutorCore(kin, ExecutorConfig(), SkillConfig())
+    robot = LagRobot(kin)
+    before = robot.q["left"].copy()
+    feed(core, robot, 1)
+    out = core.handle(request(times, np.tile(traj[0], (len(times), 1))))
+    assert [(msg.state, msg.request_id) for _t, msg in out] == [("done", "r1")]
+    assert not _of(feed(core, robot, 10), m.JointCommand)
+    np.testing.assert_array_equal(robot.q["left"], before)
