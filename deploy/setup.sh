@@ -110,8 +110,8 @@ python_env() {
     # --no-deps: the lock is complete; it keeps pip from pulling opencv-python (with GUI
     # libraries) next to opencv-python-headless, which sapien declares.
     "$VENV/bin/python" -m pip install -q --no-deps -r "$LOCK"
-    "$VENV/bin/python" -m pip install -q --no-deps --no-build-isolation -e . \
-      || "$VENV/bin/python" -m pip install -q --no-deps -e .
+    "$VENV/bin/python" -m pip install -q --no-deps -e . 2>&1 | grep -v -i -E "warning|^\s*$|!!|\*\*\*|editable|careful|folders|precedence|wheel_obj" >&2 || true
+    "$VENV/bin/python" -c 'import tools.cli' || die "installing the project into $VENV failed"
     echo "$want" > "$stamp"
   fi
   if [ "$WITH_BENCH" -eq 1 ]; then

@@ -32,6 +32,10 @@ class CameraConfig:
     cy: float = 239.5
     near_m: float = 0.05
     far_m: float = 6.0
+    #: SAPIEN shader pack. "minimal" renders colour plus integer-millimetre camera-space
+    #: positions about 2.5x faster than "default" on lavapipe (no shadows, no normals);
+    #: the choice is process-wide in SAPIEN and applies to cameras created afterwards.
+    shader_dir: str = "minimal"
 
     def matrix(self) -> np.ndarray:
         """(3, 3) intrinsic matrix K."""
@@ -61,6 +65,9 @@ class HeadCamera:
             raise CameraError(f"invalid camera intrinsics {config}")
         self.config = config
         self._scene = scene
+        if config.shader_dir not in ("minimal", "default"):
+            raise CameraError(f"unsupported shader '{config.shader_dir}' (minimal or default)")
+        sapien.render.set_camera_shader_dir(config.shader_dir)
         self._camera = scene.add_mounted_camera(
             "head_rgbd",
             mount,
@@ -81,8 +88,13 @@ class HeadCamera:
         self._camera.take_picture()
         rgba = self._camera.get_picture("Color")  # (H, W, 4) float in [0, 1]
         color = (np.clip(rgba[..., :3], 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-        position = self._camera.get_picture("Position")  # (H, W, 4), OpenGL camera frame
-        depth = (-position[..., 2]).astype(np.float32)
+        if self.config.shader_dir == "minimal":
+            # (H, W, 4) int32: camera-space position in mm (OpenGL: z backwards) + segmentation
+            position_mm = self._camera.get_picture("PositionSegmentation")
+            depth = (-position_mm[..., 2]).astype(np.float32) * 1e-3
+        else:
+            position = self._camera.get_picture("Position")  # (H, W, 4) float, OpenGL camera frame
+            depth = (-position[..., 2]).astype(np.float32)
         depth[(depth <= 0) | (depth >= self.config.far_m) | ~np.isfinite(depth)] = 0.0
         return RgbdFrame(color=color, depth_m=depth)
 

@@ -30,8 +30,8 @@ ARUCO_DICTIONARY_SIZE = 50
 #: How far the quad sits in front of its face (m): avoids z-fighting.
 MARKER_LIFT_M = 0.0005
 #: White quiet zone around the black marker, as a fraction of the black square's side.
-QUIET_ZONE_FRACTION = 0.25
-_MARKER_PIXELS = 96
+QUIET_ZONE_FRACTION = 1.0 / 6.0  # one cell of the 6-cell (4x4 + border) marker
+_MARKER_PIXELS = 48
 
 
 def aruco_dictionary() -> object:
@@ -123,3 +123,20 @@ def marker_quad_mesh(fiducial: Fiducial) -> tuple[np.ndarray, np.ndarray, np.nda
     triangles = np.array([[0, 3, 2], [0, 2, 1]], dtype=np.uint32)
     normals = np.tile(normal, (4, 1))
     return vertices.astype(np.float32), triangles, normals.astype(np.float32), uvs.astype(np.float32)
+
+
+def detector_parameters() -> object:
+    """``cv2.aruco.DetectorParameters`` that detect every marker of the tasks in a 640x480
+    head-camera render (markers of 33 mm at about 0.8 m cover about 20 px; defaults miss a
+    few at grazing angles)."""
+    import cv2
+
+    params = cv2.aruco.DetectorParameters()
+    params.minMarkerPerimeterRate = 0.01
+    params.polygonalApproxAccuracyRate = 0.06
+    params.adaptiveThreshWinSizeMin = 3
+    params.adaptiveThreshWinSizeMax = 33
+    params.adaptiveThreshWinSizeStep = 5
+    params.perspectiveRemovePixelPerCell = 8
+    params.minCornerDistanceRate = 0.02
+    return params

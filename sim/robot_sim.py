@@ -239,7 +239,8 @@ class Pr2Sim:
         q = self.articulation.get_qpos()
         return opening_from_finger_angle(0.5 * (float(q[gi.l_finger]) + float(q[gi.r_finger])))
 
-    def finger_links(self, arm: Arm) -> tuple[object, object]:
-        """The two fingertip link components of ``arm`` (contact checks)."""
+    def finger_links(self, arm: Arm) -> tuple[object, ...]:
+        """The finger and fingertip link components of ``arm`` (contact checks)."""
         p = "l" if arm == "left" else "r"
-        return self._links[f"{p}_gripper_l_finger_tip_link"], self._links[f"{p}_gripper_r_finger_tip_link"]
+        names = ("l_finger_link", "r_finger_link", "l_finger_tip_link", "r_finger_tip_link")
+        return tuple(self._links[f"{p}_gripper_{n}"] for n in names)

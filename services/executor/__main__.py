@@ -43,14 +43,21 @@ class ExecutorCore:
         self.tracker = TeleopTracker(kinematics, config.teleop)
         self.runner: SkillRunner | None = None
         self.control_period_ns: int | None = None
+        self.lockstep = False
         self.last_state: m.RobotState | None = None
 
     def handle(self, msg: m.Message) -> list[Output]:
         if isinstance(msg, m.Clock):
             self.control_period_ns = msg.control_period_ns
+            self.lockstep = msg.mode == "lockstep"
             return []
         if isinstance(msg, m.RobotState):
-            return self._on_state(msg)
+            out = self._on_state(msg)
+            if self.lockstep and not any(topic is T.JOINT_COMMAND for topic, _ in out):
+                # In lockstep the simulator waits for a command stamped for every tick.
+                period = self.control_period_ns or self.config.teleop.control_period_ns
+                out.append((T.JOINT_COMMAND, m.JointCommand(stamp_ns=msg.stamp_ns + period, joint_names=[], joint_positions_rad=[], source="hold")))
+            return out
         if isinstance(msg, m.EndEffectorTarget):
             if self.runner is not None:
                 return [self._refusal(msg.stamp_ns, f"skill {self.runner.request_id} is running: target ignored", arm=msg.arm)]

@@ -14,10 +14,9 @@ from dataclasses import dataclass, field
 
 from schemas import messages as m
 from schemas import topics as T
-from schemas.conversions import pose_from_matrix
-from sim.camera import encode_color, encode_depth_png16
+from sim import messages
 from sim.errors import SimError
-from sim.world import JointTargets, World
+from sim.world import World
 
 log = logging.getLogger(__name__)
 
@@ -79,14 +78,7 @@ class SimulatorCore:
             if stamp < self.now_ns:
                 self.late_commands += 1
             try:
-                self.world.apply(
-                    JointTargets.of(
-                        cmd.joint_names,
-                        cmd.joint_positions_rad,
-                        left_gripper_opening_m=cmd.left_gripper_opening_m,
-                        right_gripper_opening_m=cmd.right_gripper_opening_m,
-                    )
-                )
+                self.world.apply(messages.joint_targets_from_command(cmd))
             except SimError as exc:
                 self.rejected_commands += 1
                 log.warning("joint command stamped %d rejected: %s", stamp, exc)
@@ -119,42 +111,16 @@ class SimulatorCore:
         return out
 
     # ------------------------------------------------------------------ messages
+    # sim.messages converts; the core only puts its monotonic stamp on the result.
     def robot_state_message(self) -> m.RobotState:
-        s = self.world.robot_state()
-        arms = {
-            arm: m.ArmState(torso_from_tool=pose_from_matrix(s.torso_from_tool[arm]), gripper_opening_m=float(s.gripper_opening_m[arm]))
-            for arm in m.ARMS
-        }
-        return m.RobotState(
-            stamp_ns=self.now_ns,
-            joint_names=list(s.joint_names),
-            joint_positions_rad=[float(v) for v in s.joint_positions_rad],
-            joint_velocities_rad_s=[float(v) for v in s.joint_velocities_rad_s],
-            **arms,
-        )
+        msg = messages.robot_state_message(self.world.robot_state())
+        msg.stamp_ns = self.now_ns
+        return msg
 
     def camera_message(self) -> m.CameraImage:
-        frame = self.world.render()
-        k = self.world.camera_config
-        return m.CameraImage(
-            stamp_ns=self.now_ns,
-            camera="head",
-            intrinsics=m.CameraIntrinsics(width=k.width, height=k.height, fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy),
-            torso_from_camera=pose_from_matrix(self.world.torso_from_camera()),
-            color_encoding=self.color_encoding,  # type: ignore[arg-type]
-            color=encode_color(frame.color, encoding=self.color_encoding),
-            depth_encoding="png16",
-            depth=encode_depth_png16(frame.depth_m),
-            depth_scale_m=0.001,
-        )
+        return messages.camera_image_message(self.world, self.world.render(), stamp_ns=self.now_ns, color_encoding=self.color_encoding)
 
     def ground_truth_message(self) -> m.GroundTruthPoses:
-        poses = self.world.object_poses()
-        return m.GroundTruthPoses(
-            stamp_ns=self.now_ns,
-            task=self._task or "",
-            config=self._config_name,
-            objects=[m.GroundTruthObject(name=n, torso_from_object=pose_from_matrix(p)) for n, p in sorted(poses.items())],
-            success=self.world.success(),
-        )
-
+        msg = messages.ground_truth_message(self.world)
+        msg.stamp_ns = self.now_ns
+        return msg

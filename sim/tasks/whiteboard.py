@@ -1,0 +1,226 @@
+"""``whiteboard``: take the marker pen from its holder and draw an X in the box labelled "robot".
+
+Objects: a whiteboard lying on the table (pose varies) with three labelled checkboxes in a
+column (label order varies) and an ArUco marker left of each box (as the robot sees it); a
+pen (1.6 x 1.6 x 12 cm, 30 g) standing in a holder, with a marker on the table in front of it.
+
+Ink: after every control tick, while the pen touches the board, the pen tip's position in
+the board frame is recorded (``state["ink"]``). Success: inside the "robot" box the ink
+covers both diagonals (points within 8 mm of each diagonal spanning at least 60 % of it),
+and no ink lies in the other two boxes.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from sim.fiducials import face_marker
+from sim.objects import BoxPart, Decal, ObjectSpec
+from sim.tasks.base import (
+    TABLE_TOP_Z_TORSO_M,
+    Task,
+    TaskConfig,
+    WorldView,
+    pose_xyz_yaw,
+    register_task,
+    table_spec,
+)
+
+logger = logging.getLogger(__name__)
+
+BOARD_HALF_M = (0.15, 0.20, 0.005)
+LABELS = ("robot", "human", "nobody")
+#: Row centres of the three boxes along the board's x axis (m), box half side (m).
+ROW_X_M = (-0.085, 0.0, 0.085)
+BOX_HALF_M = 0.03
+#: Box centre and marker centre along the board's y axis (m).
+BOX_Y_M = 0.0
+MARKER_Y_M = 0.085
+LABEL_Y_M = -0.10
+MARKER_SIZE_M = 0.035
+BOARD_MARKER_IDS = (30, 31, 32)
+HOLDER_MARKER_ID = 33
+PEN_HALF_M = (0.008, 0.008, 0.06)
+PEN_MASS_KG = 0.03
+HOLDER_INNER_HALF_M = 0.02
+HOLDER_WALL_M = 0.006
+HOLDER_HEIGHT_M = 0.04
+#: Ink: pen tip within this distance of the board surface while the pen touches it (m).
+INK_CONTACT_M = 0.004
+DIAGONAL_TOLERANCE_M = 0.008
+#: A whiteboard is slippery: the pen tip drags (and tilts the pen in the grasp) much less.
+BOARD_FRICTION = 0.1
+DIAGONAL_COVERAGE = 0.6
+
+
+def _label_image(text: str) -> np.ndarray:
+    import cv2
+
+    img = np.full((48, 160, 4), 255, dtype=np.uint8)
+    cv2.putText(img, text, (6, 34), cv2.FONT_HERSHEY_SIMPLEX, 1.1, (20, 20, 20, 255), 2, cv2.LINE_AA)
+    return img
+
+
+def _outline_image(pixels: int = 64, line: int = 4) -> np.ndarray:
+    img = np.full((pixels, pixels, 4), 255, dtype=np.uint8)
+    img[:line, :, :3] = img[-line:, :, :3] = img[:, :line, :3] = img[:, -line:, :3] = 30
+    return img
+
+
+def _on_board(x: float, y: float) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, 3] = (x, y, BOARD_HALF_M[2])
+    return pose
+
+
+@register_task("whiteboard")
+class WhiteboardTask(Task):
+    """See the module docstring."""
+
+    version = 1
+
+    def _config(self, name: str, board: tuple[float, float, float], order: tuple[int, int, int],
+                holder_xy: tuple[float, float], *, seed: int | None) -> TaskConfig:
+        return TaskConfig(
+            task=self.name,
+            name=name,
+            seed=seed,
+            object_poses={
+                "board": pose_xyz_yaw(board[0], board[1], TABLE_TOP_Z_TORSO_M + BOARD_HALF_M[2], board[2]),
+                "holder": pose_xyz_yaw(holder_xy[0], holder_xy[1], TABLE_TOP_Z_TORSO_M),
+                "pen": pose_xyz_yaw(holder_xy[0], holder_xy[1], TABLE_TOP_Z_TORSO_M + PEN_HALF_M[2] + 0.0005),
+            },
+            params={"row_of_robot": float(order.index(0)), "order": ",".join(LABELS[i] for i in order)},
+        )
+
+    def named_configurations(self) -> dict[str, TaskConfig]:
+        return {
+            "demo-1": self._config("demo-1", (0.56, -0.05, 0.0), (1, 0, 2), (0.50, 0.26), seed=None),
+            "demo-2": self._config("demo-2", (0.54, -0.08, 0.2), (0, 2, 1), (0.52, 0.24), seed=None),
+            "demo-3": self._config("demo-3", (0.57, -0.02, -0.2), (2, 1, 0), (0.48, 0.28), seed=None),
+        }
+
+    def configuration_sets(self) -> dict[str, tuple[str, ...]]:
+        sets = super().configuration_sets()
+        sets["demo"] = ("demo-1", "demo-2", "demo-3")
+        return sets
+
+    def sample(self, seed: int) -> TaskConfig:
+        rng = np.random.default_rng(seed)
+        board = (float(rng.uniform(0.53, 0.58)), float(rng.uniform(-0.10, -0.02)), float(rng.uniform(-0.25, 0.25)))
+        order = tuple(int(i) for i in rng.permutation(3))
+        holder = (float(rng.uniform(0.47, 0.53)), float(rng.uniform(0.23, 0.29)))
+        return self._config(f"seed-{seed}", board, order, holder, seed=seed)  # type: ignore[arg-type]
+
+    def row_of(self, config: TaskConfig, label: str) -> int:
+        order = str(config.params["order"]).split(",")
+        return order.index(label)
+
+    def box_centre_on_board(self, config: TaskConfig, label: str) -> np.ndarray:
+        """(2,) centre of the labelled box in the board frame (m)."""
+        return np.array([ROW_X_M[self.row_of(config, label)], BOX_Y_M])
+
+    def objects(self, config: TaskConfig) -> list[ObjectSpec]:
+        order = str(config.params["order"]).split(",")
+        decals = []
+        for row, label in enumerate(order):
+            decals.append(Decal(_outline_image(), _on_board(ROW_X_M[row], BOX_Y_M), (2 * BOX_HALF_M, 2 * BOX_HALF_M)))
+            # the label reads left to right as seen by the robot: image columns along -y
+            label_pose = _on_board(ROW_X_M[row], LABEL_Y_M)
+            label_pose[:3, :3] = np.column_stack([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+            decals.append(Decal(_label_image(label), label_pose, (0.075, 0.0225)))
+        board_markers = tuple(
+            face_marker(marker_id=BOARD_MARKER_IDS[row], size_m=MARKER_SIZE_M, face="+z", half_extents_m=BOARD_HALF_M,
+                        offset_m=(ROW_X_M[row], MARKER_Y_M))
+            for row in range(3)
+        )
+        h, w, t = HOLDER_INNER_HALF_M, HOLDER_WALL_M, HOLDER_HEIGHT_M
+
+        def wall(dx: float, dy: float, hx: float, hy: float) -> BoxPart:
+            pose = np.eye(4)
+            pose[:3, 3] = (dx, dy, 0.5 * t)
+            return BoxPart((hx, hy, 0.5 * t), object_from_box=pose)
+
+        # flat on the table in front of the holder (a side-face marker is seen too obliquely)
+        holder_marker = face_marker(marker_id=HOLDER_MARKER_ID, size_m=0.035, face="+z", half_extents_m=(0.0, 0.0, 0.0),
+                                    offset_m=(-(h + w + 0.035), 0.0))
+        return [
+            table_spec(),
+            ObjectSpec(
+                name="board",
+                boxes=(BoxPart(BOARD_HALF_M),),
+                color_rgba=(0.97, 0.97, 0.97, 1.0),
+                torso_from_object=config.pose("board"),
+                fiducials=board_markers,
+                decals=tuple(decals),
+                friction=BOARD_FRICTION,
+            ),
+            ObjectSpec(
+                name="holder",
+                boxes=(
+                    wall(-(h + 0.5 * w), 0.0, 0.5 * w, h + w),
+                    wall(h + 0.5 * w, 0.0, 0.5 * w, h + w),
+                    wall(0.0, -(h + 0.5 * w), h, 0.5 * w),
+                    wall(0.0, h + 0.5 * w, h, 0.5 * w),
+                ),
+                color_rgba=(0.35, 0.35, 0.4, 1.0),
+                torso_from_object=config.pose("holder"),
+                fiducials=(holder_marker,),
+            ),
+            ObjectSpec(
+                name="pen",
+                boxes=(
+                    BoxPart(PEN_HALF_M),
+                    BoxPart((0.003, 0.003, 0.004), object_from_box=_tip_pose(), color_rgba=(0.05, 0.05, 0.6, 1.0),
+                            collision=False),
+                ),
+                color_rgba=(0.1, 0.2, 0.8, 1.0),
+                torso_from_object=config.pose("pen"),
+                mass_kg=PEN_MASS_KG,
+            ),
+        ]
+
+    def ground_truth_objects(self, config: TaskConfig) -> tuple[str, ...]:
+        return ("pen", "board", "holder")
+
+    def initial_state(self, config: TaskConfig) -> dict:
+        return {"ink": []}
+
+    def on_tick(self, world: WorldView, config: TaskConfig, state: dict) -> None:
+        if not world.in_contact("pen", "board"):
+            return
+        pen = world.object_pose("pen")
+        tip = pen @ np.array([0.0, 0.0, -PEN_HALF_M[2], 1.0])
+        board = config.pose("board")
+        on_board = np.linalg.inv(board) @ tip
+        if abs(on_board[2] - BOARD_HALF_M[2]) <= INK_CONTACT_M:
+            state["ink"].append((float(on_board[0]), float(on_board[1])))
+
+    def success(self, world: WorldView, config: TaskConfig) -> bool:
+        ink = np.asarray(world.task_state.get("ink", []), dtype=float).reshape(-1, 2)
+        if ink.shape[0] == 0:
+            return False
+        for label in LABELS:
+            local = ink - self.box_centre_on_board(config, label)
+            inside = np.all(np.abs(local) <= BOX_HALF_M, axis=1)
+            if label != "robot":
+                if np.any(inside):
+                    return False
+                continue
+            pts = local[inside]
+            if pts.shape[0] == 0:
+                return False
+            for sign in (1.0, -1.0):
+                near = np.abs(pts[:, 0] - sign * pts[:, 1]) / np.sqrt(2.0) <= DIAGONAL_TOLERANCE_M
+                along = pts[near, 0]
+                if along.size == 0 or (along.max() - along.min()) < DIAGONAL_COVERAGE * 2 * BOX_HALF_M:
+                    return False
+        return True
+
+
+def _tip_pose() -> np.ndarray:
+    pose = np.eye(4)
+    pose[2, 3] = -PEN_HALF_M[2] + 0.002
+    return pose

@@ -1,0 +1,91 @@
+"""Scripted teacher of ``peg-in-hole``, with 0 to 3 missed insertions before the success.
+
+Script: reach above the peg, descend, grasp near its top, lift, move above the hole, then
+for each planned miss: descend aimed 1.2 to 2 cm off the hole (the peg lands on the table
+top), lift back; finally descend aimed at the hole, push the peg in, release, lift, return
+home. The number of misses comes from the configuration's ``missed_insertions`` parameter
+if set, else from the teacher's seed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim.errors import TeacherError
+from sim.tasks.base import TaskConfig
+from sim.tasks.peg_in_hole import HOLE_DEPTH_M, PEG_HALF_M
+from sim.teachers.base import CLOSED_M, OPEN_M, ObservedRobot, Segment, Teacher, register_teacher
+from sim.teachers.pick_place import top_down_pose
+
+#: Tool frame below the peg's top face at the grasp (m): pads about 2 cm below the top.
+GRASP_BELOW_TOP_M = 0.035
+#: Peg bottom above the table surface when hovering over the hole (m).
+HOVER_CLEARANCE_M = 0.03
+#: How deep the teacher pushes the peg bottom below the surface before releasing (m).
+INSERT_DEPTH_M = HOLE_DEPTH_M - 0.006
+#: On a miss, the commanded peg bottom is this far below the surface (the table stops it).
+MISS_PRESS_M = 0.008
+MAX_MISSES = 3
+
+
+@register_teacher("peg-in-hole")
+class PegInHoleTeacher(Teacher):
+    """See the module docstring."""
+
+    def __init__(self, config: TaskConfig, *, seed: int = 0, speed: float = 1.0) -> None:
+        super().__init__(config, seed=seed, speed=speed)
+        if "missed_insertions" in config.params:
+            misses = int(config.params["missed_insertions"])
+            if not 0 <= misses <= MAX_MISSES:
+                raise TeacherError(f"missed_insertions must be 0..{MAX_MISSES}, got {misses}")
+        else:  # its own stream, so the count does not shift the motion's random draws
+            misses = int(np.random.default_rng([self.seed, 77]).integers(0, MAX_MISSES + 1))
+        self._missed_insertions = misses
+
+    @property
+    def missed_insertions(self) -> int:
+        """How many insertions this demonstration misses before the successful one."""
+        return self._missed_insertions
+
+    def plan(self, robot: ObservedRobot) -> list[Segment]:
+        arm = self.config.arm
+        home = np.asarray(robot.torso_from_tool[arm], dtype=float).copy()
+        peg = self.config.pose("peg")
+        hole = self.config.pose("hole")
+        peg_top_z = peg[2, 3] + PEG_HALF_M[2]
+        grasp_z = peg_top_z - GRASP_BELOW_TOP_M
+        tool_above_bottom = grasp_z - (peg[2, 3] - PEG_HALF_M[2])  # tool height over the peg's bottom
+        surface_z = hole[2, 3]
+        lift_m = float(self.rng.uniform(0.10, 0.13))
+        grasp = top_down_pose(np.array([peg[0, 3], peg[1, 3], grasp_z]), 0.0)
+        above_peg = top_down_pose(grasp[:3, 3] + [0.0, 0.0, 0.08], 0.0)
+        lifted = top_down_pose(grasp[:3, 3] + [0.0, 0.0, lift_m], 0.0)
+
+        def over_hole(dx: float, dy: float, bottom_z: float) -> np.ndarray:
+            return top_down_pose(np.array([hole[0, 3] + dx, hole[1, 3] + dy, bottom_z + tool_above_bottom]), 0.0)
+
+        hover = over_hole(0.0, 0.0, surface_z + HOVER_CLEARANCE_M)
+        d = self.duration
+        segments = [
+            Segment(arm, d(2.2), above_peg, OPEN_M, label="reach above peg"),
+            Segment(arm, d(1.2), grasp, label="descend to peg"),
+            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp"),
+            Segment(arm, d(1.2), lifted, label="lift"),
+            Segment(arm, d(2.2), hover, label="move above hole"),
+        ]
+        for k in range(self.missed_insertions):
+            angle = float(self.rng.uniform(0.0, 2.0 * np.pi))
+            miss_m = float(self.rng.uniform(0.012, 0.02))
+            dx, dy = miss_m * np.cos(angle), miss_m * np.sin(angle)
+            segments += [
+                Segment(arm, d(0.6), over_hole(dx, dy, surface_z + HOVER_CLEARANCE_M), label=f"aim {k + 1} (off)"),
+                Segment(arm, d(1.0), over_hole(dx, dy, surface_z - MISS_PRESS_M), label=f"insert {k + 1} (misses)"),
+                Segment(arm, d(0.8), hover, label=f"back off {k + 1}"),
+            ]
+        segments += [
+            Segment(arm, d(1.4), over_hole(0.0, 0.0, surface_z - INSERT_DEPTH_M), label="insert"),
+            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release"),
+            Segment(arm, d(1.0), top_down_pose(hover[:3, 3] + [0.0, 0.0, 0.06], 0.0), label="lift"),
+            Segment(arm, d(2.0), home, label="return home"),
+        ]
+        return segments

@@ -1,0 +1,69 @@
+"""Scripted teacher of ``whiteboard``: pick the pen, draw an X in the "robot" box, put it back.
+
+The pen is grasped top-down near its top, so its tip sits ``tool_to_tip`` below the tool
+frame; strokes are drawn with the tip pressed ``PRESS_M`` into the board's surface.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim.tasks.whiteboard import BOARD_HALF_M, BOX_HALF_M, HOLDER_HEIGHT_M, PEN_HALF_M, WhiteboardTask
+from sim.teachers.base import CLOSED_M, OPEN_M, ObservedRobot, Segment, Teacher, register_teacher
+from sim.teachers.pick_place import top_down_pose
+
+GRASP_BELOW_TOP_M = 0.03
+PRESS_M = 0.001
+HOVER_M = 0.03
+#: Stroke half length along each box axis, as a fraction of the box half side.
+STROKE_FRACTION = 0.85
+
+
+@register_teacher("whiteboard")
+class WhiteboardTeacher(Teacher):
+    """See the module docstring."""
+
+    def plan(self, robot: ObservedRobot) -> list[Segment]:
+        arm = self.config.arm
+        home = np.asarray(robot.torso_from_tool[arm], dtype=float).copy()
+        pen = self.config.pose("pen")
+        board = self.config.pose("board")
+        holder = self.config.pose("holder")
+        pen_top_z = pen[2, 3] + PEN_HALF_M[2]
+        grasp_z = pen_top_z - GRASP_BELOW_TOP_M
+        tool_to_tip = grasp_z - (pen[2, 3] - PEN_HALF_M[2])
+        surface_z = board[2, 3] + BOARD_HALF_M[2]
+        centre = WhiteboardTask().box_centre_on_board(self.config, "robot")
+        a = STROKE_FRACTION * BOX_HALF_M * float(self.rng.uniform(0.9, 1.05))
+
+        def on_board(u: float, v: float, tip_height: float) -> np.ndarray:
+            p = board @ np.array([centre[0] + u, centre[1] + v, 0.0, 1.0])
+            return top_down_pose(np.array([p[0], p[1], surface_z + tip_height + tool_to_tip]), 0.0)
+
+        grasp = top_down_pose(np.array([pen[0, 3], pen[1, 3], grasp_z]), 0.0)
+        above_pen = top_down_pose(grasp[:3, 3] + [0.0, 0.0, 0.08], 0.0)
+        lifted = top_down_pose(grasp[:3, 3] + [0.0, 0.0, float(self.rng.uniform(0.09, 0.11))], 0.0)
+        put_back = top_down_pose(np.array([holder[0, 3], holder[1, 3], holder[2, 3] + 0.006 + tool_to_tip]), 0.0)
+        above_holder = top_down_pose(put_back[:3, 3] + [0.0, 0.0, HOLDER_HEIGHT_M + 0.03], 0.0)
+        d = self.duration
+        segments = [
+            Segment(arm, d(2.2), above_pen, OPEN_M, label="reach above pen"),
+            Segment(arm, d(1.2), grasp, label="descend to pen"),
+            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp"),
+            Segment(arm, d(1.2), lifted, label="lift pen"),
+        ]
+        for k, (start, end) in enumerate((((-a, -a), (a, a)), ((-a, a), (a, -a))), start=1):
+            segments += [
+                Segment(arm, d(1.6 if k == 1 else 0.8), on_board(*start, HOVER_M), label=f"above stroke {k}"),
+                Segment(arm, d(0.7), on_board(*start, -PRESS_M), label=f"pen down {k}"),
+                Segment(arm, d(1.2), on_board(*end, -PRESS_M), label=f"stroke {k}"),
+                Segment(arm, d(0.6), on_board(*end, HOVER_M), label=f"pen up {k}"),
+            ]
+        segments += [
+            Segment(arm, d(1.8), above_holder, label="move above holder"),
+            Segment(arm, d(1.2), put_back, label="put pen back"),
+            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release"),
+            Segment(arm, d(1.0), above_holder, label="lift"),
+            Segment(arm, d(2.0), home, label="return home"),
+        ]
+        return segments

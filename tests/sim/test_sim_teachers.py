@@ -1,0 +1,124 @@
+import numpy as np
+import pytest
+
+from schemas.messages import EndEffectorTarget, TeleopEvent
+from sim.errors import TeacherError
+from sim.tasks import make_task
+from sim.teachers import make_teacher, teacher_names
+from sim.teachers.runner import run_teacher
+
+
+@pytest.fixture(scope="module")
+def demo_run(physics_world, kinematics):
+    config = physics_world.reset("pick-place", config="demo-2")
+    teacher = make_teacher("pick-place", config, seed=11)
+    return run_teacher(physics_world, teacher, kinematics)
+
+
+def test_teacher_solves_pick_place(demo_run):
+    assert demo_run.success
+    assert not demo_run.timed_out
+    assert demo_run.ik_failures == 0
+
+
+def test_teacher_publishes_only_what_a_person_would(demo_run):
+    assert all(isinstance(m, (EndEffectorTarget, TeleopEvent)) for m in demo_run.messages)
+    events = demo_run.events
+    assert events[0].kind == "demo_start" and events[-1].kind == "demo_end"
+    assert demo_run.messages[0] is events[0] and demo_run.messages[-1] is events[-1]
+    assert {e.task for e in events} == {"pick-place"}
+    stamps = [m.stamp_ns for m in demo_run.messages]
+    assert stamps == sorted(stamps)
+
+
+def test_teacher_never_idles(demo_run):
+    """Between demo start and end, the commanded pose or gripper changes within every 0.3 s."""
+    targets = [m for m in demo_run.messages if isinstance(m, EndEffectorTarget)]
+    values = np.array([m.torso_from_tool.as_list() + [m.gripper_opening_m] for m in targets])
+    stamps = np.array([m.stamp_ns for m in targets]) * 1e-9
+    moving = np.any(np.abs(np.diff(values, axis=0)) > 1e-6, axis=1)
+    still_since = stamps[0]
+    longest = 0.0
+    for t, m in zip(stamps[1:], moving):
+        if m:
+            still_since = t
+        longest = max(longest, t - still_since)
+    assert longest < 0.3
+
+
+def test_speed_varies_between_runs_and_with_the_configuration():
+    task = make_task("pick-place")
+    c1, c5 = task.configuration("demo-1"), task.configuration("demo-5")
+    speeds = {round(make_teacher("pick-place", c1, seed=s).speed, 6) for s in range(5)}
+    assert len(speeds) == 5
+    assert make_teacher("pick-place", c5, seed=0).speed > 1.4 * make_teacher("pick-place", c1, seed=0).speed
+    assert make_teacher("pick-place", c1, seed=3).speed == make_teacher("pick-place", c1, seed=3).speed
+
+
+def test_teacher_registry_errors():
+    assert "pick-place" in teacher_names()
+    config = make_task("pick-place").configuration("demo-1")
+    with pytest.raises(TeacherError):
+        make_teacher("juggling", config)
+    with pytest.raises(TeacherError):
+        make_teacher("pick-place", config, speed=0.0)
+
+
+def test_peg_teacher_misses_then_inserts(physics_world, kinematics):
+    from dataclasses import replace
+
+    base = physics_world.reset("peg-in-hole", config="demo-2")
+    config = replace(base, params={"missed_insertions": 3})
+    teacher = make_teacher("peg-in-hole", config, seed=4)
+    assert teacher.missed_insertions == 3
+    checked = []
+
+    def after_miss(world):
+        if teacher.current_label.startswith("back off") and not checked[-1:] == [teacher.current_label]:
+            checked.append(teacher.current_label)
+            assert not world.success()
+
+    run = run_teacher(physics_world, teacher, kinematics, on_tick=after_miss)
+    assert checked == ["back off 1", "back off 2", "back off 3"]
+    assert run.success
+    labels = [s.label for s in teacher.segments]
+    assert sum(label.startswith("insert ") for label in labels) == 3
+
+
+def test_peg_teacher_misses_vary_with_the_seed():
+    config = make_task("peg-in-hole").configuration("demo-1")
+    counts = {make_teacher("peg-in-hole", config, seed=s).missed_insertions for s in range(40)}
+    assert counts == {0, 1, 2, 3}
+
+
+def test_whiteboard_teacher_draws_an_x_in_the_robot_box(physics_world, kinematics):
+    from sim.tasks.whiteboard import BOX_HALF_M, LABELS
+
+    config = physics_world.reset("whiteboard", config="demo-3")
+    run = run_teacher(physics_world, make_teacher("whiteboard", config, seed=2), kinematics)
+    assert run.success
+    ink = np.asarray(physics_world.task_state["ink"])
+    assert ink.shape[0] > 50  # recorded from pen-tip contacts with the board
+    task = physics_world.task
+    for label in LABELS:
+        inside = np.all(np.abs(ink - task.box_centre_on_board(config, label)) <= BOX_HALF_M, axis=1)
+        assert inside.any() == (label == "robot")
+    pen = physics_world.object_pose("pen")
+    assert pen[2, 2] > 0.95  # put back upright in its holder
+
+
+def test_whiteboard_predicate_rejects_strokes_elsewhere(physics_world):
+    from sim.tasks.whiteboard import BOX_HALF_M
+
+    config = physics_world.reset("whiteboard", config="demo-1")
+    task = physics_world.task
+    centre = task.box_centre_on_board(config, "robot")
+    t = np.linspace(-0.8, 0.8, 40) * BOX_HALF_M
+    x_strokes = [tuple(centre + [s, s]) for s in t] + [tuple(centre + [s, -s]) for s in t]
+    physics_world.task_state["ink"].extend(x_strokes)
+    assert physics_world.success()
+    physics_world.task_state["ink"].append(tuple(task.box_centre_on_board(config, "human")))
+    assert not physics_world.success()
+    physics_world.task_state["ink"].clear()
+    physics_world.task_state["ink"].extend(x_strokes[:40])  # one diagonal only
+    assert not physics_world.success()

@@ -1,0 +1,92 @@
+import numpy as np
+import pytest
+
+from sim.errors import SimError, TaskError, WorldError
+from sim.robot_model import ARM_JOINTS
+from sim.world import HOME_ARM_RAD, JointTargets, World
+
+
+def test_reset_state_is_home_and_consistent(physics_world, kinematics):
+    physics_world.reset("pick-place", config="demo-1")
+    state = physics_world.robot_state()
+    assert state.stamp_ns == 0
+    assert state.joint_positions_rad.shape == (30,) and state.joint_velocities_rad_s.shape == (30,)
+    for arm in ("left", "right"):
+        assert np.allclose(state.arm_joint_positions(arm), HOME_ARM_RAD[arm], atol=1e-5)
+        fk = kinematics.torso_from_tool(arm, state.arm_joint_positions(arm))
+        assert np.allclose(fk, state.torso_from_tool[arm], atol=1e-5)
+        assert state.gripper_opening_m[arm] == pytest.approx(0.08, abs=1e-3)
+    assert set(physics_world.object_poses()) == {"red_block", "green_block"}
+
+
+def test_arm_tracks_a_target_and_gripper_follows_opening(physics_world, kinematics):
+    physics_world.reset("pick-place", config="demo-1")
+    target = kinematics.torso_from_tool("left", HOME_ARM_RAD["left"])
+    target[:3, 3] += [0.1, -0.05, -0.03]
+    result = kinematics.solve_ik("left", target, seed_rad=HOME_ARM_RAD["left"])
+    assert result.success
+    physics_world.step(JointTargets.for_arm("left", result.joint_positions_rad, gripper_opening_m=0.03), ticks=150)
+    state = physics_world.robot_state()
+    assert np.linalg.norm(state.torso_from_tool["left"][:3, 3] - target[:3, 3]) < 1e-3
+    assert state.gripper_opening_m["left"] == pytest.approx(0.03, abs=1.5e-3)
+    assert state.gripper_opening_m["right"] == pytest.approx(0.08, abs=1e-3)  # untouched arm holds
+    assert state.stamp_ns == 150 * physics_world.config.control_period_ns
+
+
+def _command_stream(n: int) -> list[JointTargets]:
+    rng = np.random.default_rng(7)
+    base = HOME_ARM_RAD["left"]
+    out = []
+    for k in range(n):
+        q = base + 0.3 * np.sin(0.05 * k + rng.uniform(0, 0.1, size=7))
+        out.append(JointTargets.for_arm("left", q, gripper_opening_m=0.08 - 0.0005 * k))
+    return out
+
+
+def _record(world: World, commands: list[JointTargets]) -> list[np.ndarray]:
+    world.reset("pick-place", seed=3)
+    stream = []
+    for command in commands:
+        world.step(command)
+        s = world.robot_state()
+        poses = world.object_poses()
+        stream.append(np.concatenate([
+            [s.stamp_ns], s.joint_positions_rad, s.joint_velocities_rad_s,
+            s.torso_from_tool["left"].ravel(), [s.gripper_opening_m["left"]],
+            poses["red_block"].ravel(), poses["green_block"].ravel(),
+        ]))
+    return stream
+
+
+def test_same_task_seed_and_commands_give_identical_state_streams(physics_world):
+    commands = _command_stream(120)
+    first = _record(physics_world, commands)
+    second = _record(physics_world, commands)
+    assert len(first) == len(second) == 120
+    for a, b in zip(first, second):
+        assert np.array_equal(a, b)
+    # and the stream does depend on the commands
+    other = _record(physics_world, _command_stream(60)[::-1] + _command_stream(60))
+    assert not np.array_equal(first[-1], other[-1])
+
+
+def test_bad_use_raises_world_errors(physics_world):
+    fresh = World(camera=None)
+    with pytest.raises(WorldError):
+        fresh.step()
+    with pytest.raises(TaskError):
+        fresh.reset("no-such-task")
+    with pytest.raises(WorldError):
+        physics_world.reset("pick-place", config="demo-1", seed=1)
+    physics_world.reset("pick-place", config="demo-1")
+    with pytest.raises(WorldError, match="not commandable"):
+        physics_world.step(JointTargets.of(["torso_lift_joint"], [0.2]))
+    with pytest.raises(WorldError):
+        physics_world.step(JointTargets.of(ARM_JOINTS["left"], [0.0] * 6))
+    with pytest.raises(WorldError):
+        physics_world.step(JointTargets.of(left_gripper_opening_m=float("nan")))
+    with pytest.raises(WorldError):
+        physics_world.object_pose("blue_block")
+    with pytest.raises(WorldError):
+        physics_world.render()  # built without a camera
+    assert issubclass(WorldError, SimError)
