@@ -1,12 +1,19 @@
 """`lfd bench segment`: segmentation accuracy against peers, and sampler speed (JSON on stdout).
 
-Accuracy: normalised Hamming distance after Hungarian matching on mocap6 (real, 12-D, AR(1)),
-fox-synth (the stored Fox-protocol set) and a freshly generated Hughes-style SynthAR set; our
-BP-AR-HMM is not told the number of behaviours, the peers are (dynamax's EM-fitted
-LinearAutoregressiveHMM, hmmlearn's GaussianHMM, ruptures change points + k-means).
-Peers are optional imports: a missing one is reported, not fatal.
-Speed: the paper's workload (10 chains x 1000 sweeps, 7 sequences x 300 steps x 8 dims) wall
-time, and seconds per sweep against sequence length and count.
+Accuracy: normalised Hamming distance after Hungarian matching (unmatched estimated labels
+count as errors) on mocap6 (real, 12-D, AR(1)), fox-synth (the stored Fox-protocol set) and a
+freshly generated Hughes-style SynthAR set. Our BP-AR-HMM is not told the number of
+behaviours (default SamplerConfig, the chain with the highest joint log prob is kept); the
+peers are (dynamax's EM-fitted LinearAutoregressiveHMM, hmmlearn's GaussianHMM, ruptures
+change points + k-means). Peers are optional imports: a missing one is reported, not fatal.
+Every set also reports the Hamming distance of the kept sample against sweeps and chains
+(``convergence``: iterations -> chains -> Hamming), from one run with checkpoints.
+
+Speed: the paper's workload (10 chains x 1000 sweeps, 7 sequences x 300 steps x 8 dims, 2
+workers) wall time; the kernel load/compile time reported separately (workers load the
+compiled kernels in their initializer, before any chain starts); single-chain seconds per
+sweep against sequence length and count; and the per-move breakdown of one sweep. Load
+averages (`os.getloadavg`) are recorded next to every timing: the machine is shared.
 """
 
 from __future__ import annotations
@@ -15,7 +22,9 @@ import argparse
 import json
 import logging
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -24,6 +33,7 @@ import numpy as np
 logger = logging.getLogger(__name__)
 
 DATA = Path(os.environ.get("LFD_SHARED_DATA", "/work/shared/data"))
+_CHECKPOINTS = (25, 50, 100, 200, 300, 500, 1000, 2000, 5000)
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +44,12 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sets", default="mocap6,fox-synth,synthar", help="comma list of data sets")
     parser.add_argument("--no-peers", action="store_true", help="skip the peer methods")
     parser.add_argument("--no-speed", action="store_true", help="skip the speed section")
+    parser.add_argument("--compile-time", action="store_true",
+                        help="also time a from-scratch numba compile in a fresh process (slow)")
+
+
+def _load() -> list[float]:
+    return [round(v, 2) for v in os.getloadavg()]
 
 
 def _load_set(name: str, seed: int):
@@ -54,13 +70,27 @@ def _ours(seqs, labels, *, chains, iters, seed):
     from services.segmenter.bparhmm import SamplerConfig, fit
     from services.segmenter.metrics import hamming_distance
 
+    marks = tuple(m for m in _CHECKPOINTS if m < iters) + (iters,)
+    load0 = _load()
     t0 = time.perf_counter()
-    res = fit(seqs, SamplerConfig(iterations=iters, chains=chains), seed)
+    res = fit(seqs, SamplerConfig(iterations=iters, chains=chains, checkpoints=marks), seed)
     wall = time.perf_counter() - t0
+    grid: dict[str, dict[str, float]] = {}
+    counts = sorted({c for c in (1, 2, 5, 10, chains) if c <= chains})
+    for m_i, n in enumerate(marks):
+        row = {}
+        for c in counts:
+            best = max(range(c), key=lambda j: (res.traces[j].checkpoints[m_i][1], -j))
+            row[str(c)] = round(hamming_distance(labels, res.traces[best].checkpoints[m_i][2]), 4)
+        grid[str(n)] = row
     return {
-        "hamming": hamming_distance(labels, res.labels), "n_labels": len(res.features),
-        "chains": chains, "iters": iters, "wall_s": wall, "chosen_chain": res.chosen_chain,
-        "chain_log_probs": [t.log_prob for t in res.traces],
+        "hamming": round(hamming_distance(labels, res.labels), 4), "n_labels": len(res.features),
+        "chains": chains, "iters": iters, "wall_s": round(wall, 2), "load_before_after": [load0, _load()],
+        "chosen_chain": res.chosen_chain,
+        "chain_log_probs": [round(t.log_prob, 2) for t in res.traces],
+        "chain_hammings": [round(hamming_distance(labels, t.checkpoints[-1][2]), 4) for t in res.traces],
+        "convergence_iters_chains_hamming": grid,
+        "acceptance_chosen_chain": res.traces[res.chosen_chain].acceptance,
     }
 
 
@@ -86,7 +116,6 @@ def _peer_dynamax(seqs, labels, K, seed):
 
     D = seqs[0].shape[1]
     hmm = LinearAutoregressiveHMM(K, D, num_lags=1)
-    preds = []
     # one concatenated series: dynamax batches need equal lengths; boundaries are few
     y = jnp.asarray(np.vstack(seqs))
     inputs = hmm.compute_inputs(y)
@@ -126,30 +155,92 @@ def _peer_ruptures(seqs, labels, K, seed):
 PEERS = {"dynamax_arhmm_trueK": _peer_dynamax, "hmmlearn_gaussian_trueK": _peer_hmmlearn,
          "ruptures_pelt_kmeans_trueK": _peer_ruptures}
 
+_WARM_SNIPPET = ("import time; t = time.perf_counter(); "
+                 "from services.segmenter.bparhmm.sampler import warmup; t1 = time.perf_counter(); warmup(); "
+                 "print(t1 - t, time.perf_counter() - t1)")
 
-def _speed(quick: bool, seed: int) -> dict:
+
+def _kernel_times(compile_from_scratch: bool) -> dict:
+    """Import and kernel load (numba on-disk cache) time in a fresh process; optionally a
+    from-scratch compile with an empty cache directory."""
+    out: dict = {}
+    env = dict(os.environ)
+    runs = [("cached", env)]
+    tmp = None
+    if compile_from_scratch:
+        tmp = tempfile.TemporaryDirectory(prefix="lfd-numba-")
+        runs.append(("from_scratch", {**env, "NUMBA_CACHE_DIR": tmp.name}))
+    for name, e in runs:
+        load0 = _load()
+        r = subprocess.run([sys.executable, "-c", _WARM_SNIPPET], env=e, capture_output=True, text=True,
+                           check=False)
+        if r.returncode != 0:
+            out[name] = {"error": r.stderr.strip()[-400:]}
+            continue
+        imp, warm = (float(v) for v in r.stdout.split())
+        out[name] = {"import_s": round(imp, 2), "kernels_s": round(warm, 2), "load": load0}
+    if tmp is not None:
+        tmp.cleanup()
+    return out
+
+
+def _sweep_breakdown(seqs, seed: int, sweeps: int) -> dict:
+    """Milliseconds per sweep spent in each move of one chain (after 30 warm-up sweeps)."""
+    from services.segmenter.bparhmm import SamplerConfig
+    from services.segmenter.bparhmm.sampler import Sampler, build_ar_data
+
+    data = build_ar_data(seqs, 1)
+    s = Sampler(data, SamplerConfig(), np.random.default_rng(seed))
+    for _ in range(30):
+        s.sweep()
+    parts = {"shared": s._sample_shared, "unique": s._unique, "z": s._sample_z, "split_merge": s._split_merge,
+             "eta": s._sample_eta, "theta": s._theta, "hyper": s._sample_hyper, "compact": s._compact,
+             "joint_log_prob": s.joint_log_prob}
+    spent = dict.fromkeys(parts, 0.0)
+    for _ in range(sweeps):
+        s._begin_sweep()
+        for name, fn in parts.items():
+            t = time.perf_counter()
+            fn()
+            spent[name] += time.perf_counter() - t
+    out = {k: round(v / sweeps * 1e3, 4) for k, v in spent.items()}
+    out["total"] = round(sum(spent.values()) / sweeps * 1e3, 4)
+    out["K"] = s.K
+    return out
+
+
+def _speed(quick: bool, seed: int, compile_from_scratch: bool) -> dict:
     from services.segmenter.bparhmm import SamplerConfig, fit
+    from services.segmenter.bparhmm.sampler import warmup
     from services.segmenter.bparhmm.synthetic import ar_switching_set
 
-    out: dict = {}
+    out: dict = {"kernel_load": _kernel_times(compile_from_scratch)}
     seqs, _ = ar_switching_set(seed, n_seq=7, T=300, D=8)
     chains, iters = (10, 1000) if not quick else (4, 200)
-    fit(seqs, SamplerConfig(iterations=2, chains=1), seed)  # warm numba cache in this process
+    warmup()  # this process; the workers warm up in their initializer
+    workers = min(2, os.cpu_count() or 1)
+    load0 = _load()
     t0 = time.perf_counter()
-    fit(seqs, SamplerConfig(iterations=iters, chains=chains), seed)
+    fit(seqs, SamplerConfig(iterations=iters, chains=chains, workers=workers), seed)
     out["paper_workload"] = {"chains": chains, "iters": iters, "n_seq": 7, "T": 300, "D": 8,
-                             "workers": min(chains, os.cpu_count() or 1),
-                             "wall_s": time.perf_counter() - t0, "target_wall_s_for_10x1000": 20.0}
+                             "workers": workers, "wall_s": round(time.perf_counter() - t0, 2),
+                             "load_before_after": [load0, _load()], "target_wall_s_for_10x1000": 20.0,
+                             "note": "wall includes process start and kernel load in the workers"}
     n_it = 30 if quick else 100
 
     def per_sweep(n_seq: int, T: int) -> float:
         s, _ = ar_switching_set(seed, n_seq=n_seq, T=T, D=8)
         t = time.perf_counter()
-        fit(s, SamplerConfig(iterations=n_it, chains=1), seed)
-        return (time.perf_counter() - t) / n_it
+        fit(s, SamplerConfig(iterations=n_it, chains=1, workers=1), seed)
+        return round((time.perf_counter() - t) / n_it, 6)
 
+    load0 = _load()
     out["s_per_sweep_vs_length"] = {str(T): per_sweep(7, T) for T in (100, 300, 1000)}
     out["s_per_sweep_vs_count"] = {str(n): per_sweep(n, 300) for n in (2, 7, 20)}
+    out["per_sweep_load"] = [load0, _load()]
+    load0 = _load()
+    out["sweep_breakdown_ms_7x300x8"] = _sweep_breakdown(seqs, seed, 50 if quick else 300)
+    out["sweep_breakdown_load"] = [load0, _load()]
     return out
 
 
@@ -171,7 +262,8 @@ def run(args: argparse.Namespace) -> int:
             for peer, fn in PEERS.items():
                 t0 = time.perf_counter()
                 try:
-                    entry[peer] = {"hamming": fn(seqs, labels, K, args.seed), "wall_s": time.perf_counter() - t0}
+                    entry[peer] = {"hamming": round(fn(seqs, labels, K, args.seed), 4),
+                                   "wall_s": round(time.perf_counter() - t0, 2)}
                 except ImportError as exc:
                     entry[peer] = {"error": f"not installed: {exc}"}
                 except Exception as exc:  # a peer failing must not hide our numbers
@@ -182,6 +274,6 @@ def run(args: argparse.Namespace) -> int:
         report["accuracy"][name] = entry
     if not args.no_speed:
         print("bench segment: speed", file=sys.stderr)
-        report["speed"] = _speed(args.quick, args.seed)
+        report["speed"] = _speed(args.quick, args.seed, args.compile_time)
     print(json.dumps(report, indent=1))
     return 0

@@ -78,6 +78,9 @@ class ChainTrace:
     log_probs: np.ndarray
     n_features: np.ndarray
     acceptance: dict[str, tuple[int, int]]
+    #: (sweep, joint log prob, labels per sequence) of the chain's kept sample at every
+    #: config.checkpoints sweep; labels are raw feature ids (compare after Hungarian matching)
+    checkpoints: tuple[tuple[int, float, list[np.ndarray]], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -206,8 +209,13 @@ def fit(sequences, config: SamplerConfig | None = None, seed: int = 0, *, chains
         features.append(LearnedFeature(
             label=lab, A=st.A[k].copy(), Sigma=st.Sigma[k].copy(), library_id=lib_id,
             owners=tuple(int(i) for i in np.flatnonzero(st.F[:, k])), n_steps=int(np.sum(st.z == k))))
+    def _split(z: np.ndarray) -> list[np.ndarray]:
+        return [np.concatenate([np.repeat(z[a:b][:1], config.order), z[a:b]])
+                for a, b in zip(data.starts[:-1], data.starts[1:])]
+
     traces = [ChainTrace(index=o.index, log_prob=o.log_prob, kept_sweep=o.kept_sweep,
-                         log_probs=o.log_probs, n_features=o.n_features, acceptance=o.acceptance)
+                         log_probs=o.log_probs, n_features=o.n_features, acceptance=o.acceptance,
+                         checkpoints=tuple((n, lp, _split(z)) for n, lp, z in o.checkpoints))
               for o in outputs]
     return SegmentationResult(
         labels=labels, segments=[segments_from_labels(l) for l in labels], features=features,

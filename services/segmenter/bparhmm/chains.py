@@ -1,8 +1,11 @@
 """Several independent chains in parallel processes, each seeded from the run seed.
 
 Chain j's generator is ``np.random.default_rng(np.random.SeedSequence(seed).spawn(chains)[j])``,
-and a chain depends on nothing else, so the result is bit-for-bit identical for the same seed
-whatever the number of worker processes (1 runs the chains in this process).
+and a chain depends on nothing else (the compiled moves draw from numba's generator, which the
+sampler reseeds from the chain's Generator before every sweep), so the result is bit-for-bit
+identical for the same seed whatever the number of worker processes (1 runs the chains in
+this process). Worker processes load (or compile) every numba kernel in their initializer
+(sampler.warmup), so no chain's time includes it.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.segmenter.bparhmm.config import SamplerConfig
-from services.segmenter.bparhmm.sampler import ARData, ChainState, FrozenSkills, Sampler, build_ar_data
+from services.segmenter.bparhmm.sampler import ARData, ChainState, FrozenSkills, Sampler, build_ar_data, warmup
 
 logger = logging.getLogger(__name__)
 
@@ -45,6 +48,8 @@ class ChainOutput:
     log_probs: np.ndarray
     n_features: np.ndarray
     acceptance: dict[str, tuple[int, int]]
+    #: (sweep, joint log prob, z (T,)) of the chain's kept sample at each config.checkpoints sweep
+    checkpoints: tuple[tuple[int, float, np.ndarray], ...] = ()
 
 
 def chain_seeds(seed: int, chains: int) -> list[np.random.SeedSequence]:
@@ -60,6 +65,8 @@ def run_chain(sequences: list[np.ndarray], config: SamplerConfig, seed_seq: np.r
     sampler = Sampler(data, config, np.random.default_rng(seed_seq), library=library)
     best_state, best_lp, best_sweep = None, -math.inf, -1
     lps, nfs = [], []
+    marks = set(config.checkpoints)
+    checkpoints = []
     for sweep in range(config.iterations):
         sampler.sweep()
         record = (sweep + 1) % config.trace_every == 0
@@ -67,9 +74,14 @@ def run_chain(sequences: list[np.ndarray], config: SamplerConfig, seed_seq: np.r
         lp = sampler.joint_log_prob() if need_lp else math.nan
         if record:
             lps.append(lp)
-            nfs.append(sampler.state.K)
+            nfs.append(sampler.K)
         if config.keep == "best" and sweep >= config.burn_in and lp > best_lp:
             best_state, best_lp, best_sweep = sampler.state.copy(), lp, sweep
+        if sweep + 1 in marks:
+            if best_state is None:
+                checkpoints.append((sweep + 1, sampler.joint_log_prob(), sampler.z.copy()))
+            else:
+                checkpoints.append((sweep + 1, float(best_lp), best_state.z.copy()))
         if progress is not None and ((sweep + 1) % _PROGRESS_EVERY == 0 or sweep + 1 == config.iterations):
             progress(index, sweep + 1, config.iterations)
     if best_state is None:
@@ -77,12 +89,13 @@ def run_chain(sequences: list[np.ndarray], config: SamplerConfig, seed_seq: np.r
     acceptance = {k: (sampler.moves.accepted.get(k, 0), v) for k, v in sampler.moves.proposed.items()}
     return ChainOutput(index=index, state=best_state, log_prob=float(best_lp), kept_sweep=best_sweep,
                        log_probs=np.asarray(lps), n_features=np.asarray(nfs, np.int64),
-                       acceptance=acceptance)
+                       acceptance=acceptance, checkpoints=tuple(checkpoints))
 
 
 def _init_worker(q) -> None:
     global _worker_queue
     _worker_queue = q
+    warmup()  # compile / load every kernel once per process, before any chain starts
 
 
 def _queue_progress(index: int, done: int, total: int) -> None:

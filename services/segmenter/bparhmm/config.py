@@ -36,11 +36,15 @@ class SamplerConfig(BaseModel):
     kappa: float = Field(25.0, ge=0, description="Initial sticky self-transition bonus kappa.")
     gamma: float = Field(5.0, gt=0, description="Initial IBP mass gamma (Hughes 5, Fox 0.1).")
     c: float = Field(1.0, gt=0, description="Initial IBP concentration c.")
-    alpha_prior: tuple[float, float] = Field((1.0, 1.0), description="Gamma(shape, rate) prior on alpha.")
-    kappa_prior: tuple[float, float] = Field((25.0, 1.0), description=(
-        "Gamma(shape, rate) prior on kappa: mean 25 keeps the chain sticky."))
-    gamma_prior: tuple[float, float] = Field((1.0, 1.0), description="Gamma(shape, rate) prior on gamma.")
-    c_prior: tuple[float, float] = Field((1.0, 1.0), description="Gamma(shape, rate) prior on c.")
+    # Hyperpriors: the reference sampler's (NPBayesHMM defaultModelParams_BPHMM) vague
+    # Gamma(0.01, 0.01) on alpha, kappa, gamma and c. On mocap6 (seed 0, 4 chains x 300
+    # sweeps) they gave Hamming 0.312 against 0.339 with the informative Gamma(1, 1) /
+    # Gamma(25, 1) priors used before.
+    alpha_prior: tuple[float, float] = Field((0.01, 0.01), description="Gamma(shape, rate) prior on alpha.")
+    kappa_prior: tuple[float, float] = Field((0.01, 0.01), description=(
+        "Gamma(shape, rate) prior on kappa (vague, as the reference; kappa starts at `kappa`)."))
+    gamma_prior: tuple[float, float] = Field((0.01, 0.01), description="Gamma(shape, rate) prior on gamma.")
+    c_prior: tuple[float, float] = Field((0.01, 0.01), description="Gamma(shape, rate) prior on c.")
     # ---- initialisation ---------------------------------------------------------------
     init_features: int = Field(4, ge=1, description=(
         "Features shared by all sequences at the start; z starts as random contiguous blocks."))
@@ -51,6 +55,19 @@ class SamplerConfig(BaseModel):
     move_z: bool = Field(True, description="Blocked resampling of every state sequence.")
     move_split_merge: bool = Field(True, description="Split-merge with sequential allocation.")
     split_merge_tries: int = Field(4, ge=0, description="Split-merge proposals per sweep.")
+    anchor_mode: Literal["data", "uniform"] = Field("data", description=(
+        "How the second split-merge anchor is chosen. 'data' (Hughes et al. 2012): a merge partner "
+        "in another feature with probability proportional to the similarity of its data window to "
+        "the first anchor's, or a split partner in the same feature proportionally to the "
+        "dissimilarity (1/2 each), its proposal probability in the MH ratio; 'uniform'."))
+    anchor_window_half: int = Field(7, ge=1, description=(
+        "Half width (steps) of the window whose ridge AR fit embeds a step for anchor similarity."))
+    anchor_components: int = Field(16, ge=1, description=(
+        "Principal components of the window embedding kept for the similarity kernel."))
+    anchor_bandwidth: float = Field(0.1, gt=0, description=(
+        "Similarity kernel exp(-d^2 / h^2) with h^2 = this fraction of the median squared distance."))
+    anchor_uniform_mix: float = Field(0.1, ge=0, le=1, description=(
+        "Probability of drawing the second anchor uniformly instead (keeps every pair reachable)."))
     move_eta: bool = Field(True, description="Gibbs update of the transition weights.")
     move_theta: bool = Field(True, description="Gibbs update of the AR parameters (MNIW posterior).")
     move_alpha_kappa: bool = Field(True, description="MH updates of alpha and kappa.")
@@ -73,3 +90,6 @@ class SamplerConfig(BaseModel):
         "Which sample of a chain represents it: the one with the highest joint log prob seen "
         "after burn_in sweeps, or the last one."))
     burn_in: int = Field(0, ge=0, description="Sweeps ignored when keep = 'best'.")
+    checkpoints: tuple[int, ...] = Field((), description=(
+        "Sweeps at which every chain records its kept sample (labels and joint log prob) for "
+        "convergence studies; see ChainTrace.checkpoints."))

@@ -15,8 +15,18 @@ import math
 import numpy as np
 from numba import njit
 
+from services.segmenter.bparhmm.linalg_jit import (  # noqa: F401  (lmvgamma re-exported)
+    FAST,
+    chol_jitter,
+    lmvgamma,
+    logml_stats,
+    posterior_into,
+    tril_inv,
+)
+
 LOG_2PI = math.log(2.0 * math.pi)
 LOG_PI = math.log(math.pi)
+LOG_HALF = math.log(0.5)
 NEG_INF = -np.inf
 
 
@@ -64,7 +74,7 @@ def _row_trans(eta, own, trans):
             trans[a, b] = eta[own[a], own[b]] / s
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def forward_logml(ll, eta, own):
     """log p(y_{1:T} | features `own`, eta, theta) with z summed out (scaled forward pass)."""
     T = ll.shape[0]
@@ -130,7 +140,7 @@ def _draw(p, n, u):
     return n - 1
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def backward_sample(ll, eta, own, u):
     """Blocked draw of z (T,) (global feature ids) from p(z | y, eta, theta).
 
@@ -187,142 +197,10 @@ def backward_sample(ll, eta, own, u):
     return z
 
 
-@njit(cache=True)
-def shared_feature_flips(ll, eta, own_mask, m_other, denom, candidates, log_u, current):
-    """MH flips of the shared features of one sequence (z summed out), in place on own_mask.
-
-    own_mask (K,) bool, m_other (K,) owners among the other sequences (library pseudo-counts
-    included), denom = N + c - 1, candidates: feature ids in visiting order, log_u: one
-    log-uniform per candidate, current: log p(y | own_mask) at entry. Returns the final
-    log-likelihood and the number of accepted flips.
-    """
-    K = own_mask.shape[0]
-    accepted = 0
-    for j in range(candidates.shape[0]):
-        k = candidates[j]
-        m = m_other[k]
-        if m <= 0.0:
-            continue
-        n_own = 0
-        for q in range(K):
-            if own_mask[q]:
-                n_own += 1
-        if own_mask[k]:
-            if n_own <= 1:
-                continue
-            own = np.empty(n_own - 1, np.int64)
-            log_prior = math.log(denom - m) - math.log(m)
-        else:
-            own = np.empty(n_own + 1, np.int64)
-            log_prior = math.log(m) - math.log(denom - m)
-        i = 0
-        for q in range(K):
-            if (own_mask[q] and q != k) or (q == k and not own_mask[k]):
-                own[i] = q
-                i += 1
-        proposed = forward_logml(ll, eta, own)
-        if log_u[j] < proposed - current + log_prior:
-            own_mask[k] = not own_mask[k]
-            current = proposed
-            accepted += 1
-    return current, accepted
-
-
 # ----------------------------------------------------------------------------- MNIW (compiled)
-@njit(cache=True)
-def _chol_logdet(a, n):
-    """In-place lower Cholesky of a[:n, :n]; returns log|a| or -inf if not positive definite."""
-    logdet = 0.0
-    for j in range(n):
-        s = a[j, j]
-        for q in range(j):
-            s -= a[j, q] * a[j, q]
-        if not (s > 0.0):
-            return NEG_INF
-        d = math.sqrt(s)
-        a[j, j] = d
-        logdet += 2.0 * math.log(d)
-        for i in range(j + 1, n):
-            s = a[i, j]
-            for q in range(j):
-                s -= a[i, q] * a[j, q]
-            a[i, j] = s / d
-    return logdet
-
-
-@njit(cache=True)
-def lmvgamma(x, D):
-    """log multivariate gamma Gamma_D(x)."""
-    s = 0.25 * D * (D - 1) * LOG_PI
-    for j in range(D):
-        s += math.lgamma(x - 0.5 * j)
-    return s
-
-
-@njit(cache=True)
-def logml(Sxx, Syx, Syy, n, K0, M0K0, M0K0M0, S0, nu0, const0, wP, wV, wD):
-    """Compiled MNIW log marginal likelihood from statistics (same as mniw.log_marginal).
-
-    const0 = D/2 log|K0| + nu0/2 log|S0| - log Gamma_D(nu0/2); wP (P, P), wV (P, D), wD (D, D)
-    are scratch buffers.
-    """
-    D = S0.shape[0]
-    P = K0.shape[0]
-    for i in range(P):
-        for j in range(P):
-            wP[i, j] = K0[i, j] + Sxx[i, j]
-    ldk = _chol_logdet(wP, P)
-    if not (ldk > NEG_INF):
-        return NEG_INF
-    # wV = L^-1 B^T with B = Syx + M0K0 (D, P)
-    for d in range(D):
-        for i in range(P):
-            s = Syx[d, i] + M0K0[d, i]
-            for q in range(i):
-                s -= wP[i, q] * wV[q, d]
-            wV[i, d] = s / wP[i, i]
-    for d in range(D):
-        for e in range(d + 1):
-            s = S0[d, e] + Syy[d, e] + M0K0M0[d, e]
-            for i in range(P):
-                s -= wV[i, d] * wV[i, e]
-            wD[d, e] = s
-            wD[e, d] = s
-    lds = _chol_logdet(wD, D)
-    if not (lds > NEG_INF):
-        return NEG_INF
-    nun = nu0 + n
-    return -0.5 * n * D * LOG_PI - 0.5 * D * ldk - 0.5 * nun * lds + lmvgamma(0.5 * nun, D) + const0
-
-
-@njit(cache=True)
-def _add_point(Sxx, Syx, Syy, y, x, sign):
-    D = y.shape[0]
-    P = x.shape[0]
-    for i in range(P):
-        for j in range(P):
-            Sxx[i, j] += sign * x[i] * x[j]
-    for d in range(D):
-        for i in range(P):
-            Syx[d, i] += sign * y[d] * x[i]
-        for e in range(D):
-            Syy[d, e] += sign * y[d] * y[e]
-
-
-@njit(cache=True)
-def feature_stats(Y, X, z, K):
-    """Per-feature statistics: Sxx (K, P, P), Syx (K, D, P), Syy (K, D, D), n (K,)."""
-    T, D = Y.shape
-    P = X.shape[1]
-    Sxx = np.zeros((K, P, P))
-    Syx = np.zeros((K, D, P))
-    Syy = np.zeros((K, D, D))
-    n = np.zeros(K, np.int64)
-    for t in range(T):
-        k = z[t]
-        _add_point(Sxx[k], Syx[k], Syy[k], Y[t], X[t], 1.0)
-        n[k] += 1
-    return Sxx, Syx, Syy, n
+# The compiled MNIW log marginal likelihood lives in linalg_jit; these names are kept so the
+# split-merge kernel below and the tests read naturally.
+logml = logml_stats
 
 
 @njit(cache=True)
@@ -335,117 +213,293 @@ def seq_log_pz(z, own_count, alpha, kappa):
     out = -math.log(own_count)
     if T < 2:
         return out
-    # transitions sorted by (from, to) to count without a K x K table
-    keys = np.empty(T - 1, np.int64)
     big = 0
     for t in range(T):
         if z[t] > big:
             big = z[t]
     big += 1
+    counts = np.zeros((big, big), np.int64)
     for t in range(1, T):
-        keys[t - 1] = z[t - 1] * big + z[t]
-    keys.sort()
+        counts[z[t - 1], z[t]] += 1
     row_total = alpha * own_count + kappa
     lg_row = math.lgamma(row_total)
-    i = 0
-    cur_row = -1
-    row_n = 0
-    while i < T - 1:
-        j = i
-        while j < T - 1 and keys[j] == keys[i]:
-            j += 1
-        cnt = j - i
-        a = keys[i] // big
-        b = keys[i] % big
-        if a != cur_row:
-            if cur_row >= 0:
-                out += lg_row - math.lgamma(row_total + row_n)
-            cur_row = a
-            row_n = 0
-        row_n += cnt
-        beta = alpha + (kappa if a == b else 0.0)
-        out += math.lgamma(beta + cnt) - math.lgamma(beta)
-        i = j
-    if cur_row >= 0:
-        out += lg_row - math.lgamma(row_total + row_n)
+    for a in range(big):
+        row_n = 0
+        for b in range(big):
+            cnt = counts[a, b]
+            if cnt > 0:
+                row_n += cnt
+                beta = alpha + (kappa if a == b else 0.0)
+                out += math.lgamma(beta + cnt) - math.lgamma(beta)
+        if row_n > 0:
+            out += lg_row - math.lgamma(row_total + row_n)
     return out
 
 
 # ----------------------------------------------------------------------------- split-merge
+# One candidate posterior (reference form; sequential_allocation uses the paired layout below)
+# keeps, per candidate feature c in {0, 1}, the MNIW posterior as
+# Kinv[c] = K_N^-1 (P, P), M[c] = M_N (D, P), Sinv[c] = S_N^-1 (D, D) and scal[c] =
+# (log|S_N|, nu_N, lgamma((nu_N + 1) / 2) - lgamma((nu_N + 1 - D) / 2), n), updated by
+# rank-one (Sherman-Morrison) steps; the predictive of one pair is a matrix-variate t.
+# ``lgd`` (n_max + 1,) tabulates the lgamma difference for nu_N = nu0 + n (predictive_table).
 @njit(cache=True)
-def _post_init(c, Kinv, M, Sinv, scal, K0inv, M0, S0inv, logdetS0, nu0):
+def predictive_table(nu0, D, n_max):
+    """lgd[n] = lgamma((nu0 + n + 1) / 2) - lgamma((nu0 + n + 1 - D) / 2), n = 0..n_max."""
+    out = np.empty(n_max + 1)
+    for n in range(n_max + 1):
+        nu = nu0 + n
+        out[n] = math.lgamma(0.5 * (nu + 1.0)) - math.lgamma(0.5 * (nu + 1.0 - D))
+    return out
+
+
+@njit(cache=True)
+def _post_init(c, Kinv, M, Sinv, scal, K0inv, M0, S0inv, logdetS0, nu0, lgd):
     Kinv[c, :, :] = K0inv
     M[c, :, :] = M0
     Sinv[c, :, :] = S0inv
     scal[c, 0] = logdetS0
     scal[c, 1] = nu0
+    scal[c, 2] = lgd[0]
+    scal[c, 3] = 0.0
 
 
-@njit(cache=True)
-def _predictive(c, y, x, Kinv, M, Sinv, scal, v, e):
-    """log p(y | x, data so far) of posterior c (multivariate t), filling v = K^-1 x, e = y - M x.
-
-    Returns (log predictive, 1 + x^T K^-1 x, e^T S^-1 e).
-    """
-    D = y.shape[0]
-    P = x.shape[0]
+@njit(cache=True, fastmath=FAST, inline="always")
+def _predictive(c, Y, X, t, Kinv, M, Sinv, scal, v, e, w):
+    """log p(y_t | x_t, data so far) of posterior c, filling v[c] = K^-1 x, e[c] = y - M x,
+    w[c] = S^-1 e (v (2, P), e and w (2, D) scratch). Returns (log predictive,
+    1 + x^T K^-1 x, e^T S^-1 e). Rows are indexed, not sliced, to keep the loop view-free."""
+    D = Y.shape[1]
+    P = X.shape[1]
+    for i in range(P):
+        v[c, i] = 0.0
+    for j in range(P):
+        xj = X[t, j]
+        for i in range(P):
+            v[c, i] += Kinv[c, j, i] * xj
     cc = 0.0
     for i in range(P):
-        s = 0.0
-        for j in range(P):
-            s += Kinv[c, i, j] * x[j]
-        v[i] = s
-        cc += s * x[i]
+        cc += v[c, i] * X[t, i]
     for d in range(D):
-        s = y[d]
-        for i in range(P):
-            s -= M[c, d, i] * x[i]
-        e[d] = s
+        e[c, d] = Y[t, d]
+    for i in range(P):
+        xi = X[t, i]
+        for d in range(D):
+            e[c, d] -= M[c, d, i] * xi
+    for d in range(D):
+        w[c, d] = 0.0
+    for f in range(D):
+        ef = e[c, f]
+        for d in range(D):
+            w[c, d] += Sinv[c, f, d] * ef
     q = 0.0
     for d in range(D):
-        s = 0.0
-        for f in range(D):
-            s += Sinv[c, d, f] * e[f]
-        q += s * e[d]
+        q += w[c, d] * e[c, d]
     one_c = 1.0 + cc
     nu = scal[c, 1]
     lp = (-0.5 * D * LOG_PI - 0.5 * D * math.log(one_c) - 0.5 * scal[c, 0]
-          - 0.5 * (nu + 1.0) * math.log1p(q / one_c)
-          + math.lgamma(0.5 * (nu + 1.0)) - math.lgamma(0.5 * (nu + 1.0 - D)))
+          - 0.5 * (nu + 1.0) * math.log1p(q / one_c) + scal[c, 2])
     return lp, one_c, q
 
 
-@njit(cache=True)
-def _post_add(c, y, x, Kinv, M, Sinv, scal, v, e, w):
-    """Rank-one update of posterior c with the pair (y, x) (Sherman-Morrison)."""
-    D = y.shape[0]
-    P = x.shape[0]
-    lp, one_c, q = _predictive(c, y, x, Kinv, M, Sinv, scal, v, e)
+@njit(cache=True, fastmath=FAST, inline="always")
+def _post_update(c, Kinv, M, Sinv, scal, v, e, w, one_c, q, lgd):
+    """Rank-one update of posterior c with a pair whose _predictive filled v[c], e[c], w[c]."""
+    D = e.shape[1]
+    P = v.shape[1]
+    inv_c = 1.0 / one_c
     for i in range(P):
+        vi = v[c, i] * inv_c
         for j in range(P):
-            Kinv[c, i, j] -= v[i] * v[j] / one_c
+            Kinv[c, i, j] -= vi * v[c, j]
     for d in range(D):
+        ed = e[c, d] * inv_c
         for i in range(P):
-            M[c, d, i] += e[d] * v[i] / one_c
+            M[c, d, i] += ed * v[c, i]
+    inv_den = 1.0 / (one_c + q)
     for d in range(D):
-        s = 0.0
+        wd = w[c, d] * inv_den
         for f in range(D):
-            s += Sinv[c, d, f] * e[f]
-        w[d] = s
-    den = one_c + q
-    for d in range(D):
-        for f in range(D):
-            Sinv[c, d, f] -= w[d] * w[f] / den
+            Sinv[c, d, f] -= wd * w[c, f]
     scal[c, 0] += math.log1p(q / one_c)
     scal[c, 1] += 1.0
+    n = scal[c, 3] + 1.0
+    scal[c, 3] = n
+    scal[c, 2] = lgd[int(n)]
+
+
+@njit(cache=True)
+def _post_add(c, Y, X, t, Kinv, M, Sinv, scal, v, e, w, lgd):
+    """Rank-one update of posterior c with the pair (Y[t], X[t]); returns its log predictive.
+    v (2, P), e and w (2, D) are scratch."""
+    lp, one_c, q = _predictive(c, Y, X, t, Kinv, M, Sinv, scal, v, e, w)
+    _post_update(c, Kinv, M, Sinv, scal, v, e, w, one_c, q, lgd)
     return lp
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def _add_row(Sxx, Syx, Syy, c, Y, X, t):
+    """Add the pair (Y[t], X[t]) to statistics slot c of Sxx (C, P, P), Syx (C, D, P), Syy (C, D, D)."""
+    D = Y.shape[1]
+    P = X.shape[1]
+    for i in range(P):
+        xi = X[t, i]
+        for j in range(P):
+            Sxx[c, i, j] += xi * X[t, j]
+    for d in range(D):
+        yd = Y[t, d]
+        for i in range(P):
+            Syx[c, d, i] += yd * X[t, i]
+        for f in range(D):
+            Syy[c, d, f] += yd * Y[t, f]
+
+
+# Paired layout used inside sequential_allocation: both candidate posteriors side by side so
+# that every inner loop runs over 2P or 2D entries (better vectorised than two P-loops):
+# KK (P, 2P) with KK[j, c P + i] = K_N^-1[j, i] of candidate c; MM (P, 2D) with
+# MM[i, c D + d] = M_N[d, i]; SS (D, 2D) with SS[f, c D + d] = S_N^-1[f, d]; scal as above.
+@njit(cache=True)
+def _pair_init(KK, MM, SS, scal, K0inv, M0, S0inv, logdetS0, nu0, lgd):
+    D = M0.shape[0]
+    P = M0.shape[1]
+    for c in range(2):
+        for j in range(P):
+            for i in range(P):
+                KK[j, c * P + i] = K0inv[j, i]
+            for d in range(D):
+                MM[j, c * D + d] = M0[d, j]
+        for f in range(D):
+            for d in range(D):
+                SS[f, c * D + d] = S0inv[f, d]
+        scal[c, 0] = logdetS0
+        scal[c, 1] = nu0
+        scal[c, 2] = lgd[0]
+        scal[c, 3] = 0.0
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def _predictive_pair(Y, X, t, KK, MM, SS, scal, v2, e2, w2):
+    """Log predictives of (Y[t], X[t]) under both candidates, filling v2 = K^-1 x, e2 = y - M x,
+    w2 = S^-1 e for both. Returns (lp0, lp1, 1 + cc0, 1 + cc1, q0, q1)."""
+    D = Y.shape[1]
+    P = X.shape[1]
+    P2 = 2 * P
+    D2 = 2 * D
+    for i in range(P2):
+        v2[i] = 0.0
+    for j in range(P):
+        xj = X[t, j]
+        for i in range(P2):
+            v2[i] += KK[j, i] * xj
+    for d in range(D):
+        e2[d] = Y[t, d]
+        e2[D + d] = Y[t, d]
+    for i in range(P):
+        xi = X[t, i]
+        for q in range(D2):
+            e2[q] -= MM[i, q] * xi
+    for q in range(D2):
+        w2[q] = 0.0
+    for f in range(D):
+        e0 = e2[f]
+        e1 = e2[D + f]
+        for d in range(D):
+            w2[d] += SS[f, d] * e0
+        for d in range(D):
+            w2[D + d] += SS[f, D + d] * e1
+    c0 = 1.0
+    c1 = 1.0
+    for i in range(P):
+        xi = X[t, i]
+        c0 += v2[i] * xi
+        c1 += v2[P + i] * xi
+    q0 = 0.0
+    q1 = 0.0
+    for d in range(D):
+        q0 += w2[d] * e2[d]
+        q1 += w2[D + d] * e2[D + d]
+    k = -0.5 * D * LOG_PI
+    lp0 = (k - 0.5 * D * math.log(c0) - 0.5 * scal[0, 0]
+           - 0.5 * (scal[0, 1] + 1.0) * math.log1p(q0 / c0) + scal[0, 2])
+    lp1 = (k - 0.5 * D * math.log(c1) - 0.5 * scal[1, 0]
+           - 0.5 * (scal[1, 1] + 1.0) * math.log1p(q1 / c1) + scal[1, 2])
+    return lp0, lp1, c0, c1, q0, q1
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def _pair_update(c, KK, MM, SS, scal, v2, e2, w2, one_c, q, lgd):
+    """Rank-one update of candidate c with the pair whose _predictive_pair filled v2, e2, w2."""
+    D = SS.shape[0]
+    P = KK.shape[0]
+    oP = c * P
+    oD = c * D
+    inv_c = 1.0 / one_c
+    for i in range(P):
+        vi = v2[oP + i] * inv_c
+        for j in range(P):
+            KK[i, oP + j] -= vi * v2[oP + j]
+    for i in range(P):
+        vi = v2[oP + i] * inv_c
+        for d in range(D):
+            MM[i, oD + d] += vi * e2[oD + d]
+    inv_den = 1.0 / (one_c + q)
+    for f in range(D):
+        wf = w2[oD + f] * inv_den
+        for d in range(D):
+            SS[f, oD + d] -= wf * w2[oD + d]
+    scal[c, 0] += math.log1p(q / one_c)
+    scal[c, 1] += 1.0
+    n = scal[c, 3] + 1.0
+    scal[c, 3] = n
+    scal[c, 2] = lgd[int(n)]
+
+
+@njit(cache=True)
+def _pair_from_stats(c, Sxx, Syx, Syy, n, K0, M0K0, M0K0M0, S0, nu0, lgd, KK, MM, SS, scal,
+                     wKN, wLK, wMN, wSN, wLi, wLs, wLsi):
+    """Candidate c of the paired layout recomputed exactly from its statistics slot c."""
+    D = S0.shape[0]
+    P = K0.shape[0]
+    nu = posterior_into(Sxx[c], Syx[c], Syy[c], n, K0, M0K0, M0K0M0, S0, nu0, wKN, wLK, wMN, wSN)
+    tril_inv(wLK, wLi)  # K_N^-1 = LK^-T LK^-1
+    for i in range(P):
+        for j in range(P):
+            acc = 0.0
+            for q in range(max(i, j), P):
+                acc += wLi[q, i] * wLi[q, j]
+            KK[i, c * P + j] = acc
+        for d in range(D):
+            MM[i, c * D + d] = wMN[d, i]
+    ld = chol_jitter(wSN, wLs)
+    tril_inv(wLs, wLsi)
+    for f in range(D):
+        for d in range(D):
+            acc = 0.0
+            for q in range(max(f, d), D):
+                acc += wLsi[q, f] * wLsi[q, d]
+            SS[f, c * D + d] = acc
+    scal[c, 0] = ld
+    scal[c, 1] = nu
+    scal[c, 3] = n
+    scal[c, 2] = lgd[int(n)]
+
+
+@njit(cache=True, fastmath=FAST)
+def _pair_add(c, Y, X, t, KK, MM, SS, scal, v2, e2, w2, lgd):
+    """Add (Y[t], X[t]) to candidate c; returns its log predictive."""
+    lp0, lp1, c0, c1, q0, q1 = _predictive_pair(Y, X, t, KK, MM, SS, scal, v2, e2, w2)
+    if c == 0:
+        _pair_update(0, KK, MM, SS, scal, v2, e2, w2, c0, q0, lgd)
+        return lp0
+    _pair_update(1, KK, MM, SS, scal, v2, e2, w2, c1, q1, lgd)
+    return lp1
 
 
 @njit(cache=True)
 def sequential_allocation(
     Y, X, steps, seq_ptr, opt_mask, in_set, is_first, alloc, forced, forced_opt,
     anchor_a, anchor_b, alpha, kappa, u, K0, M0K0, M0K0M0, S0, nu0, const0,
-    K0inv, M0, S0inv, logdetS0,
+    K0inv, M0, S0inv, logdetS0, lgd,
 ):
     """Sequential allocation of the steps of one feature into two (Hughes et al. 2012).
 
@@ -460,25 +514,31 @@ def sequential_allocation(
     """
     D = Y.shape[1]
     P = X.shape[1]
-    Kinv = np.empty((2, P, P))
-    M = np.empty((2, D, P))
-    Sinv = np.empty((2, D, D))
-    scal = np.empty((2, 2))
-    v = np.empty(P)
-    e = np.empty(D)
-    w = np.empty(D)
+    KK = np.empty((P, 2 * P))
+    MM = np.empty((P, 2 * D))
+    SS = np.empty((D, 2 * D))
+    scal = np.empty((2, 4))
+    v2 = np.empty(2 * P)
+    e2 = np.empty(2 * D)
+    w2 = np.empty(2 * D)
     Sxx = np.zeros((3, P, P))
     Syx = np.zeros((3, D, P))
     Syy = np.zeros((3, D, D))
     nn = np.zeros(3)
-    for c in range(2):
-        _post_init(c, Kinv, M, Sinv, scal, K0inv, M0, S0inv, logdetS0, nu0)
-    _post_add(0, Y[anchor_a], X[anchor_a], Kinv, M, Sinv, scal, v, e, w)
-    _add_point(Sxx[0], Syx[0], Syy[0], Y[anchor_a], X[anchor_a], 1.0)
+    _pair_init(KK, MM, SS, scal, K0inv, M0, S0inv, logdetS0, nu0, lgd)
+    _pair_add(0, Y, X, anchor_a, KK, MM, SS, scal, v2, e2, w2, lgd)
+    _add_row(Sxx, Syx, Syy, 0, Y, X, anchor_a)
     nn[0] += 1
-    _post_add(1, Y[anchor_b], X[anchor_b], Kinv, M, Sinv, scal, v, e, w)
-    _add_point(Sxx[1], Syx[1], Syy[1], Y[anchor_b], X[anchor_b], 1.0)
+    _pair_add(1, Y, X, anchor_b, KK, MM, SS, scal, v2, e2, w2, lgd)
+    _add_row(Sxx, Syx, Syy, 1, Y, X, anchor_b)
     nn[1] += 1
+    wKN = np.empty((P, P))
+    wLK = np.empty((P, P))
+    wMN = np.empty((D, P))
+    wSN = np.empty((D, D))
+    wLi = np.empty((P, P))
+    wLs = np.empty((D, D))
+    wLsi = np.empty((D, D))
     S = seq_ptr.shape[0] - 1
     options = np.empty(S, np.int64)
     logq = 0.0
@@ -491,14 +551,16 @@ def sequential_allocation(
         hi = seq_ptr[s + 1]
         # ---- ownership option, scored with the statistics before this sequence
         score[:] = 0.0
-        for j in range(lo, hi):
+        n_opt = 0
+        for o in range(3):
+            if opt_mask[s, o]:
+                n_opt += 1
+        for j in range(lo, hi if n_opt > 1 else lo):
             t = steps[j]
-            pa = _predictive(0, Y[t], X[t], Kinv, M, Sinv, scal, v, e)[0]
-            pb = _predictive(1, Y[t], X[t], Kinv, M, Sinv, scal, v, e)[0]
+            pa, pb, _c0, _c1, _q0, _q1 = _predictive_pair(Y, X, t, KK, MM, SS, scal, v2, e2, w2)
             score[0] += pa
             score[1] += pb
-            mx = max(pa, pb)
-            score[2] += mx + math.log(0.5 * math.exp(pa - mx) + 0.5 * math.exp(pb - mx))
+            score[2] += max(pa, pb) + LOG_HALF + math.log1p(math.exp(-abs(pa - pb)))
         n_allowed = 0
         mx = NEG_INF
         for o in range(3):
@@ -529,28 +591,42 @@ def sequential_allocation(
                     prev = 2
                 else:
                     prev = alloc[t - 1]
-                w0 = _predictive(0, Y[t], X[t], Kinv, M, Sinv, scal, v, e)[0] + math.log(
-                    alpha + cnt[prev, 0] + (kappa if prev == 0 else 0.0))
-                w1 = _predictive(1, Y[t], X[t], Kinv, M, Sinv, scal, v, e)[0] + math.log(
-                    alpha + cnt[prev, 1] + (kappa if prev == 1 else 0.0))
-                mx = max(w0, w1)
-                p0 = math.exp(w0 - mx)
-                p1 = math.exp(w1 - mx)
-                pa = p0 / (p0 + p1)
+                p0, p1, c0, c1, q0, q1 = _predictive_pair(Y, X, t, KK, MM, SS, scal, v2, e2, w2)
+                w0 = p0 + math.log(alpha + cnt[prev, 0] + (kappa if prev == 0 else 0.0))
+                w1 = p1 + math.log(alpha + cnt[prev, 1] + (kappa if prev == 1 else 0.0))
+                # p(a) = 1 / (1 + exp(w1 - w0)) and both log-probabilities, overflow-free
+                dw = w1 - w0
+                ex = math.exp(-abs(dw))
+                l1p = math.log1p(ex)
+                if dw > 0.0:
+                    pa = ex / (1.0 + ex)
+                    log_pa = -dw - l1p
+                    log_pb = -l1p
+                else:
+                    pa = 1.0 / (1.0 + ex)
+                    log_pa = -l1p
+                    log_pb = dw - l1p
                 if forced:
                     lab = alloc[t]
                 else:
                     lab = 0 if u[ui] < pa else 1
                 ui += 1
-                pl = pa if lab == 0 else 1.0 - pa
-                logq += math.log(max(pl, 1e-300))
+                logq += log_pa if lab == 0 else log_pb
                 cnt[prev, lab] += 1.0
+                if lab == 0:
+                    _pair_update(0, KK, MM, SS, scal, v2, e2, w2, c0, q0, lgd)
+                else:
+                    _pair_update(1, KK, MM, SS, scal, v2, e2, w2, c1, q1, lgd)
             else:
                 lab = opt
             alloc[t] = lab
-            _post_add(lab, Y[t], X[t], Kinv, M, Sinv, scal, v, e, w)
-            _add_point(Sxx[lab], Syx[lab], Syy[lab], Y[t], X[t], 1.0)
+            _add_row(Sxx, Syx, Syy, lab, Y, X, t)
             nn[lab] += 1
+        if opt != 2 and hi > lo:
+            # a whole sequence went to one side: refresh that posterior from its statistics
+            # in one block instead of one rank-one step per pair
+            _pair_from_stats(opt, Sxx, Syx, Syy, nn[opt], K0, M0K0, M0K0M0, S0, nu0, lgd,
+                             KK, MM, SS, scal, wKN, wLK, wMN, wSN, wLi, wLs, wLsi)
     wP = np.empty((P, P))
     wV = np.empty((P, D))
     wD = np.empty((D, D))

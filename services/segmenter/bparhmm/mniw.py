@@ -6,8 +6,9 @@ Model of one AR behaviour with D output dims and P = D * r regressor dims::
     A | Sigma ~ MN(M, Sigma, K^-1)    (D, P), K is the (P, P) column precision
     y_t = A x_t + e_t,  e_t ~ N(0, Sigma)
 
-All functions are pure numpy; the compiled twin of `log_marginal` used inside the
-split-merge kernel lives in `kernels.py` and is tested against this one.
+All functions are pure numpy and serve as the reference: the sampler uses the compiled twins
+in `linalg_jit.py` (posterior, Bartlett sampling, density, log marginal), which the tests
+check against these.
 """
 
 from __future__ import annotations

@@ -2,9 +2,20 @@
 
 A sweep runs, in Hughes' order: shared-feature MH (z summed out), unique-feature
 reversible-jump birth/death with data-driven proposals, blocked z sampling, split-merge with
-sequential allocation (collapsed over eta and theta), eta, theta, alpha/kappa, gamma, c, and
-finally compacts the feature ids. Frozen features (a skill library) keep their theta and are
-never split, merged or removed.
+sequential allocation and data-driven anchors (collapsed over eta and theta), eta, theta,
+alpha/kappa, gamma, c, and finally compacts the feature ids. Frozen features (a skill
+library) keep their theta and are never split, merged or removed.
+
+Every move is one compiled call (services.segmenter.bparhmm.moves) working in place on
+capacity buffers: the live features are slots 0..K-1 of arrays sized Kc >= K, grown by
+doubling when a sweep could need more, so a sweep allocates nothing in Python. The per-step
+log-likelihood matrix ``ll`` (T, Kc) is updated incrementally: a birth computes one new
+column, a split copies one, compaction moves columns, and the theta move recomputes only the
+columns of the features it resampled.
+
+Randomness: the chain's numpy Generator is the only seed. Before each sweep it draws the
+seed of numba's internal generator, which the compiled moves use, so a chain is a pure
+function of its seed whatever process runs it.
 
 Array conventions: N sequences, T = total AR steps (each sequence loses its first r steps),
 D output dims, P = D * r regressors, K features. ``z`` (T,) holds global feature ids.
@@ -17,9 +28,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import gammaln
 
-from services.segmenter.bparhmm import kernels, mniw
+from services.segmenter.bparhmm import anchors, kernels, linalg_jit, mniw, moves
 from services.segmenter.bparhmm.config import SamplerConfig
 from services.segmenter.errors import ConfigError, InputDataError
 
@@ -152,6 +162,9 @@ def _log_gamma_pdf(x: float, shape: float, rate: float) -> float:
     return shape * math.log(rate) - math.lgamma(shape) + (shape - 1) * math.log(x) - rate * x
 
 
+_SEED_SPAN = 2 ** 32
+
+
 class Sampler:
     """One MCMC chain. Call `sweep()` repeatedly; read `state` and `joint_log_prob()`."""
 
@@ -163,57 +176,100 @@ class Sampler:
         self.prior = prior if prior is not None else build_prior(config, data)
         self.n_lib = 0 if library is None else int(library.n_sequences)
         p = self.prior
+        D, P = p.dim, p.regressors
+        self._D, self._P = D, P
+        self._M0 = np.ascontiguousarray(p.M, dtype=np.float64)
+        self._K0 = np.ascontiguousarray(p.K, dtype=np.float64)
+        self._S0 = np.ascontiguousarray(p.S, dtype=np.float64)
+        self._nu0 = float(p.nu)
         self._M0K0 = np.ascontiguousarray(p.M @ p.K)
         self._M0K0M0 = np.ascontiguousarray(p.M @ p.K @ p.M.T)
-        D = p.dim
-        self._const0 = (0.5 * D * mniw.logdet_pd(p.K) + 0.5 * p.nu * mniw.logdet_pd(p.S)
-                        - float(kernels.lmvgamma(0.5 * p.nu, D)))
+        self._LK0 = np.ascontiguousarray(mniw.chol(p.K))
+        self._LS0 = np.ascontiguousarray(mniw.chol(p.S))
+        self._ldK0 = float(2.0 * np.log(np.diag(self._LK0)).sum())
+        self._ldS0 = float(2.0 * np.log(np.diag(self._LS0)).sum())
+        self._const0 = 0.5 * D * self._ldK0 + 0.5 * p.nu * self._ldS0 - mniw.multigammaln(0.5 * p.nu, D)
         self._K0inv = np.ascontiguousarray(np.linalg.inv(p.K))
         self._S0inv = np.ascontiguousarray(np.linalg.inv(p.S))
-        self._logdetS0 = mniw.logdet_pd(p.S)
+        self._lgd = kernels.predictive_table(self._nu0, D, int(data.Y.shape[0]) + 2)
+        lengths = np.diff(data.starts)
+        self._seq_of = np.repeat(np.arange(data.n_seq, dtype=np.int64), lengths)
+        if config.anchor_mode == "data" and data.Y.shape[0] > 2:
+            self._emb, self._bw2 = anchors.anchor_embedding(
+                data.Y, data.X, data.starts, half=config.anchor_window_half, ridge=config.k0,
+                components=config.anchor_components, bandwidth_frac=config.anchor_bandwidth)
+        else:
+            self._emb, self._bw2 = np.zeros((data.Y.shape[0], 1)), 0.0
+        self._seq_ll = np.full(data.n_seq, np.nan)
+        self._stats_fresh = False
         self.moves = MoveStats()
-        self.state = self._initial_state(library)
-        self._refresh_theta_cache()
+        self._init_state(library)
 
-    # ------------------------------------------------------------------ helpers
+    # ------------------------------------------------------------------ buffers
+    def _allocate(self, cap: int) -> None:
+        N, T = self.data.n_seq, self.data.Y.shape[0]
+        D, P = self._D, self._P
+        self._cap = cap
+        self._F = np.zeros((N, cap), bool)
+        self._eta = np.ones((N, cap, cap))
+        self._A = np.zeros((cap, D, P))
+        self._Sigma = np.zeros((cap, D, D))
+        self._L_inv = np.zeros((cap, D, D))
+        self._logdet = np.zeros(cap)
+        self._frozen = np.zeros(cap, bool)
+        self._lib_counts = np.zeros(cap)
+        self._lib_index = np.full(cap, -1, np.int64)
+        self._ll = np.zeros((T, cap))
+        self._Sxx = np.zeros((cap, P, P))
+        self._Syx = np.zeros((cap, D, P))
+        self._Syy = np.zeros((cap, D, D))
+        self._cnt = np.zeros(cap)
+
+    def _ensure_capacity(self, need: int) -> None:
+        """Grow every per-feature buffer (doubling) so that at least ``need`` slots exist."""
+        if need <= self._cap:
+            return
+        cap = max(need, 2 * self._cap)
+        K = self.K
+        old = (self._F, self._eta, self._A, self._Sigma, self._L_inv, self._logdet, self._frozen,
+               self._lib_counts, self._lib_index, self._ll)
+        self._allocate(cap)
+        F, eta, A, Sigma, L_inv, logdet, frozen, lib_counts, lib_index, ll = old
+        self._F[:, :K] = F[:, :K]
+        self._eta[:, :K, :K] = eta[:, :K, :K]
+        self._A[:K], self._Sigma[:K], self._L_inv[:K] = A[:K], Sigma[:K], L_inv[:K]
+        self._logdet[:K], self._frozen[:K] = logdet[:K], frozen[:K]
+        self._lib_counts[:K], self._lib_index[:K] = lib_counts[:K], lib_index[:K]
+        self._ll[:, :K] = ll[:, :K]
+
+    @property
+    def state(self) -> ChainState:
+        """The live state as views into the buffers (use ``.copy()`` to keep it)."""
+        K = self.K
+        return ChainState(
+            F=self._F[:, :K], eta=self._eta[:, :K, :K], A=self._A[:K], Sigma=self._Sigma[:K],
+            frozen=self._frozen[:K], lib_counts=self._lib_counts[:K], lib_index=self._lib_index[:K],
+            z=self.z, alpha=self.alpha, kappa=self.kappa, gamma=self.gamma, c=self.c)
+
     @property
     def n_all(self) -> int:
         return self.data.n_seq + self.n_lib
 
-    def _logml(self, Sxx, Syx, Syy, n) -> float:
-        P, D = self.prior.regressors, self.prior.dim
-        return float(kernels.logml(Sxx, Syx, Syy, float(n), self.prior.K, self._M0K0, self._M0K0M0,
-                                   self.prior.S, self.prior.nu, self._const0,
-                                   np.empty((P, P)), np.empty((P, D)), np.empty((D, D))))
+    @property
+    def ll(self) -> np.ndarray:
+        """(T, K) per-step AR log-likelihood of every live feature."""
+        return self._ll[:, : self.K]
 
-    def _refresh_theta_cache(self) -> None:
-        s = self.state
-        L = np.linalg.cholesky(s.Sigma)
-        self._L_inv = np.ascontiguousarray(np.linalg.inv(L))
-        self._logdet = 2.0 * np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)
-        self.ll = kernels.ar_loglik(self.data.Y, self.data.X, s.A, self._L_inv, self._logdet)
-
-    def _column_ll(self, A: np.ndarray, Sigma: np.ndarray, rows: slice | None = None) -> np.ndarray:
-        L = mniw.chol(Sigma)
-        L_inv = np.linalg.inv(L)[None]
-        logdet = np.array([2.0 * np.log(np.diag(L)).sum()])
-        Y = self.data.Y if rows is None else self.data.Y[rows]
-        X = self.data.X if rows is None else self.data.X[rows]
-        return kernels.ar_loglik(Y, X, A[None], np.ascontiguousarray(L_inv), logdet)[:, 0]
-
-    def _own(self, i: int) -> np.ndarray:
-        return np.flatnonzero(self.state.F[i]).astype(np.int64)
-
-    def _seq_loglik(self, i: int) -> float:
-        sl = self.data.seq(i)
-        return float(kernels.forward_logml(self.ll[sl], self.state.eta[i], self._own(i)))
+    def _seed_numba(self) -> None:
+        linalg_jit.seed(int(self.rng.integers(_SEED_SPAN)))
 
     # ------------------------------------------------------------------ initial state
-    def _initial_state(self, library: FrozenSkills | None) -> ChainState:
+    def _init_state(self, library: FrozenSkills | None) -> None:
         cfg, rng, data = self.cfg, self.rng, self.data
-        N, D, P = data.n_seq, self.prior.dim, self.prior.regressors
+        N = data.n_seq
         L = 0 if library is None else len(library.ids)
         K = L + cfg.init_features
+        self._allocate(max(16, 2 * (K + N + cfg.split_merge_tries)))
         z = np.empty(data.Y.shape[0], np.int64)
         for i in range(N):
             sl = data.seq(i)
@@ -223,342 +279,116 @@ class Sampler:
                 length = int(rng.geometric(1.0 / cfg.init_block_steps))
                 z[sl.start + t: sl.start + t + length] = L + int(rng.integers(cfg.init_features))
                 t += length
-        A = np.zeros((K, D, P))
-        Sigma = np.zeros((K, D, D))
-        if library is not None and L:
-            A[:L] = library.A
-            Sigma[:L] = library.Sigma
-        Sxx, Syx, Syy, cnt = kernels.feature_stats(data.Y, data.X, z, K)
-        for k in range(L, K):
-            post = mniw.posterior(self.prior, mniw.SuffStats(Sxx[k], Syx[k], Syy[k], int(cnt[k])))
-            A[k], Sigma[k] = mniw.sample(post, rng)
-        frozen = np.zeros(K, bool)
-        frozen[:L] = True
-        lib_counts = np.zeros(K)
-        lib_index = np.full(K, -1, np.int64)
-        if library is not None and L:
-            lib_counts[:L] = library.usage
-            lib_index[:L] = np.arange(L)
-        state = ChainState(
-            F=np.ones((N, K), bool), eta=rng.gamma(cfg.alpha, size=(N, K, K)), A=A, Sigma=Sigma,
-            frozen=frozen, lib_counts=lib_counts, lib_index=lib_index, z=z,
-            alpha=cfg.alpha, kappa=cfg.kappa, gamma=cfg.gamma, c=cfg.c)
-        self.state = state
+        self.z = z
+        self.K = K
+        self.alpha, self.kappa, self.gamma, self.c = cfg.alpha, cfg.kappa, cfg.gamma, cfg.c
+        self._F[:, :K] = True
+        if L:
+            self._A[:L] = library.A
+            self._Sigma[:L] = library.Sigma
+            for k in range(L):
+                Lk = mniw.chol(library.Sigma[k])
+                self._L_inv[k] = np.linalg.inv(Lk)
+                self._logdet[k] = 2.0 * np.log(np.diag(Lk)).sum()
+            self._frozen[:L] = True
+            self._lib_counts[:L] = library.usage
+            self._lib_index[:L] = np.arange(L)
+            moves.refresh_loglik(data.Y, data.X, self._A, self._L_inv, self._logdet, self._ll,
+                                 0, L, 0, data.Y.shape[0])
+        self._seed_numba()
+        self._theta()
         self._sample_eta()
-        return state
 
     # ------------------------------------------------------------------ one sweep
     def sweep(self) -> None:
         """One full MCMC sweep (all enabled moves, then compaction)."""
         cfg = self.cfg
-        seq_ll = None
+        self._begin_sweep()
         if cfg.move_shared:
-            seq_ll = self._sample_shared_features()
+            self._sample_shared()
         if cfg.move_unique:
-            self._sample_unique_features(seq_ll)
+            self._unique()
         if cfg.move_z:
             self._sample_z()
-        if cfg.move_split_merge:
-            for _ in range(cfg.split_merge_tries):
-                self._split_merge()
+        if cfg.move_split_merge and cfg.split_merge_tries > 0:
+            self._split_merge()
         if cfg.move_eta:
             self._sample_eta()
         if cfg.move_theta:
-            self._sample_theta()
+            self._theta()
+        self._sample_hyper()
+        self._compact()
+
+    def _begin_sweep(self) -> None:
+        """Seed numba's generator from the chain's, make room for new features, reset caches."""
+        self._seed_numba()
+        self._stats_fresh = False
+        self._ensure_capacity(self.K + self.data.n_seq + self.cfg.split_merge_tries + 1)
+        self._seq_ll[:] = np.nan
+
+    def _sample_shared(self) -> None:
+        data = self.data
+        acc, prop = moves.shared_moves(self._ll, data.starts, self._eta, self._F, self.K,
+                                       self._lib_counts, self.n_all + self.c - 1.0, self._seq_ll)
+        self.moves.add("shared", acc, prop)
+
+    def _sample_z(self) -> None:
+        moves.z_moves(self._ll, self.data.starts, self._eta, self._F, self.K, self.z)
+
+    def _sample_eta(self) -> None:
+        moves.eta_moves(self.z, self.data.starts, self._F, self.K, self._eta, self.alpha, self.kappa)
+
+    def _sample_hyper(self) -> None:
+        cfg = self.cfg
         if cfg.move_alpha_kappa:
             self._sample_alpha_kappa()
         if cfg.move_gamma:
             self._sample_gamma()
         if cfg.move_c:
             self._sample_c()
-        self._compact()
 
-    # ------------------------------------------------------------------ shared features
-    def _sample_shared_features(self) -> np.ndarray:
-        s, data, rng = self.state, self.data, self.rng
-        N = data.n_seq
-        denom = self.n_all + s.c - 1.0
-        m = s.F.sum(axis=0).astype(float) + s.lib_counts
-        out = np.empty(N)
-        for i in range(N):
-            sl = data.seq(i)
-            own_mask = s.F[i].copy()
-            m_other = m - own_mask
-            cand = np.flatnonzero(m_other > 0)
-            cand = rng.permutation(cand).astype(np.int64)
-            log_u = np.log(rng.random(cand.shape[0]))
-            ll_i = self.ll[sl]
-            cur = float(kernels.forward_logml(ll_i, s.eta[i], np.flatnonzero(own_mask).astype(np.int64)))
-            cur, acc = kernels.shared_feature_flips(ll_i, s.eta[i], own_mask, m_other, denom, cand, log_u, cur)
-            self.moves.add("shared", acc, int(cand.shape[0]))
-            m += own_mask.astype(float) - s.F[i]
-            s.F[i] = own_mask
-            out[i] = cur
-        return out
-
-    # ------------------------------------------------------------------ unique features
-    def _window_posterior(self, i: int) -> mniw.MNIW:
-        lo, hi = self.cfg.birth_window_steps
-        sl = self.data.seq(i)
-        n = sl.stop - sl.start
-        length = int(min(n, self.rng.integers(lo, hi + 1)))
-        start = sl.start + int(self.rng.integers(0, n - length + 1))
-        w = slice(start, start + length)
-        return mniw.posterior(self.prior, mniw.suff_stats(self.data.Y[w], self.data.X[w]))
-
-    def _log_q_birth(self, post: mniw.MNIW, A: np.ndarray, Sigma: np.ndarray) -> tuple[float, float]:
-        mix = self.cfg.birth_prior_mix
-        lp0 = mniw.log_density(self.prior, A, Sigma)
-        terms = []
-        if mix > 0:
-            terms.append(math.log(mix) + lp0)
-        if mix < 1:
-            terms.append(math.log(1.0 - mix) + mniw.log_density(post, A, Sigma))
-        return float(np.logaddexp.reduce(terms)), lp0
-
-    def _sample_unique_features(self, seq_ll: np.ndarray | None) -> None:
-        s, data, rng, cfg = self.state, self.data, self.rng, self.cfg
-        for i in range(data.n_seq):
-            m = s.F.sum(axis=0)
-            uniq = np.flatnonzero(s.F[i] & (m == 1) & ~s.frozen & (s.lib_counts == 0))
-            n_u = uniq.shape[0]
-            lam = s.gamma * s.c / (s.c + self.n_all - 1.0)
-            cur = self._seq_loglik(i) if seq_ll is None else float(seq_ll[i])
-            sl = data.seq(i)
-            own = self._own(i)
-            birth = rng.random() < 0.5
-            post = self._window_posterior(i)
-            if birth:
-                if rng.random() < cfg.birth_prior_mix:
-                    A, Sigma = mniw.sample(self.prior, rng)
-                else:
-                    A, Sigma = mniw.sample(post, rng)
-                log_q, lp0 = self._log_q_birth(post, A, Sigma)
-                col_i = self._column_ll(A, Sigma, sl)
-                K = s.K
-                # augmented eta for the new feature, drawn from its prior
-                new_row = rng.gamma(s.alpha, size=K + 1)
-                new_row[K] = rng.gamma(s.alpha + s.kappa)
-                new_col = rng.gamma(s.alpha, size=K)
-                eta_i = np.empty((K + 1, K + 1))
-                eta_i[:K, :K] = s.eta[i]
-                eta_i[K, :] = new_row
-                eta_i[:K, K] = new_col
-                ll_i = np.empty((sl.stop - sl.start, K + 1))
-                ll_i[:, :K] = self.ll[sl]
-                ll_i[:, K] = col_i
-                new = float(kernels.forward_logml(ll_i, eta_i, np.append(own, K).astype(np.int64)))
-                log_r = new - cur + math.log(lam) - math.log(n_u + 1) + lp0 - log_q
-                ok = math.log(rng.random()) < log_r
-                self.moves.add("birth", ok)
-                if ok:
-                    self._append_feature(A, Sigma, self._column_ll(A, Sigma), owner=i,
-                                         eta_row=new_row, eta_col=new_col)
-            else:
-                if n_u == 0 or own.shape[0] <= 1:
-                    continue
-                k = int(uniq[rng.integers(n_u)])
-                log_q, lp0 = self._log_q_birth(post, s.A[k], s.Sigma[k])
-                new = float(kernels.forward_logml(self.ll[sl], s.eta[i], own[own != k]))
-                log_r = new - cur - math.log(lam) + math.log(n_u) - lp0 + log_q
-                ok = math.log(rng.random()) < log_r
-                self.moves.add("death", ok)
-                if ok:
-                    s.F[i, k] = False
-
-    def _append_feature(self, A, Sigma, col, *, owner: int, eta_row=None, eta_col=None) -> int:
-        """Add a new (unfrozen) feature owned by `owner`; returns its id."""
-        s = self.state
-        N, K = s.F.shape
-        F = np.zeros((N, K + 1), bool)
-        F[:, :K] = s.F
-        F[owner, K] = True
-        eta = np.empty((N, K + 1, K + 1))
-        eta[:, :K, :K] = s.eta
-        eta[:, K, :] = self.rng.gamma(s.alpha, size=(N, K + 1))
-        eta[:, :K, K] = self.rng.gamma(s.alpha, size=(N, K))
-        eta[:, K, K] = self.rng.gamma(s.alpha + s.kappa, size=N)
-        if eta_row is not None:
-            eta[owner, K, :] = eta_row
-            eta[owner, :K, K] = eta_col
-        s.F = F
-        s.eta = eta
-        s.A = np.concatenate([s.A, A[None]])
-        s.Sigma = np.concatenate([s.Sigma, Sigma[None]])
-        s.frozen = np.append(s.frozen, False)
-        s.lib_counts = np.append(s.lib_counts, 0.0)
-        s.lib_index = np.append(s.lib_index, -1)
-        self.ll = np.ascontiguousarray(np.column_stack([self.ll, col]))
-        L = mniw.chol(Sigma)
-        self._L_inv = np.concatenate([self._L_inv, np.linalg.inv(L)[None]])
-        self._logdet = np.append(self._logdet, 2.0 * np.log(np.diag(L)).sum())
-        return K
-
-    # ------------------------------------------------------------------ z
-    def _sample_z(self) -> None:
-        s, data = self.state, self.data
-        for i in range(data.n_seq):
-            sl = data.seq(i)
-            u = self.rng.random(sl.stop - sl.start)
-            s.z[sl] = kernels.backward_sample(self.ll[sl], s.eta[i], self._own(i), u)
-
-    # ------------------------------------------------------------------ split-merge
-    def log_p_features(self, *, c: float | None = None) -> float:
-        """log p(F) of the unordered feature set under the two-parameter IBP (library rows included)."""
-        return self._log_pf_with(self.state.F, self.state.lib_counts, c=c)
+    def _unique(self) -> None:
+        cfg, data = self.cfg, self.data
+        lo, hi = cfg.birth_window_steps
+        K, ba, bp, da, dp = moves.unique_moves(
+            data.Y, data.X, data.starts, self._ll, self._eta, self._F, self._A, self._Sigma,
+            self._L_inv, self._logdet, self._frozen, self._lib_counts, self._lib_index, self.K,
+            float(self.n_all), self.gamma, self.c, self.alpha, self.kappa, self._seq_ll, int(lo), int(hi),
+            float(cfg.birth_prior_mix), self._M0, self._K0, self._M0K0, self._M0K0M0, self._S0,
+            self._nu0, self._LK0, self._ldK0, self._LS0, self._ldS0)
+        self.K = int(K)
+        self.moves.add("birth", ba, bp)
+        self.moves.add("death", da, dp)
 
     def _split_merge(self) -> None:
-        s, data, rng = self.state, self.data, self.rng
-        T = data.Y.shape[0]
-        t1, t2 = (int(v) for v in rng.choice(T, size=2, replace=False))
-        k1, k2 = int(s.z[t1]), int(s.z[t2])
-        if s.frozen[k1] or s.frozen[k2]:
-            return
-        seq_of = np.searchsorted(data.starts, [t1, t2], side="right") - 1
-        i1, i2 = int(seq_of[0]), int(seq_of[1])
-        split = k1 == k2
-        owners_mask = s.F[:, k1] | s.F[:, k2]
-        others = [i for i in rng.permutation(np.flatnonzero(owners_mask)) if i not in (i1, i2)]
-        order = [i1] + ([i2] if i2 != i1 else []) + others
-        # option masks: 0 a only, 1 b only, 2 both
-        opt_mask = np.ones((len(order), 3), bool)
-        for row, i in enumerate(order):
-            if i == i1:
-                opt_mask[row, 1] = False
-            if i == i2:
-                opt_mask[row, 0] = False
-        in_set = (s.z == k1) | (s.z == k2)
-        owners = np.asarray(order, np.int64)
-        z_new = s.z.copy()
-        if not split:
-            # the merged state is deterministic: score it first, and skip the reverse
-            # allocation when even q_rev = 1 could not make the move acceptable (exact)
-            F_new = s.F.copy()
-            F_new[owners, k1] = True
-            F_new[:, k2] = False
-            z_new[in_set] = k1
-            m1, m2 = s.z == k1, s.z == k2
-            a1 = mniw.suff_stats(data.Y[m1], data.X[m1])
-            a2 = mniw.suff_stats(data.Y[m2], data.X[m2])
-            l1 = self._logml(a1.Sxx, a1.Syx, a1.Syy, a1.n)
-            l2 = self._logml(a2.Sxx, a2.Syx, a2.Syy, a2.n)
-            l12 = self._logml(a1.Sxx + a2.Sxx, a1.Syx + a2.Syx, a1.Syy + a2.Syy, a1.n + a2.n)
-            bound = (l12 - l1 - l2 + self._delta_fz(F_new, s.lib_counts, z_new, order))
-            log_u = math.log(rng.random())
-            if log_u >= bound:
-                self.moves.add("merge", False)
-                return
-        steps, ptr = [], [0]
-        for i in order:
-            sl = data.seq(i)
-            idx = sl.start + np.flatnonzero(in_set[sl])
-            idx = idx[(idx != t1) & (idx != t2)]
-            steps.append(idx)
-            ptr.append(ptr[-1] + idx.shape[0])
-        steps_arr = np.concatenate(steps).astype(np.int64) if steps else np.empty(0, np.int64)
-        alloc = np.full(T, -1, np.int8)
-        alloc[t1], alloc[t2] = 0, 1
-        forced_opt = np.zeros(len(order), np.int64)
-        if not split:
-            alloc[in_set] = np.where(s.z[in_set] == k2, 1, 0)
-            for row, i in enumerate(order):
-                fa, fb = s.F[i, k1], s.F[i, k2]
-                forced_opt[row] = 2 if (fa and fb) else (0 if fa else 1)
-        u = rng.random(len(order) + steps_arr.shape[0])
-        logq, options, lml_a, lml_b, lml_ab = kernels.sequential_allocation(
-            data.Y, data.X, steps_arr, np.asarray(ptr, np.int64), opt_mask, in_set, data.is_first,
-            alloc, not split, forced_opt, t1, t2, s.alpha, s.kappa, u,
-            self.prior.K, self._M0K0, self._M0K0M0, self.prior.S, self.prior.nu, self._const0,
-            self._K0inv, self.prior.M, self._S0inv, self._logdetS0)
-        if split:
-            knew = s.K
-            F_new = np.zeros((s.F.shape[0], s.K + 1), bool)
-            F_new[:, : s.K] = s.F
-            F_new[owners, k1] = (options == 0) | (options == 2)
-            F_new[owners, knew] = (options == 1) | (options == 2)
-            z_new[in_set & (alloc == 1)] = knew
-            log_r = (lml_a + lml_b - lml_ab - logq
-                     + self._delta_fz(F_new, np.append(s.lib_counts, 0.0), z_new, order))
-            ok = math.log(rng.random()) < log_r
-        else:
-            ok = log_u < bound + logq
-        self.moves.add("split" if split else "merge", ok)
-        if not ok:
-            return
-        if split:
-            # theta/eta of the new feature are redrawn by the eta and theta moves that follow
-            self._append_feature(s.A[k1].copy(), s.Sigma[k1].copy(), self.ll[:, k1].copy(), owner=int(order[0]))
-        s.F = F_new
-        s.z = z_new
+        cfg, data = self.cfg, self.data
+        K, sa, sp, ma, mp = moves.split_merge_moves(
+            data.Y, data.X, data.starts, data.is_first, self._seq_of, self.z, self._F, self.K,
+            self._frozen, self._lib_counts, self._lib_index, self._A, self._Sigma, self._L_inv,
+            self._logdet, self._ll, self._eta, float(self.n_all), self.alpha, self.kappa, self.gamma,
+            self.c, int(cfg.split_merge_tries), self._bw2 > 0.0, self._emb, float(self._bw2), float(cfg.anchor_uniform_mix),
+            self._K0, self._M0K0, self._M0K0M0, self._S0, self._nu0, self._const0, self._K0inv,
+            self._M0, self._S0inv, self._ldS0, self._lgd)
+        self.K = int(K)
+        self.moves.add("split", sa, sp)
+        self.moves.add("merge", ma, mp)
 
-    def _delta_fz(self, F_new: np.ndarray, lib_new: np.ndarray, z_new: np.ndarray, order: list[int]) -> float:
-        """log p(F', z') - log p(F, z) (z collapsed over eta) for the sequences in ``order``."""
-        s, data = self.state, self.data
-        delta = self._log_pf_with(F_new, lib_new) - self._log_pf_with(s.F, s.lib_counts)
-        for i in order:
-            sl = data.seq(i)
-            delta += kernels.seq_log_pz(z_new[sl], int(F_new[i].sum()), s.alpha, s.kappa)
-            delta -= kernels.seq_log_pz(s.z[sl], int(s.F[i].sum()), s.alpha, s.kappa)
-        return delta
-
-    def _log_pf_with(self, F: np.ndarray, lib_counts: np.ndarray, *, c: float | None = None) -> float:
-        s = self.state
-        c = s.c if c is None else c
-        N = self.n_all
-        m = F.sum(axis=0) + lib_counts
-        m = m[m > 0]
-        H = float(np.sum(c / (c + np.arange(N))))
-        return float(m.shape[0] * math.log(s.gamma * c) - s.gamma * H
-                     + np.sum(gammaln(m) + gammaln(N - m + c) - gammaln(N + c)))
-
-    # ------------------------------------------------------------------ eta
-    def _sample_eta(self) -> None:
-        s, data, rng = self.state, self.data, self.rng
-        K = s.K
-        base = np.full((K, K), s.alpha) + s.kappa * np.eye(K)
-        eta = rng.gamma(base[None].repeat(data.n_seq, 0))
-        for i in range(data.n_seq):
-            own = self._own(i)
-            n_i = own.shape[0]
-            zi = s.z[data.seq(i)]
-            counts = np.zeros((K, K))
-            np.add.at(counts, (zi[:-1], zi[1:]), 1.0)
-            sub = counts[np.ix_(own, own)] + base[np.ix_(own, own)]
-            g = rng.gamma(sub)
-            pi = g / g.sum(axis=1, keepdims=True)
-            scale = rng.gamma(n_i * s.alpha + s.kappa, size=n_i)
-            eta[i][np.ix_(own, own)] = np.maximum(scale[:, None] * pi, 1e-300)
-        s.eta = eta
-
-    # ------------------------------------------------------------------ theta
-    def _sample_theta(self) -> None:
-        s, data = self.state, self.data
-        Sxx, Syx, Syy, cnt = kernels.feature_stats(data.Y, data.X, s.z, s.K)
-        for k in range(s.K):
-            if s.frozen[k]:
-                continue
-            post = mniw.posterior(self.prior, mniw.SuffStats(Sxx[k], Syx[k], Syy[k], int(cnt[k])))
-            s.A[k], s.Sigma[k] = mniw.sample(post, self.rng)
-        self._refresh_theta_cache()
+    def _theta(self) -> None:
+        data = self.data
+        moves.theta_moves(data.Y, data.X, self.z, self.K, self._frozen, self._A, self._Sigma,
+                          self._L_inv, self._logdet, self._ll, self._Sxx, self._Syx, self._Syy,
+                          self._cnt, self._K0, self._M0K0, self._M0K0M0, self._S0, self._nu0)
+        self._stats_fresh = True  # the statistics buffers now describe the current z
 
     # ------------------------------------------------------------------ hyperparameters
-    def _eta_log_sums(self) -> tuple[float, int, float, int]:
-        s = self.state
-        sd = so = 0.0
-        nd = no = 0
-        for i in range(self.data.n_seq):
-            own = self._own(i)
-            E = np.log(s.eta[i][np.ix_(own, own)])
-            d = np.trace(E)
-            sd += d
-            so += E.sum() - d
-            nd += own.shape[0]
-            no += own.shape[0] * (own.shape[0] - 1)
-        return sd, nd, so, no
+    def log_p_features(self, *, c: float | None = None) -> float:
+        """log p(F) of the unordered feature set under the two-parameter IBP (library rows included)."""
+        return float(moves.log_p_features(self._F, self.K, self._lib_counts, self.n_all, self.gamma,
+                                          self.c if c is None else c))
 
     def _sample_alpha_kappa(self) -> None:
-        s, cfg, rng = self.state, self.cfg, self.rng
-        sd, nd, so, no = self._eta_log_sums()
+        cfg, rng = self.cfg, self.rng
+        sd, nd, so, no = moves.eta_log_sums(self._F, self.K, self._eta)
 
         def log_target(alpha: float, kappa: float) -> float:
             return ((alpha + kappa - 1) * sd - nd * math.lgamma(alpha + kappa)
@@ -567,69 +397,92 @@ class Sampler:
 
         shape = cfg.hyper_proposal_shape
         for which in ("alpha", "kappa"):
-            cur = getattr(s, which)
+            cur = getattr(self, which)
             if cur <= 0:
                 continue
             prop = float(rng.gamma(shape, cur / shape))
             if prop <= 0:
                 continue
-            a_new, k_new = (prop, s.kappa) if which == "alpha" else (s.alpha, prop)
-            log_r = (log_target(a_new, k_new) - log_target(s.alpha, s.kappa)
+            a_new, k_new = (prop, self.kappa) if which == "alpha" else (self.alpha, prop)
+            log_r = (log_target(a_new, k_new) - log_target(self.alpha, self.kappa)
                      + _log_gamma_pdf(cur, shape, shape / prop) - _log_gamma_pdf(prop, shape, shape / cur))
             ok = math.log(rng.random()) < log_r
             self.moves.add(which, ok)
             if ok:
-                setattr(s, which, prop)
+                setattr(self, which, prop)
+
+    def _k_plus(self) -> int:
+        m = self._F[:, : self.K].sum(axis=0) + self._lib_counts[: self.K]
+        return int(np.sum(m > 0))
 
     def _sample_gamma(self) -> None:
-        s, cfg = self.state, self.cfg
-        a, b = cfg.gamma_prior
-        m = s.F.sum(axis=0) + s.lib_counts
-        k_plus = int(np.sum(m > 0))
-        H = float(np.sum(s.c / (s.c + np.arange(self.n_all))))
-        s.gamma = float(self.rng.gamma(a + k_plus, 1.0 / (b + H)))
+        a, b = self.cfg.gamma_prior
+        H = float(np.sum(self.c / (self.c + np.arange(self.n_all))))
+        self.gamma = float(self.rng.gamma(a + self._k_plus(), 1.0 / (b + H)))
 
     def _sample_c(self) -> None:
-        s, cfg, rng = self.state, self.cfg, self.rng
-        prop = s.c * math.exp(cfg.c_step * rng.standard_normal())
+        cfg, rng = self.cfg, self.rng
+        prop = self.c * math.exp(cfg.c_step * rng.standard_normal())
         log_r = (self.log_p_features(c=prop) + _log_gamma_pdf(prop, *cfg.c_prior) + math.log(prop)
-                 - self.log_p_features() - _log_gamma_pdf(s.c, *cfg.c_prior) - math.log(s.c))
+                 - self.log_p_features() - _log_gamma_pdf(self.c, *cfg.c_prior) - math.log(self.c))
         ok = math.log(rng.random()) < log_r
         self.moves.add("c", ok)
         if ok:
-            s.c = prop
+            self.c = prop
 
     # ------------------------------------------------------------------ bookkeeping
     def _compact(self) -> None:
         """Drop features nobody owns (frozen ones stay) and renumber the ids densely."""
-        s = self.state
-        keep = s.F.any(axis=0) | s.frozen
+        K = self.K
+        keep = self._F[:, :K].any(axis=0) | self._frozen[:K]
         if keep.all():
             return
         idx = np.flatnonzero(keep)
-        remap = np.full(s.K, -1, np.int64)
-        remap[idx] = np.arange(idx.shape[0])
-        s.z = remap[s.z]
-        s.F = s.F[:, idx]
-        s.eta = np.ascontiguousarray(s.eta[:, idx][:, :, idx])
-        s.A, s.Sigma = s.A[idx], s.Sigma[idx]
-        s.frozen, s.lib_counts, s.lib_index = s.frozen[idx], s.lib_counts[idx], s.lib_index[idx]
-        self.ll = np.ascontiguousarray(self.ll[:, idx])
-        self._L_inv, self._logdet = self._L_inv[idx], self._logdet[idx]
+        n = idx.shape[0]
+        remap = np.full(K, -1, np.int64)
+        remap[idx] = np.arange(n)
+        self.z[:] = remap[self.z]
+        self._F[:, :n] = self._F[:, idx]
+        self._F[:, n:K] = False
+        self._eta[:, :n, :n] = self._eta[:, idx][:, :, idx]
+        for buf in (self._A, self._Sigma, self._L_inv, self._logdet, self._frozen, self._lib_counts,
+                    self._lib_index, self._Sxx, self._Syx, self._Syy, self._cnt):
+            buf[:n] = buf[idx]
+        self._ll[:, :n] = self._ll[:, idx]
+        self.K = n
 
     def joint_log_prob(self) -> float:
         """Collapsed log p(F, z, y, alpha, kappa, gamma, c): eta and theta integrated out,
         frozen features scored with their fixed theta. Label-permutation invariant."""
-        s, data, cfg = self.state, self.data, self.cfg
-        total = self.log_p_features()
-        for i in range(data.n_seq):
-            total += kernels.seq_log_pz(s.z[data.seq(i)], int(s.F[i].sum()), s.alpha, s.kappa)
-        Sxx, Syx, Syy, cnt = kernels.feature_stats(data.Y, data.X, s.z, s.K)
-        for k in range(s.K):
-            if s.frozen[k]:
-                total += float(self.ll[s.z == k, k].sum())
-            elif cnt[k] > 0:
-                total += self._logml(Sxx[k], Syx[k], Syy[k], cnt[k])
-        total += (_log_gamma_pdf(s.alpha, *cfg.alpha_prior) + _log_gamma_pdf(s.kappa, *cfg.kappa_prior)
-                  + _log_gamma_pdf(s.gamma, *cfg.gamma_prior) + _log_gamma_pdf(s.c, *cfg.c_prior))
-        return float(total) if math.isfinite(total) else -math.inf
+        cfg, data = self.cfg, self.data
+        total = float(moves.collapsed_log_prob(
+            data.Y, data.X, data.starts, self.z, self._F, self.K, self._frozen, self._lib_counts,
+            self._ll, float(self.n_all), self.alpha, self.kappa, self.gamma, self.c, self._Sxx,
+            self._Syx, self._Syy, self._cnt, self._stats_fresh, self._K0, self._M0K0, self._M0K0M0, self._S0,
+            self._nu0, self._const0))
+        total += (_log_gamma_pdf(self.alpha, *cfg.alpha_prior) + _log_gamma_pdf(self.kappa, *cfg.kappa_prior)
+                  + _log_gamma_pdf(self.gamma, *cfg.gamma_prior) + _log_gamma_pdf(self.c, *cfg.c_prior))
+        return total if math.isfinite(total) else -math.inf
+
+
+def warmup() -> None:
+    """Run every compiled move once on a tiny problem so that numba has compiled (or loaded
+    from its on-disk cache) all kernels before real chains start; worker processes call this
+    from their initializer so no chain pays for it."""
+    rng = np.random.default_rng(0)
+    seqs = []
+    for _ in range(2):
+        y = np.cumsum(rng.standard_normal((40, 2)), axis=0) * 0.1
+        seqs.append(y)
+    data = build_ar_data(seqs, 1)
+    cfg = SamplerConfig(iterations=2, chains=1, init_features=2, split_merge_tries=4,
+                        birth_window_steps=(5, 10))
+    sampler = Sampler(data, cfg, rng)
+    for _ in range(2):
+        sampler.sweep()
+        sampler.joint_log_prob()
+    lib = FrozenSkills(A=sampler.state.A[:1].copy(), Sigma=sampler.state.Sigma[:1].copy(),
+                       usage=np.ones(1), n_sequences=1, ids=("warmup",))
+    frozen = Sampler(data, cfg, rng, library=lib)
+    frozen.sweep()
+    frozen.joint_log_prob()
