@@ -20,7 +20,7 @@ from schemas import messages as m
 from schemas import topics as T
 from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
-from services.bus.node import Node
+from services.bus.serve import serve
 from services.bus.signals import stop_on_signals
 from services.executor.config import ExecutorConfig
 from services.executor.skill import SkillAlreadyDone, SkillRefused, SkillRunner, plan_skill
@@ -140,14 +140,7 @@ class ExecutorCore:
 def main(cfg: ExecutorConfig) -> None:
     stop = stop_on_signals()
     core = ExecutorCore(Pr2Kinematics(), cfg, cfg.skill)
-    with Node("executor", cfg.bus) as node:
-        publishers = {t.key: node.publisher(t) for t in T.produced_by("executor")}
-        inbox = node.inbox(T.consumed_by("executor"))
-        log.info("executor ready (teleop and skill modes)")
-        for _topic, msg in inbox.messages(stop):
-            for topic, out in core.handle(msg):
-                publishers[topic.key].publish(out)
-    log.info("executor stopped")
+    serve("executor", cfg.bus, core.handle, stop=stop)
 
 
 if __name__ == "__main__":

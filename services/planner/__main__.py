@@ -10,10 +10,9 @@ from __future__ import annotations
 import argparse
 import logging
 
-from schemas import topics as T
 from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
-from services.bus.node import Node
+from services.bus.serve import serve
 from services.bus.signals import stop_on_signals
 from services.planner.config import PlannerConfig
 from services.planner.replay import PlannerCore
@@ -24,14 +23,7 @@ log = logging.getLogger("planner")
 def main(cfg: PlannerConfig) -> None:
     stop = stop_on_signals()
     core = PlannerCore(cfg.replay)
-    with Node("planner", cfg.bus) as node:
-        publishers = {t.key: node.publisher(t) for t in T.produced_by("planner")}
-        inbox = node.inbox(T.consumed_by("planner"))
-        log.info("planner ready")
-        for _topic, msg in inbox.messages(stop):
-            for topic, out in core.handle(msg):
-                publishers[topic.key].publish(out)
-    log.info("planner stopped")
+    serve("planner", cfg.bus, core.handle, stop=stop)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,29 @@
+"""The loop shared by services whose logic is a core ``handle(msg) -> [(topic, msg), ...]``."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable, Iterable
+
+from schemas.base import Message
+from schemas.topics import Topic, consumed_by, produced_by
+from services.bus.config import BusConfig
+from services.bus.node import Node
+
+log = logging.getLogger(__name__)
+
+Handler = Callable[[Message], Iterable[tuple[Topic, Message]]]
+
+
+def serve(service: str, bus: BusConfig, handle: Handler, *, stop: threading.Event) -> None:
+    """Feed ``service``'s inputs (from the topic table), in bus order on this thread, to
+    ``handle`` and publish what it returns, until ``stop`` is set."""
+    with Node(service, bus) as node:
+        publishers = {t.key: node.publisher(t) for t in produced_by(service)}
+        inbox = node.inbox(consumed_by(service))
+        log.info("%s ready", service)
+        for _topic, msg in inbox.messages(stop):
+            for topic, out in handle(msg):
+                publishers[topic.key].publish(out)
+    log.info("%s stopped", service)
