@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 from collections.abc import Iterator
 
 import pytest
@@ -23,3 +25,13 @@ def router_endpoint() -> Iterator[str]:
                 os.environ.pop("LFD_ROUTER", None)
             else:
                 os.environ["LFD_ROUTER"] = previous
+
+
+def interrupt(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
+    """SIGINT a service subprocess and return its exit code (kill it, and raise, if it hangs)."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise

@@ -5,7 +5,6 @@ command; SIGINT exits cleanly."""
 from __future__ import annotations
 
 import queue
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +19,7 @@ from services.bus.config import BusConfig
 from services.bus.node import Node
 from sim.kinematics import TOP_DOWN_SEED, Pr2Kinematics
 from sim.robot_model import ARM_JOINTS
+from tests.conftest import interrupt
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PERIOD_NS = 10_000_000
@@ -99,12 +99,7 @@ def test_executor_service_runs_and_stops_a_skill(router_endpoint: str, tmp_path:
                 assert hold.source == "hold"
                 np.testing.assert_allclose(hold.joint_positions_rad, TOP_DOWN_SEED["left"])
             finally:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    code = proc.wait(30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    raise
+                code = interrupt(proc)
     log = stderr_path.read_text()
     assert code == 0, log
     assert "Traceback" not in log

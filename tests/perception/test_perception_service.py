@@ -5,7 +5,6 @@ pure pipeline's output on the same stream (the replay contract), and exits clean
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import threading
@@ -21,6 +20,7 @@ from services.bus.node import Node
 from services.perception import synthetic as syn
 from services.perception.config import PerceptionConfig, parse_marker_map
 from services.perception.pipeline import PerceptionPipeline
+from tests.conftest import interrupt
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PERIOD_NS = 200_000_000
@@ -82,12 +82,7 @@ def test_perception_service_end_to_end(router_endpoint: str, scene, tmp_path: Pa
                 time.sleep(0.2)  # nothing beyond one output per image may follow
                 assert len(received) == len(images)
             finally:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    code = proc.wait(30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    raise
+                code = interrupt(proc)
     log = stderr_path.read_text()
     assert code == 0, log
     assert "Traceback" not in log

@@ -4,7 +4,6 @@ first skill, fails the replay when the executor refuses it, and exits cleanly on
 from __future__ import annotations
 
 import queue
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +12,7 @@ from schemas import messages as m
 from schemas import topics
 from services.bus.config import BusConfig
 from services.bus.node import Node
+from tests.conftest import interrupt
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -65,12 +65,7 @@ def test_planner_service_end_to_end(router_endpoint: str, synth, tmp_path: Path)
                         break
                 assert "goal unreachable" in msg.detail and msg.stamp_ns == 50
             finally:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    code = proc.wait(30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    raise
+                code = interrupt(proc)
     log = stderr_path.read_text()
     assert code == 0, log
     assert "Traceback" not in log
