@@ -33,11 +33,16 @@ from services.bus.node import Inbox
 from services.teleop.client import TeleopClient, TeleopError
 from tools.launcher import REPO_ROOT
 from tools.local_bus import free_loopback_port
+from tools.skill_recognition import Phase, consistency, phases_from_steps, score_demonstration
 
 log = logging.getLogger("experiment")
 
 STACK = ["recorder", "simulator", "perception", "executor", "segmenter", "planner"]
 TASKS = {"pick-place": "demo"}  # task -> its configuration set of demonstrations
+#: task -> the frame each skill of the paper is defined in (section 3.3.1, Figure 6)
+PAPER_SKILL_FRAMES = {
+    "pick-place": {"reach": "red_block", "grasp-and-lift": "red_block", "return home": "torso", "place": "green_block"},
+}
 
 
 class ExperimentError(RuntimeError):
@@ -70,6 +75,7 @@ class Harness:
         self.client = client
         self.world = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH])
         self.results = client.node.inbox([T.SEGMENTATION, T.SEGMENTER_PROGRESS, T.PLANNER_STATUS, T.ROBOT_STATE, T.GROUND_TRUTH])
+        self.demonstrations = client.node.inbox([T.DEMONSTRATION])
         self.stop = threading.Event()
 
     def _drain(self, inbox: Inbox) -> None:
@@ -93,6 +99,15 @@ class Harness:
             elif isinstance(msg, m.Segmentation) and msg.request_id == request.request_id:
                 return msg
         raise ExperimentError(f"no segmentation after {timeout_s:.0f} s")
+
+    def assembled_demonstrations(self) -> dict[str, m.Demonstration]:
+        """Demonstrations the segmenter has published so far, by demo_id."""
+        out = {}
+        while (item := self.demonstrations.get(0)) is not None:
+            self.demonstrations.done()
+            if isinstance(item[1], m.Demonstration):
+                out[item[1].demo_id] = item[1]
+        return out
 
     def reset_and_settle(self, task: str, config: str, settle_s: float) -> int:
         """Reset to ``config``; returns the sim time once perception has had ``settle_s``."""
@@ -170,6 +185,7 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
 
     states = h.world
     demos = []
+    phases: dict[str, list[Phase]] = {}
     for i, name in enumerate(demo_names):
         config = task.configuration(name)
         teacher = make_teacher(args.task, config, seed=args.seed * 100 + i)
@@ -178,6 +194,10 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
         demos.append({"config": name, "success": outcome.success, "duration_s": round(outcome.duration_s, 2)})
         if not outcome.success:
             raise ExperimentError(f"the teacher failed its demonstration in {name}")
+        steps = teacher.segments
+        phases[teacher.demo_id] = phases_from_steps(
+            [(stamp, steps[k].skill if k < len(steps) else "") for stamp, k in outcome.step_starts], outcome.end_ns or 0
+        )
     print(f"segmenting {len(demos)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
     seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=1800.0)
     segmentation = [
@@ -189,6 +209,8 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
         for d in seg.demos
     ]
     framed = all(s.frame is not None for d in seg.demos for s in d.segments)
+    skills = _score_skills(segmentation, phases, h.assembled_demonstrations(), PAPER_SKILL_FRAMES.get(args.task, {}))
+    print(f"paper skills recognised: {skills['recognised']}/{skills['phases']} phases", file=sys.stderr)
     trials = []
     for k, name in enumerate(novel_configurations(args.seed, args.trials)):
         h.reset_and_settle(args.task, name, args.perception_settle)
@@ -200,9 +222,33 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
         "segmentation": segmentation,
         "segmentation_log_probability": seg.log_probability,
         "all_segments_framed": framed,
+        "paper_skills": skills,
         "trials": len(trials),
         "successes": sum(t["success"] for t in trials),
         "trial_results": trials,
+    }
+
+
+def _score_skills(segmentation: list[dict], phases: dict[str, list[Phase]], demonstrations: dict[str, m.Demonstration],
+                  expected_frames: dict[str, str]) -> dict:
+    """The paper's named skills against the segmentation (see tools.skill_recognition)."""
+    per_demo, rows = [], []
+    for d in segmentation:
+        demo = demonstrations.get(d["demo_id"])
+        if demo is None or d["demo_id"] not in phases:
+            continue
+        scores = score_demonstration(np.asarray(demo.times_ns), d["segments"], phases[d["demo_id"]], expected_frames)
+        per_demo.append(scores)
+        rows.append({
+            "demo_id": d["demo_id"],
+            "phases": [{"skill": p.skill, "label": p.label, "frame": p.frame, "expected_frame": p.expected_frame,
+                        "coverage": round(p.coverage, 3), "recognised": p.recognised} for p in scores],
+        })
+    return {
+        "phases": sum(len(p) for p in per_demo),
+        "recognised": sum(s.recognised for p in per_demo for s in p),
+        "consistent_labels": consistency(per_demo),
+        "demos": rows,
     }
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from schemas import messages as m
 from schemas import topics as T
@@ -72,6 +72,8 @@ class TeachOutcome:
     end_ns: int | None  #: the demonstration's end
     reset_ns: int | None = None  #: the reset took effect
     timed_out: bool = False
+    #: (stamp_ns, step index) whenever the teacher began a step of its script
+    step_starts: list[tuple[int, int]] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -123,7 +125,10 @@ def teach_once(
             return outcome
         if teacher.done:
             continue
-        for out in teacher.step(msg.stamp_ns, ObservedRobot(msg)):
+        outputs = teacher.step(msg.stamp_ns, ObservedRobot(msg))
+        if not outcome.step_starts or outcome.step_starts[-1][1] != teacher.current_step:
+            outcome.step_starts.append((msg.stamp_ns, teacher.current_step))
+        for out in outputs:
             if isinstance(out, m.TeleopEvent):
                 client.event(out.kind, arm=out.arm, task=out.task, demo_id=out.demo_id, is_correction=out.is_correction, stamp_ns=out.stamp_ns)
             else:

@@ -21,10 +21,21 @@ def _skill_dmp() -> PoseDmpConfig:
     before it is over the object and lands its fingers on it. Measured with a hand-built
     pick-place demonstration replayed in seed configurations on the SAPIEN PR2: unscaled 2 of 5
     (seeds 4-8), scaled 6 of 6 (seeds 1-6). Dimensions whose demonstrated displacement is below
-    2 cm stay unscaled (a tiny displacement would scale the shape without bound);
-    ``max_plan_excursion_m`` refuses what scaling still blows up.
+    2 cm stay unscaled (a tiny displacement would scale the shape without bound), and so do
+    dimensions that travel out and back (displacement below 90 % of the range of motion: a
+    segment that returns home and then reaches, as a fast demonstration produces; scaling
+    it by a new displacement 7x the demonstrated one bulged the plan 10-32 cm, seed-1
+    experiment). The stretch is capped at 3x; ``max_plan_excursion_m`` refuses what
+    scaling still blows up.
     """
-    return PoseDmpConfig(dmp=DmpConfig(forcing_scaling="goal_offset", goal_offset_guard=0.02))
+    return PoseDmpConfig(
+        dmp=DmpConfig(
+            forcing_scaling="goal_offset",
+            goal_offset_guard=0.02,
+            goal_offset_min_range_fraction=0.9,
+            goal_offset_max_ratio=3.0,
+        )
+    )
 
 
 class SkillIkConfig(BaseModel):

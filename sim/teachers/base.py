@@ -64,7 +64,8 @@ class Segment:
     opening at the end (m); None keeps it. duration_s: nominal duration at speed 1.
     wait_gripper: after the duration, continue only when the gripper has settled (at most
     ``max_wait_s`` more). events: teleop events emitted when the segment starts
-    (kind, is_correction). label: for logs and tests.
+    (kind, is_correction). label: for logs and tests. skill: the named skill of the paper
+    this step belongs to (e.g. "grasp-and-lift"), to score segmentations against; "" if none.
     """
 
     arm: Arm
@@ -75,6 +76,7 @@ class Segment:
     max_wait_s: float = 1.5
     events: tuple[tuple[str, bool], ...] = ()
     label: str = ""
+    skill: str = ""
 
 
 @dataclass
@@ -137,6 +139,11 @@ class Teacher(ABC):
         if self._segments is None:
             raise TeacherError("the teacher has not observed the robot yet: call step() first")
         return list(self._segments)
+
+    @property
+    def current_step(self) -> int:
+        """Index of the script step under way (len(segments) once done)."""
+        return self._progress.index
 
     @property
     def current_label(self) -> str:

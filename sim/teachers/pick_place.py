@@ -1,7 +1,9 @@
 """Scripted teacher of ``pick-place``: one arm picks the red block and stacks it on the green one.
 
 Script: reach above the red block, descend, grasp, lift, return home, move above the green
-block, descend, release, lift, return home. Grasps are top-down with the fingers closing
+block, descend, release, lift, return home. Each step names the skill of the paper's
+section 3.3.1 it belongs to (reach; grasp-and-lift; return home; place: reach toward the
+green block, descend, release, lift; return home), to score segmentations against. Grasps are top-down with the fingers closing
 across the block's faces (block yaw taken modulo 90 degrees).
 """
 
@@ -57,14 +59,14 @@ class PickPlaceTeacher(Teacher):
         above_green = top_down_pose(place[:3, 3] + [0.0, 0.0, approach_m], yaw)
         d = self.duration
         return [
-            Segment(arm, d(2.2), above_red, OPEN_M, label="reach above red"),
-            Segment(arm, d(1.2), grasp, label="descend to red"),
-            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp"),
-            Segment(arm, d(1.2), above_red, label="lift"),
-            Segment(arm, d(2.0), home, label="return home"),
-            Segment(arm, d(2.2), above_green, label="move above green"),
-            Segment(arm, d(1.2), place, label="descend to green"),
-            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release"),
-            Segment(arm, d(1.0), above_green, label="lift"),
-            Segment(arm, d(2.0), home, label="return home"),
+            Segment(arm, d(2.2), above_red, OPEN_M, label="reach above red", skill="reach"),
+            Segment(arm, d(1.2), grasp, label="descend to red", skill="grasp-and-lift"),
+            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp", skill="grasp-and-lift"),
+            Segment(arm, d(1.2), above_red, label="lift", skill="grasp-and-lift"),
+            Segment(arm, d(2.0), home, label="return home", skill="return home"),
+            Segment(arm, d(2.2), above_green, label="move above green", skill="place"),
+            Segment(arm, d(1.2), place, label="descend to green", skill="place"),
+            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release", skill="place"),
+            Segment(arm, d(1.0), above_green, label="lift", skill="place"),
+            Segment(arm, d(2.0), home, label="return home", skill="return home"),
         ]

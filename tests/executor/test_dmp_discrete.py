@@ -90,6 +90,46 @@ def test_goal_offset_scaling_scales_the_shape() -> None:
     assert np.max(np.abs(plan.positions - expected)) < 5e-3
 
 
+def _via_demo(n: int = 61, duration_s: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Out to a via point and back nearly to the start in x (range 0.3 m, net 0.05 m), a
+    plain reach in y: times (n,), positions (n, 2)."""
+    t = np.linspace(0.0, duration_s, n)
+    u = t / duration_s
+    blend = 10 * u**3 - 15 * u**4 + 6 * u**5
+    x = np.stack([0.3 * np.sin(np.pi * u) ** 2 + 0.05 * blend, 0.25 * blend], 1)
+    return t, x
+
+
+def test_goal_offset_leaves_out_and_back_dimensions_unscaled() -> None:
+    t, x = _via_demo()
+    plain = fit_dmp(t, x, DmpConfig(forcing_scaling="goal_offset", goal_offset_guard=0.02))
+    assert plain.scaled.tolist() == [True, True]
+    guarded = fit_dmp(t, x, DmpConfig(forcing_scaling="goal_offset", goal_offset_guard=0.02,
+                                      goal_offset_min_range_fraction=0.75))
+    assert guarded.scaled.tolist() == [False, True]
+    # the new goal has 6x the demonstrated x displacement: scaling x would stretch the
+    # 0.3 m excursion to about 1.8 m; unscaled it keeps its demonstrated height
+    goal = x[-1] + np.array([0.25, 0.0])
+    blown = plain.plan(goal=goal)
+    kept = guarded.plan(goal=goal)
+    assert kept.converged and np.all(np.abs(kept.positions[-1] - goal) <= 0.001)
+    assert np.max(blown.positions[:, 0]) > 1.0
+    assert np.max(kept.positions[:, 0]) < 0.3 + 0.3
+
+
+def test_goal_offset_ratio_cap_bounds_the_stretch_but_keeps_the_goal() -> None:
+    t, x = _demo()
+    capped = fit_dmp(t, x, DmpConfig(forcing_scaling="goal_offset", goal_offset_max_ratio=2.0))
+    free = fit_dmp(t, x, DmpConfig(forcing_scaling="goal_offset"))
+    goal = x[0] + 5.0 * (x[-1] - x[0])
+    assert np.allclose(capped.forcing_scale(x[0], goal), 2.0 * (x[-1] - x[0]))
+    plan = capped.plan(goal=goal)
+    assert plan.converged and np.all(np.abs(plan.positions[-1] - goal) <= 0.001)
+    # within the cap, both agree
+    small_goal = x[0] + 1.5 * (x[-1] - x[0])
+    assert np.allclose(capped.rollout(t, goal=small_goal).positions, free.rollout(t, goal=small_goal).positions)
+
+
 def test_step_cap_reports_not_converged() -> None:
     t, x = _demo()
     model = fit_dmp(t, x, DmpConfig(plan=PlanConfig(max_steps=5)))

@@ -103,6 +103,18 @@ class DmpConfig(BaseModel):
     goal_offset_guard: float = Field(1e-6, gt=0.0, description=(
         "Smallest |g - x0| (units of the dimension) treated as a real displacement by "
         "forcing_scaling = 'goal_offset'; below it the dimension uses unscaled forcing."))
+    goal_offset_min_range_fraction: float = Field(0.0, ge=0.0, le=1.0, description=(
+        "forcing_scaling = 'goal_offset' scales a dimension only if its demonstrated |g - x0| "
+        "is at least this fraction of its range of motion (max - min over the demonstration; "
+        "unitless). A dimension that travels out and back (a via point: return home, then "
+        "reach) has a displacement small against its range; scaling its shape by the new "
+        "displacement would blow the via excursion up. 0 scales every dimension above the "
+        "guard."))
+    goal_offset_max_ratio: float | None = Field(None, gt=0.0, description=(
+        "forcing_scaling = 'goal_offset': at plan time the new (g - x0) of a scaled dimension "
+        "is clipped to at most this multiple of the demonstrated |g - x0| (unitless), so the "
+        "shape is stretched at most this much; the plan still ends at the goal (the forcing "
+        "term vanishes with the phase). None: no clip."))
     min_samples: int = Field(3, ge=3, description=(
         "Fewest demonstration samples accepted: 3 are needed for an acceleration."))
     regression: RegressionConfig = Field(default_factory=RegressionConfig)

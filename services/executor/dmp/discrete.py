@@ -70,6 +70,17 @@ class DmpModel:
         return forcing_values(np.asarray(times_s, float) / self.tau_s, self.weights,
                               alpha=self.config.alpha)
 
+    def forcing_scale(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """(D,) multiplier of the learned forcing term for a plan from ``start`` to ``goal``:
+        g - x0, clipped to goal_offset_max_ratio times the demonstrated |g - x0| (only
+        meaningful on the ``scaled`` dimensions)."""
+        offset = np.asarray(goal, float) - np.asarray(start, float)
+        ratio = self.config.goal_offset_max_ratio
+        if ratio is None:
+            return offset
+        bound = ratio * np.abs(self.demo_goal - self.demo_start)
+        return np.clip(offset, -bound, bound)
+
     def _step_limit(self, plan: PlanConfig) -> float:
         return step_limit_s(plan=plan, tau_s=self.tau_s, n_bases=self.config.n_bases)
 
@@ -83,7 +94,7 @@ class DmpModel:
         """w(t) = g - (g - x0) s + a f on the grid (M,) -> (M, D)."""
         u = t_grid / self.tau_s
         s = phase(u, alpha=self.config.alpha)[:, None]
-        scale = np.where(self.scaled, g - x0, 1.0)
+        scale = np.where(self.scaled, self.forcing_scale(x0, g), 1.0)
         return g - (g - x0) * s + scale * forcing_values(u, self.weights, alpha=self.config.alpha)
 
     def _simulate(self, *, x0: np.ndarray, g: np.ndarray, xd0: np.ndarray, step_s: float,
@@ -252,10 +263,11 @@ def fit_dmp(times_s: np.ndarray, positions: np.ndarray, config: DmpConfig | None
     scaled = np.zeros(x.shape[1], dtype=bool)
     if cfg.forcing_scaling == "goal_offset":
         amp = g - x0
-        scaled = np.abs(amp) >= cfg.goal_offset_guard
+        motion_range = x.max(axis=0) - x.min(axis=0)
+        scaled = (np.abs(amp) >= cfg.goal_offset_guard) & (np.abs(amp) >= cfg.goal_offset_min_range_fraction * motion_range)
         if not np.all(scaled):
-            logger.info("goal-offset scaling off for dimensions %s: |g - x0| < %g",
-                        np.flatnonzero(~scaled).tolist(), cfg.goal_offset_guard)
+            logger.info("goal-offset scaling off for dimensions %s: |g - x0| below %g or below %g of the range of motion",
+                        np.flatnonzero(~scaled).tolist(), cfg.goal_offset_guard, cfg.goal_offset_min_range_fraction)
         f = np.where(scaled, f / np.where(scaled, amp, 1.0), f)
     if cfg.regression.target == "trajectory":
         amplitude = np.where(scaled, g - x0, 1.0)

@@ -1,0 +1,41 @@
+"""Scoring a segmentation against the teacher's named skills (pure logic)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tools.skill_recognition import consistency, phases_from_steps, score_demonstration
+
+FRAMES = {"reach": "red", "grasp": "red", "home": "torso"}
+
+
+def _times(n: int) -> np.ndarray:
+    return np.arange(n, dtype=np.int64) * 100_000_000  # 10 Hz
+
+
+def test_phases_merge_consecutive_steps_of_one_skill() -> None:
+    steps = [(0, "reach"), (10, "grasp"), (20, "grasp"), (30, "home"), (40, "")]
+    phases = phases_from_steps(steps, end_ns=50)
+    assert [(p.skill, p.start_ns, p.end_ns) for p in phases] == [("reach", 0, 10), ("grasp", 10, 30), ("home", 30, 40)]
+
+
+def test_recognised_needs_the_expected_frame_of_the_dominant_segment() -> None:
+    t = _times(30)
+    phases = phases_from_steps([(t[0], "reach"), (t[10], "grasp"), (t[20], "home")], end_ns=int(t[-1]) + 1)
+    segments = [
+        {"start": 0, "end": 12, "label": 0, "frame": "red"},
+        {"start": 12, "end": 22, "label": 1, "frame": "red"},
+        {"start": 22, "end": 30, "label": 2, "frame": "green"},
+    ]
+    scores = score_demonstration(t, segments, phases, FRAMES)
+    assert [s.recognised for s in scores] == [True, True, False]
+    assert scores[0].coverage == 1.0 and scores[1].coverage == 0.8
+    assert scores[2].frame == "green" and scores[2].expected_frame == "torso"
+
+
+def test_consistency_compares_labels_phase_by_phase() -> None:
+    t = _times(20)
+    phases = phases_from_steps([(t[0], "reach"), (t[10], "home")], end_ns=int(t[-1]) + 1)
+    a = score_demonstration(t, [{"start": 0, "end": 10, "label": 0, "frame": "red"}, {"start": 10, "end": 20, "label": 1, "frame": "torso"}], phases, FRAMES)
+    b = score_demonstration(t, [{"start": 0, "end": 10, "label": 0, "frame": "red"}, {"start": 10, "end": 20, "label": 2, "frame": "torso"}], phases, FRAMES)
+    assert consistency([a, b]) == [True, False]

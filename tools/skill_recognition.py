@@ -1,0 +1,89 @@
+"""Score a segmentation against the skills a scripted teacher demonstrated.
+
+A teacher's script names, per step, the paper's skill it belongs to (pick-place: reach,
+grasp-and-lift, return home, place, return home). A demonstration's *phases* are runs of
+consecutive steps of one skill, each from the sim time its first step began to the next
+phase (the last one to the demonstration's end). A phase is *recognised* when the
+segment covering most of its samples has the coordinate frame the skill is defined in;
+its *coverage* is that segment's share of the phase's samples. Across demonstrations, the
+n-th phase is *consistent* when the same skill label covers it in every demonstration.
+Pure functions, no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One phase of a demonstration: skill name and [start_ns, end_ns)."""
+
+    skill: str
+    start_ns: int
+    end_ns: int
+
+
+@dataclass(frozen=True)
+class PhaseScore:
+    skill: str
+    expected_frame: str | None
+    label: int | None  #: label of the segment covering most of the phase (None: no samples)
+    frame: str | None
+    coverage: float  #: that segment's share of the phase's samples, 0..1
+    recognised: bool
+
+
+def phases_from_steps(step_starts: list[tuple[int, str]], end_ns: int) -> list[Phase]:
+    """Phases from (stamp_ns, skill) at each step's start, in time order; steps whose skill
+    is "" belong to no phase (they end the previous one)."""
+    phases: list[Phase] = []
+    current: tuple[str, int] | None = None
+    for stamp_ns, skill in step_starts:
+        if current is not None and skill == current[0]:
+            continue
+        if current is not None and current[0]:
+            phases.append(Phase(current[0], current[1], stamp_ns))
+        current = (skill, stamp_ns)
+    if current is not None and current[0] and end_ns > current[1]:
+        phases.append(Phase(current[0], current[1], end_ns))
+    return phases
+
+
+def score_demonstration(
+    times_ns: np.ndarray, segments: list[dict], phases: list[Phase], expected_frames: dict[str, str]
+) -> list[PhaseScore]:
+    """Score every phase of one demonstration.
+
+    times_ns (T,): the demonstration's sample times; segments: dicts with start, end
+    (sample indices, end exclusive), label and frame; expected_frames: skill -> frame name.
+    """
+    times = np.asarray(times_ns, dtype=np.int64)
+    owner = np.full(times.shape[0], -1)
+    for k, seg in enumerate(segments):
+        owner[int(seg["start"]) : int(seg["end"])] = k
+    scores = []
+    for phase in phases:
+        inside = (times >= phase.start_ns) & (times < phase.end_ns) & (owner >= 0)
+        expected = expected_frames.get(phase.skill)
+        if not np.any(inside):
+            scores.append(PhaseScore(phase.skill, expected, None, None, 0.0, False))
+            continue
+        counts = np.bincount(owner[inside], minlength=len(segments))
+        best = int(np.argmax(counts))
+        seg = segments[best]
+        coverage = float(counts[best] / inside.sum())
+        scores.append(
+            PhaseScore(phase.skill, expected, int(seg["label"]), seg.get("frame"), coverage, seg.get("frame") == expected)
+        )
+    return scores
+
+
+def consistency(per_demo: list[list[PhaseScore]]) -> list[bool]:
+    """For the n-th phase of every demonstration (as many as the shortest has): one label?"""
+    if not per_demo:
+        return []
+    n = min(len(p) for p in per_demo)
+    return [len({p[i].label for p in per_demo}) == 1 and per_demo[0][i].label is not None for i in range(n)]
