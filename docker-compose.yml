@@ -56,7 +56,8 @@ services:
 
   simulator:
     <<: *lfd-service
-    command: ["python", "-m", "services.simulator", "--mode", "realtime"]
+    # LFD_SIM_MODE=lockstep makes a run reproducible (lfd experiment uses it)
+    command: ["python", "-m", "services.simulator", "--mode", "${LFD_SIM_MODE:-realtime}"]
     labels:
       # `lfd down` stops the data source first, so every other service can finish what it
       # was sent before it stops and the recording holds the outputs of every input.

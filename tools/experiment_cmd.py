@@ -4,7 +4,9 @@ Starts a private stack (router, recorder, simulator, perception, executor, segme
 planner) as local processes, lets the scripted teacher demonstrate the task in the task's
 demonstration configurations (the paper's Figure 4), segments the demonstrations with the
 BP-AR-HMM and detects frames, then replays the task (Algorithm 1) in novel configurations
-drawn from the seed and reports, per trial, the simulator's success predicate. Everything
+drawn from the seed and reports, per trial, the simulator's success predicate. The
+simulator runs in lockstep (``LFD_SIM_MODE`` overrides it), so a loaded machine slows the
+experiment down but does not change what happens in it. Everything
 goes through the bus and is recorded; the report names the MCAP file.
 
     lfd experiment pick-place [--demos 5] [--trials N] [--seed S] [--json OUT]
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import threading
 import time
@@ -73,7 +76,7 @@ class Harness:
 
     def __init__(self, client: TeleopClient) -> None:
         self.client = client
-        self.world = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH])
+        self.world = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH, T.OBJECT_POSES])
         self.results = client.node.inbox([T.SEGMENTATION, T.SEGMENTER_PROGRESS, T.PLANNER_STATUS, T.ROBOT_STATE, T.GROUND_TRUTH])
         self.demonstrations = client.node.inbox([T.DEMONSTRATION])
         self.stop = threading.Event()
@@ -110,14 +113,15 @@ class Harness:
         return out
 
     def reset_and_settle(self, task: str, config: str, settle_s: float) -> int:
-        """Reset to ``config``; returns the sim time once perception has had ``settle_s``."""
+        """Reset to ``config``; returns the sim time once perception has published the poses of
+        an image taken ``settle_s`` after the reset (it may lag the simulator)."""
         self._drain(self.world)
         self.client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=task, config=config))
         start_ns = None
         for _topic, msg in self.world.messages(self.stop, poll_s=10.0, drain_on_stop=False):
             if isinstance(msg, m.GroundTruthPoses) and start_ns is None and msg.config == config:
                 start_ns = msg.stamp_ns
-            if start_ns is not None and msg.stamp_ns >= start_ns + int(settle_s * 1e9):
+            if isinstance(msg, m.ObjectPoses) and start_ns is not None and msg.stamp_ns >= start_ns + int(settle_s * 1e9):
                 return msg.stamp_ns
         raise ExperimentError("the simulator went quiet after a reset")
 
@@ -156,6 +160,9 @@ def run(args: argparse.Namespace) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     session = f"{args.task}-seed{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    # Lockstep: every tick waits for the executor, and during a demonstration the executor
+    # waits for the teacher, so the outcome does not depend on how loaded the machine is.
+    os.environ.setdefault("LFD_SIM_MODE", "lockstep")
     up = argparse.Namespace(services=STACK, router=endpoint, session=session, timeout=180.0, logs=out_dir)
     if launcher_cmd.up(up) != 0:
         return 1
@@ -190,7 +197,7 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
         config = task.configuration(name)
         teacher = make_teacher(args.task, config, seed=args.seed * 100 + i)
         print(f"demonstration {i + 1}/{len(demo_names)}: {name} (speed x{teacher.speed:.2f})", file=sys.stderr)
-        outcome = teach_once(h.client, states, teacher, config)
+        outcome = teach_once(h.client, states, teacher, config, wait_for_perception=True)
         demos.append({"config": name, "success": outcome.success, "duration_s": round(outcome.duration_s, 2)})
         if not outcome.success:
             raise ExperimentError(f"the teacher failed its demonstration in {name}")

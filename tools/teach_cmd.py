@@ -91,6 +91,7 @@ def teach_once(
     timeout_s: float = 180.0,
     settle_s: float = 1.0,
     observe_s: float = 1.0,
+    wait_for_perception: bool = False,
 ) -> TeachOutcome:
     """Reset the simulator to ``config`` and let ``teacher`` demonstrate it through the bus.
 
@@ -99,6 +100,9 @@ def teach_once(
     ``observe_s`` of sim time later (as a person looks at the table first: perception has
     seen the new scene by then, so the demonstration's first object poses are the new ones);
     the outcome's success is the task predicate ``settle_s`` after the demonstration ended.
+    With ``wait_for_perception`` (``states`` must then also carry object poses), the teacher
+    starts only once perception has published poses of an image taken ``observe_s`` after
+    the reset, however far the simulator has run ahead of it meanwhile.
     """
     stop = threading.Event()
     if not client.wait_for_target_consumers(10.0):
@@ -106,7 +110,12 @@ def teach_once(
     client.wait_for_consumers(5.0)
     client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=config.task, config=config.name))
     outcome = TeachOutcome(success=None, start_ns=None, end_ns=None)
+    perceived = not wait_for_perception
     for _topic, msg in states.messages(stop, poll_s=10.0, drain_on_stop=False):
+        if isinstance(msg, m.ObjectPoses):
+            if outcome.reset_ns is not None and msg.stamp_ns >= outcome.reset_ns + int(observe_s * 1e9):
+                perceived = True
+            continue
         if isinstance(msg, m.GroundTruthPoses):
             if outcome.reset_ns is None and msg.task == config.task and msg.config == config.name:
                 outcome.reset_ns = msg.stamp_ns  # the reset is in effect from here on
@@ -116,7 +125,7 @@ def teach_once(
             continue
         if not isinstance(msg, m.RobotState) or outcome.reset_ns is None:
             continue
-        if msg.stamp_ns < outcome.reset_ns + int(observe_s * 1e9):
+        if outcome.start_ns is None and (msg.stamp_ns < outcome.reset_ns + int(observe_s * 1e9) or not perceived):
             continue
         if outcome.start_ns is None:
             outcome.start_ns = msg.stamp_ns

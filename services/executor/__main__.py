@@ -9,6 +9,26 @@ a skill request). While a skill runs, teleop targets are refused; when it ends, 
 afresh from the measured arm (no ramp back to an old target). A stop event halts both: the
 running skill holds its arm at the measured position on the next tick and ends, the teleop
 tracker freezes and refuses targets and skill requests until ``resume``.
+
+Lockstep (the mode is on every clock message; see ``services.simulator.__main__``): the
+simulator steps from ``t`` only once it holds the answer to the state of ``t``, a command
+stamped ``t + period``, so the executor answers every tick with one command, an empty
+``hold`` when it has nothing to move. While it waits the simulator re-announces its clock:
+a clock of the tick last answered gets the same command again (the first may have been
+lost), and a clock of a tick whose state the executor never saw (it started late, or this is
+its first input) or already handled in another mode (the mode just switched) gets a hold;
+without a state there can be no target or skill to follow. Sim time going back (a new
+simulator, a replay) starts this bookkeeping afresh. Everything is a function of the ordered
+input stream, so a replay reproduces the re-sends too.
+
+Lockstep with a demonstrator (``teleop.lockstep_waits_for_demonstrator``): between a
+``demo_start`` and a ``demo_end`` event, the state of tick ``t`` is answered only once a
+target stamped ``t`` or later has arrived, i.e. once the demonstrator has seen that state
+and answered it (a scripted teacher answers every state). The target is followed from tick
+``t + period`` on, whatever the load on the machine; without it a slow demonstrator's
+targets arrive ticks late and the arm stalls, then rushes. A demonstrator that stops
+answering is given up on after ``lockstep_demonstrator_patience`` re-announced clocks of
+one tick (the executor then answers as usual until the next demonstration starts).
 """
 
 from __future__ import annotations
@@ -45,23 +65,35 @@ class ExecutorCore:
         self.control_period_ns: int | None = None
         self.lockstep = False
         self.last_state: m.RobotState | None = None
+        self.last_clock_ns: int | None = None
+        #: lockstep: the tick last answered and the command sent for it
+        self.answered_ns: int | None = None
+        self.answer: m.JointCommand | None = None
+        #: lockstep demonstration: a demonstration is under way and its demonstrator answers ticks
+        self.demonstrating = False
+        #: the state held back until the demonstrator's target for it arrives, and its re-announcements
+        self.pending_state: m.RobotState | None = None
+        self.pending_resends = 0
+        self.last_target_ns: int | None = None
 
     def handle(self, msg: m.Message) -> list[Output]:
+        if isinstance(msg, (m.Clock, m.RobotState)) and self._time_went_back(msg.stamp_ns):
+            log.info("sim time went back to %.3f s (a new simulator or a replay): lockstep answers start afresh", msg.stamp_ns * 1e-9)
+            self.last_clock_ns = self.answered_ns = self.last_target_ns = None
+            self.answer = self.last_state = self.pending_state = None
+            self.pending_resends = 0
         if isinstance(msg, m.Clock):
-            self.control_period_ns = msg.control_period_ns
-            self.lockstep = msg.mode == "lockstep"
-            return []
+            return self._on_clock(msg)
         if isinstance(msg, m.RobotState):
-            out = self._on_state(msg)
-            if self.lockstep and not any(topic is T.JOINT_COMMAND for topic, _ in out):
-                # In lockstep the simulator waits for a command stamped for every tick.
-                period = self.control_period_ns or self.config.teleop.control_period_ns
-                out.append((T.JOINT_COMMAND, m.JointCommand(stamp_ns=msg.stamp_ns + period, joint_names=[], joint_positions_rad=[], source="hold")))
-            return out
+            return self._answer_state(msg)
         if isinstance(msg, m.EndEffectorTarget):
             if self.runner is not None:
                 return [self._refusal(msg.stamp_ns, f"skill {self.runner.request_id} is running: target ignored", arm=msg.arm)]
-            return self._status(self.tracker.on_target(msg))
+            self.last_target_ns = msg.stamp_ns if self.last_target_ns is None else max(self.last_target_ns, msg.stamp_ns)
+            out = self._status(self.tracker.on_target(msg))
+            if self.pending_state is not None and msg.stamp_ns >= self.pending_state.stamp_ns:
+                out += self._release_pending()
+            return out
         if isinstance(msg, m.TeleopEvent):
             return self._on_event(msg)
         if isinstance(msg, m.SkillRequest):
@@ -69,6 +101,76 @@ class ExecutorCore:
         return []
 
     # ------------------------------------------------------------------ handlers
+
+    def _on_clock(self, clock: m.Clock) -> list[Output]:
+        self.control_period_ns = clock.control_period_ns
+        self.lockstep = clock.mode == "lockstep"
+        repeated = clock.stamp_ns == self.last_clock_ns
+        self.last_clock_ns = clock.stamp_ns
+        if not self.lockstep:
+            return self._release_pending()
+        if self.pending_state is not None and self.pending_state.stamp_ns == clock.stamp_ns:
+            self.pending_resends += 1
+            if self.pending_resends < self.config.teleop.lockstep_demonstrator_patience:
+                return []  # still waiting for the demonstrator's answer to this tick
+            log.warning(
+                "no demonstrator target for tick %.3f s after %d clock re-announcements: not waiting for it again in this demonstration",
+                clock.stamp_ns * 1e-9,
+                self.pending_resends,
+            )
+            self.demonstrating = False
+            return self._release_pending()
+        if self.answered_ns == clock.stamp_ns and self.answer is not None:
+            return [(T.JOINT_COMMAND, self.answer)]  # announced again: our answer may have been lost
+        state_follows = not repeated and self.last_state is not None and self.last_state.stamp_ns < clock.stamp_ns
+        if state_follows:
+            return []  # a tick's state follows its clock, and gets the answer
+        # The state of this tick was never seen (late start, first input) or already handled
+        # without a command (the mode just switched to lockstep): nothing is moving, hold.
+        self.answered_ns, self.answer = clock.stamp_ns, self._hold(clock.stamp_ns)
+        return [(T.JOINT_COMMAND, self.answer)]
+
+    def _time_went_back(self, stamp_ns: int) -> bool:
+        seen = [t for t in (self.last_clock_ns, self.answered_ns, self.last_state and self.last_state.stamp_ns) if t is not None]
+        return bool(seen) and stamp_ns < max(seen)
+
+    def _waits_for_demonstrator(self, state: m.RobotState) -> bool:
+        return (
+            self.lockstep
+            and self.demonstrating
+            and self.runner is None
+            and self.config.teleop.lockstep_waits_for_demonstrator
+            and (self.last_target_ns is None or self.last_target_ns < state.stamp_ns)
+        )
+
+    def _release_pending(self) -> list[Output]:
+        """Answer the state held back for the demonstrator (if any)."""
+        state, self.pending_state, self.pending_resends = self.pending_state, None, 0
+        return [] if state is None else self._answer_state(state, hold_back=False)
+
+    def _answer_state(self, state: m.RobotState, *, hold_back: bool = True) -> list[Output]:
+        """Handle a robot state; in lockstep make sure it gets exactly one command."""
+        released = self._release_pending() if hold_back else []  # a newer state: the older one is answered first
+        if hold_back and state.stamp_ns != self.answered_ns and self._waits_for_demonstrator(state):
+            self.pending_state, self.pending_resends = state, 0
+            return released
+        if state.stamp_ns == self.answered_ns:
+            # Already answered from its clock (this executor's first tick): update the measured
+            # state and keep the answer sent, a hold (no target or skill can exist before a state).
+            return released + [(t, x) for t, x in self._on_state(state) if t is not T.JOINT_COMMAND]
+        out = self._on_state(state)
+        commands = [x for t, x in out if t is T.JOINT_COMMAND]
+        if self.lockstep and not commands:
+            commands = [self._hold(state.stamp_ns)]
+            out.append((T.JOINT_COMMAND, commands[0]))
+        if commands:
+            self.answered_ns, self.answer = state.stamp_ns, commands[-1]  # type: ignore[assignment]
+        return released + out
+
+    def _hold(self, stamp_ns: int) -> m.JointCommand:
+        """The empty command answering the state of ``stamp_ns`` in lockstep."""
+        period = self.control_period_ns or self.config.teleop.control_period_ns
+        return m.JointCommand(stamp_ns=stamp_ns + period, joint_names=[], joint_positions_rad=[], source="hold")
 
     def _on_state(self, state: m.RobotState) -> list[Output]:
         self.last_state = state
@@ -89,6 +191,15 @@ class ExecutorCore:
         return out
 
     def _on_event(self, event: m.TeleopEvent) -> list[Output]:
+        released: list[Output] = []
+        if event.kind == "demo_start":
+            self.demonstrating = True
+        elif event.kind in ("demo_end", "stop"):
+            self.demonstrating = False
+            released = self._release_pending()
+        return released + self._on_event_modes(event)
+
+    def _on_event_modes(self, event: m.TeleopEvent) -> list[Output]:
         teleop_status = self.tracker.on_event(event)
         if self.runner is not None:
             skill_status = self.runner.on_event(event)

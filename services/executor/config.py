@@ -23,6 +23,19 @@ class TeleopTrackingConfig(BaseModel):
     accept_position_error_m: float = Field(
         default=5e-3, gt=0, description="an unconverged IK result closer than this is still followed (near the workspace edge)"
     )
+    lockstep_waits_for_demonstrator: bool = Field(
+        default=True,
+        description=(
+            "lockstep only, between a demonstration's start and end events: answer the state of tick t only once a target "
+            "stamped t or later has arrived (a scripted demonstrator answers every state), so the demonstration does not "
+            "depend on how fast the demonstrator's process runs"
+        ),
+    )
+    lockstep_demonstrator_patience: int = Field(
+        default=20,
+        ge=1,
+        description="... but after this many re-announced clocks of one tick without its target, answer anyway and stop waiting until the next demonstration",
+    )
 
 
 class ExecutorConfig(BaseModel):

@@ -19,9 +19,19 @@ class SimulatorConfig(BaseModel):
     mode: Literal["realtime", "fast", "lockstep"] = Field(
         default="realtime",
         description="realtime: paced to the wall clock; fast: as fast as possible; lockstep: each tick waits "
-        "for the executor's command stamped for it (reproducible runs)",
+        "for the executor's command answering the state just published (reproducible runs)",
     )
+    paused: bool = Field(default=False, description="start paused: publish the first tick, then wait for `step` or `resume`")
     camera_rate_hz: float = Field(default=5.0, ge=0, description="head camera frames per second of sim time (0: off)")
     color_encoding: Literal["png", "jpeg"] = Field(default="png", description="png is lossless (marker corners stay sharp)")
-    ground_truth_rate_hz: float = Field(default=5.0, ge=0, description="evaluation topic rate (0: off)")
+    ground_truth_rate_hz: float = Field(default=5.0, ge=0, description="evaluation topic rate, per second of sim time (0: off)")
+    first_tick_wait_s: float = Field(
+        default=2.0, ge=0, description="wall time to wait for a robot-state subscriber before the first tick (Zenoh drops earlier puts)"
+    )
+    lockstep_resend_s: float = Field(
+        default=0.5,
+        gt=0,
+        description="lockstep: re-announce the clock after waiting this long (wall) for the executor's answer, "
+        "so an executor that joins late, or whose answer was lost, learns the tick and the mode",
+    )
     lockstep_warn_s: float = Field(default=5.0, gt=0, description="warn when lockstep has waited this long for a command")

@@ -47,6 +47,11 @@ CLOSED_M = 0.0
 #: GRIPPER_SETTLED_M over the last GRIPPER_SETTLE_WINDOW_S.
 GRIPPER_SETTLED_M = 5e-4
 GRIPPER_SETTLE_WINDOW_S = 0.1
+#: A moving segment ends once the measured tool is this close to its target (m), as a person
+#: watches the arm arrive before the next step; at most ``Segment.max_wait_s`` after its
+#: duration. With the arm tracking well (a few mm) this adds nothing; when the commands lag
+#: (a loaded machine), the gripper no longer closes before the fingers are around the block.
+ARRIVAL_TOLERANCE_M = 0.01
 
 
 class ObservedRobot(Protocol):
@@ -63,7 +68,8 @@ class Segment:
     target: (4, 4) torso_from_tool at the end; None keeps the pose. gripper_m: commanded
     opening at the end (m); None keeps it. duration_s: nominal duration at speed 1.
     wait_gripper: after the duration, continue only when the gripper has settled (at most
-    ``max_wait_s`` more). events: teleop events emitted when the segment starts
+    ``max_wait_s`` more); a segment with a target likewise waits until the measured tool
+    is within ARRIVAL_TOLERANCE_M of it (same bound). events: teleop events emitted when the segment starts
     (kind, is_correction). label: for logs and tests. skill: the named skill of the paper
     this step belongs to (e.g. "grasp-and-lift"), to score segmentations against; "" if none.
     """
@@ -171,7 +177,13 @@ class Teacher(ABC):
         elapsed_s = (stamp_ns - self._progress.start_ns) * 1e-9
         if elapsed_s < seg.duration_s:
             return False
-        if not seg.wait_gripper or elapsed_s >= seg.duration_s + seg.max_wait_s:
+        if elapsed_s >= seg.duration_s + seg.max_wait_s:
+            return True
+        if seg.target is not None:
+            measured = np.asarray(robot.torso_from_tool[seg.arm], dtype=float)
+            if np.linalg.norm(measured[:3, 3] - seg.target[:3, 3]) > ARRIVAL_TOLERANCE_M:
+                return False
+        if not seg.wait_gripper:
             return True
         opening = float(robot.gripper_opening_m[seg.arm])
         window_ns = int(GRIPPER_SETTLE_WINDOW_S * 1e9)
