@@ -275,7 +275,7 @@ def _plot(segmentation: list[dict], path: Path) -> Path:
     cv2.putText(img, "time (tenths of a second)", (left, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     for r, d in enumerate(rows):
         y = top + r * row_h
-        cv2.putText(img, f"{d['demo_id'][-28:]} {d['arm']}", (6, y + 20), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(img, f"{d['demo_id'].split('/', 1)[-1][-30:]} {d['arm']}", (6, y + 20), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
         for s in d["segments"]:
             x0, x1 = left + s["start"] * scale, left + s["end"] * scale
             cv2.rectangle(img, (x0, y + 4), (x1, y + row_h - 6), colour[s["label"]], -1)
