@@ -28,7 +28,7 @@ from sim.config import WorldConfig
 from sim.errors import WorldError
 from sim.fiducials import Fiducial
 from sim.objects import ObjectSpec, build_object, check_unique_marker_ids
-from sim.robot_model import ARM_JOINTS, ARMS, HEAD_CAMERA_LINK, Arm
+from sim.robot_model import ARM_JOINTS, ARMS, CONTINUOUS_ARM_JOINTS, HEAD_CAMERA_LINK, Arm
 from sim.robot_sim import COMMANDABLE_JOINTS, Pr2Sim, pose_to_matrix
 from sim.tasks import Task, TaskConfig, make_task
 
@@ -43,6 +43,7 @@ HOME_ARM_RAD: dict[Arm, np.ndarray] = {
 HOME_ARM_RAD["right"] = HOME_ARM_RAD["left"] * np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 
 _GRIPPER_PREFIX = "gripper:"
+_CONTINUOUS_JOINTS = frozenset(name for arm in ARMS for name in CONTINUOUS_ARM_JOINTS[arm])
 #: Links whose visuals are hidden: the head camera's optical frame sits inside the head
 #: tilt shell, which otherwise shows as a band at the near plane across the image.
 CAMERA_HIDDEN_LINKS = ("head_tilt_link",)
@@ -223,9 +224,28 @@ class World:
         if len(targets.names) != targets.positions_rad.shape[0]:
             raise WorldError(f"{len(targets.names)} joint names but {targets.positions_rad.shape[0]} positions")
         if targets.names:
-            robot.set_joint_targets(targets.names, targets.positions_rad)
+            robot.set_joint_targets(targets.names, self._on_measured_branch(robot, targets.names, targets.positions_rad))
         for arm, opening in targets.gripper_opening_m.items():
             robot.set_gripper_opening(arm, opening)
+
+    @staticmethod
+    def _on_measured_branch(robot: Pr2Sim, names: tuple[str, ...], positions_rad: np.ndarray) -> np.ndarray:
+        """Targets of the continuous joints (forearm and wrist rolls) moved by whole turns to
+        within pi of the measured angle; other joints unchanged.
+
+        PhysX wraps a continuous joint's angle into [-2 pi, 2 pi] and its drive breaks down for
+        targets beyond that (the wrist spins wildly), so a wrist rotated through several turns
+        (screwing) only tracks if each target is expressed on the branch the joint is on now.
+        The rotation commanded is the same modulo whole turns."""
+        out = np.asarray(positions_rad, dtype=float).copy()
+        measured = None
+        for i, name in enumerate(names):
+            if name in _CONTINUOUS_JOINTS:
+                if measured is None:
+                    measured = dict(zip(robot.joint_names, robot.joint_positions()))
+                now = float(measured[name])
+                out[i] = now + (out[i] - now + np.pi) % (2.0 * np.pi) - np.pi
+        return out
 
     def step(self, targets: JointTargets | None = None, *, ticks: int = 1) -> None:
         """Apply ``targets`` (if any) and advance ``ticks`` control periods."""
@@ -370,6 +390,33 @@ class World:
     def in_contact(self, name_a: str, name_b: str) -> bool:
         """True if the two bodies touch now."""
         return bool(self.contacts(name_a, name_b))
+
+    # ------------------------------------------------------------------ joints (task hooks)
+
+    def attach_joint(
+        self, parent: str, child: str, *, parent_from_anchor: np.ndarray, child_from_anchor: np.ndarray
+    ) -> sapien.physx.PhysxDriveComponent:
+        """A 6-DOF joint (PhysX D6, SAPIEN's drive component) from an anchor on object
+        ``parent`` (static or dynamic) to an anchor on dynamic object ``child``; anchors are
+        (4, 4) poses in each object's frame. Every axis starts free: the caller (a task's
+        :meth:`sim.tasks.Task.on_tick`) sets its limits and drives. The two bodies stop
+        colliding with each other while joined. Gone after :meth:`detach_joint` or a reset."""
+        scene, _robot = self._require()
+        anchors = [np.asarray(a, dtype=float) for a in (parent_from_anchor, child_from_anchor)]
+        if any(a.shape != (4, 4) or not np.all(np.isfinite(a)) for a in anchors):
+            raise WorldError("joint anchors must be finite (4, 4) transforms")
+        parent_body = self._entity(parent).find_component_by_type(sapien.physx.PhysxRigidBaseComponent)
+        child_body = self._entity(child).find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+        if child_body is None:
+            raise WorldError(f"object '{child}' is static: a joint's child must be dynamic")
+        return scene.create_drive(parent_body, sapien.Pose(anchors[0]), child_body, sapien.Pose(anchors[1]))
+
+    def detach_joint(self, joint: sapien.physx.PhysxDriveComponent) -> None:
+        """Remove a joint made by :meth:`attach_joint` (the bodies collide again)."""
+        self._require()
+        entity = joint.entity
+        if entity is not None:
+            entity.remove_component(joint)
 
     def success(self) -> bool:
         """The current task's success predicate on the physics state."""
