@@ -4,7 +4,8 @@ Per arm, a new target is solved once with damped-least-squares IK seeded by the 
 solution (continuous joints unwrapped near it); every control tick the commanded joints ramp
 toward the latest solution at a bounded joint speed. An unreachable target is refused (the
 arm keeps its last good goal) and reported. A stop event freezes both arms at their measured
-positions on the next tick and ignores targets until ``resume``.
+positions on the next tick and ignores targets until ``resume`` or the start of a
+demonstration (a correction is a ``stop`` then a ``demo_start``: the person takes over).
 """
 
 from __future__ import annotations
@@ -55,9 +56,10 @@ class TeleopTracker:
             for track in self._arms.values():
                 track.goal_rad = None
             return ExecutorStatus(stamp_ns=event.stamp_ns, state="stopped", detail="stop event")
-        if event.kind == "resume":
+        if event.kind == "resume" or (event.kind == "demo_start" and self.stopped):
             self.stopped = False
-            return ExecutorStatus(stamp_ns=event.stamp_ns, state="teleop", detail="resumed")
+            detail = "resumed" if event.kind == "resume" else "a demonstration started: following its targets"
+            return ExecutorStatus(stamp_ns=event.stamp_ns, state="teleop", detail=detail)
         return None
 
     def on_target(self, target: EndEffectorTarget) -> ExecutorStatus | None:

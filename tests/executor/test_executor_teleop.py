@@ -91,3 +91,15 @@ def test_stop_freezes_within_one_tick_and_ignores_targets(kin):
         np.testing.assert_allclose(cmd.joint_positions_rad, frozen)
     tracker.on_event(m.TeleopEvent(stamp_ns=100_000_000, kind="resume"))
     assert tracker.on_target(_target_at(kin, "left", q["left"], 100_000_000, dz=0.05)) is None
+
+
+def test_a_correction_stop_then_demo_start_hands_the_arm_to_the_person(kin):
+    q = {a: TOP_DOWN_SEED[a].copy() for a in ("left", "right")}
+    tracker = TeleopTracker(kin)
+    tracker.on_state(_state(kin, 0, q))
+    tracker.on_event(m.TeleopEvent(stamp_ns=10_000_000, kind="stop", is_correction=True))
+    assert tracker.on_target(_target_at(kin, "left", q["left"], 20_000_000, dz=0.05)).state == "refused"
+    status = tracker.on_event(m.TeleopEvent(stamp_ns=30_000_000, kind="demo_start", is_correction=True))
+    assert status is not None and status.state == "teleop"
+    assert tracker.on_target(_target_at(kin, "left", q["left"], 40_000_000, dz=0.05)) is None
+    assert tracker.on_state(_state(kin, 50_000_000, q)).source == "teleop"
