@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit
 
 from services.segmenter.bparhmm.kernels import (
+    _add_row,
     _draw,
     forward_logml,
     seq_log_pz,
@@ -557,26 +558,14 @@ def eta_log_sums(F, K, eta):
 @njit(cache=True, fastmath=FAST)
 def feature_stats_into(Y, X, z, K, Sxx, Syx, Syy, cnt):
     """Per-feature statistics of the current z into buffers (first K slots overwritten)."""
-    D = Y.shape[1]
-    P = X.shape[1]
     for k in range(K):
         Sxx[k] = 0.0
         Syx[k] = 0.0
         Syy[k] = 0.0
         cnt[k] = 0.0
     for t in range(Y.shape[0]):
-        k = z[t]
-        for i in range(P):
-            xi = X[t, i]
-            for j in range(P):
-                Sxx[k, i, j] += xi * X[t, j]
-        for d in range(D):
-            yd = Y[t, d]
-            for i in range(P):
-                Syx[k, d, i] += yd * X[t, i]
-            for f in range(D):
-                Syy[k, d, f] += yd * Y[t, f]
-        cnt[k] += 1.0
+        _add_row(Sxx, Syx, Syy, z[t], Y, X, t)
+        cnt[z[t]] += 1.0
 
 
 @njit(cache=True)
