@@ -14,7 +14,7 @@ import numpy as np
 import sapien
 
 from sim.errors import TaskError
-from sim.fiducials import Fiducial, marker_quad_mesh, marker_texture
+from sim.fiducials import Fiducial, face_marker, marker_quad_mesh, marker_texture
 
 #: Mipmaps keep a minified marker texture from aliasing (a 30 mm marker covers ~20 px).
 MARKER_MIPMAP_LEVELS = 1
@@ -91,6 +91,44 @@ class ObjectSpec:
             raise TaskError(f"object '{self.name}' mass must be > 0 kg, got {self.mass_kg}")
         if np.asarray(self.torso_from_object).shape != (4, 4):
             raise TaskError(f"object '{self.name}' pose must be (4, 4)")
+
+
+def marked_box(
+    *,
+    name: str,
+    half_extents_m: tuple[float, float, float],
+    color_rgba: tuple[float, float, float, float],
+    torso_from_object: np.ndarray,
+    mass_kg: float,
+    marker_ids: tuple[int, ...],
+    marker_size_m: float,
+    marker_faces: tuple[str, ...] = ("+z", "-x"),
+    marker_offsets_m: tuple[tuple[float, float], ...] | None = None,
+) -> ObjectSpec:
+    """A dynamic single-box object with one ArUco marker per listed face.
+
+    half_extents_m: (3,) box half extents (m). torso_from_object: (4, 4) initial pose.
+    marker_ids[i] sits centred on face marker_faces[i] (default: the top face and the face
+    towards the robot), shifted by marker_offsets_m[i] along that face's (x, y) axes (m;
+    None: all centred). Every marker has the side ``marker_size_m`` (m).
+    """
+    offsets = marker_offsets_m if marker_offsets_m is not None else ((0.0, 0.0),) * len(marker_ids)
+    if not len(marker_ids) == len(marker_faces) == len(offsets):
+        raise TaskError(
+            f"object '{name}': {len(marker_ids)} marker ids, {len(marker_faces)} faces and "
+            f"{len(offsets)} offsets (one of each per marker)"
+        )
+    return ObjectSpec(
+        name=name,
+        boxes=(BoxPart(half_extents_m),),
+        color_rgba=color_rgba,
+        torso_from_object=torso_from_object,
+        mass_kg=mass_kg,
+        fiducials=tuple(
+            face_marker(marker_id=marker_id, size_m=marker_size_m, face=face, half_extents_m=half_extents_m, offset_m=offset)
+            for marker_id, face, offset in zip(marker_ids, marker_faces, offsets, strict=True)
+        ),
+    )
 
 
 def check_unique_marker_ids(specs: list[ObjectSpec] | tuple[ObjectSpec, ...]) -> None:

@@ -57,8 +57,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--demos", type=int, default=5, help="demonstrations, in the task's demonstration configurations")
     parser.add_argument("--trials", type=int, default=20, help="novel configurations to replay in")
     parser.add_argument("--seed", type=int, default=0, help="seed of the novel configurations and of the segmentation")
-    parser.add_argument("--chains", type=int, default=4, help="BP-AR-HMM chains")
-    parser.add_argument("--iters", type=int, default=300, help="BP-AR-HMM sweeps per chain")
+    parser.add_argument("--chains", type=int, default=10, help="BP-AR-HMM chains (the paper's protocol: 10)")
+    parser.add_argument("--iters", type=int, default=1000, help="BP-AR-HMM sweeps per chain (the paper's protocol: 1000)")
     parser.add_argument("--out", type=Path, help="output folder (default logs/experiments/<task>-seed<S>)")
     parser.add_argument("--json", type=Path, help="also write the result JSON here")
     parser.add_argument("--perception-settle", type=float, default=1.5, help="sim seconds perception gets after a reset")
@@ -115,14 +115,15 @@ class Harness:
     def reset_and_settle(self, task: str, config: str, settle_s: float) -> int:
         """Reset to ``config``; returns the sim time once perception has published the poses of
         an image taken ``settle_s`` after the reset (it may lag the simulator)."""
+        from tools.teach_cmd import ResetWatch
+
         self._drain(self.world)
         self.client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=task, config=config))
-        start_ns = None
+        watch = ResetWatch(task=task, config=config, settle_s=settle_s)
         for _topic, msg in self.world.messages(self.stop, poll_s=10.0, drain_on_stop=False):
-            if isinstance(msg, m.GroundTruthPoses) and start_ns is None and msg.config == config:
-                start_ns = msg.stamp_ns
-            if isinstance(msg, m.ObjectPoses) and start_ns is not None and msg.stamp_ns >= start_ns + int(settle_s * 1e9):
-                return msg.stamp_ns
+            watch.feed(msg)
+            if watch.perceived_ns is not None:
+                return watch.perceived_ns
         raise ExperimentError("the simulator went quiet after a reset")
 
     def replay(self, task: str, *, timeout_s: float, settle_s: float = 1.0) -> tuple[bool | None, str]:

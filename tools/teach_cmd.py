@@ -32,6 +32,47 @@ class ObservedRobot:
         self.gripper_opening_m = {arm: getattr(state, arm).gripper_opening_m for arm in m.ARMS}
 
 
+@dataclass
+class ResetWatch:
+    """Follows a reset on the bus: when it took effect and when perception caught up with it.
+
+    Fed every message of the ground-truth and object-poses topics (others are ignored). The
+    reset is in effect from the first :class:`~schemas.messages.GroundTruthPoses` of
+    ``task`` / ``config`` (``reset_ns``, sim time); perception has caught up once it published
+    :class:`~schemas.messages.ObjectPoses` of an image taken ``settle_s`` (sim seconds) or more
+    after the reset (``perceived_ns``: that message's stamp), however far the simulator has
+    run ahead of it meanwhile. Pure: no bus, no clock.
+    """
+
+    task: str
+    config: str
+    settle_s: float
+    reset_ns: int | None = None
+    perceived_ns: int | None = None
+
+    @property
+    def settle_ns(self) -> int:
+        return int(self.settle_s * 1e9)
+
+    def feed(self, msg: object) -> None:
+        """Update from one message."""
+        if isinstance(msg, m.GroundTruthPoses):
+            if self.reset_ns is None and msg.task == self.task and msg.config == self.config:
+                self.reset_ns = msg.stamp_ns
+        elif isinstance(msg, m.ObjectPoses):
+            if self.perceived_ns is None and self.settled(msg.stamp_ns):
+                self.perceived_ns = msg.stamp_ns
+
+    def settled(self, stamp_ns: int) -> bool:
+        """True if the reset is in effect and ``stamp_ns`` is ``settle_s`` or more after it."""
+        return self.reset_ns is not None and stamp_ns >= self.reset_ns + self.settle_ns
+
+    @property
+    def perceived(self) -> bool:
+        """True once perception has published poses of an image taken ``settle_s`` after the reset."""
+        return self.perceived_ns is not None
+
+
 def register(parser: argparse.ArgumentParser) -> None:
     add_bus_args(parser)
     parser.add_argument("task", help="task name (e.g. pick-place)")
@@ -110,22 +151,20 @@ def teach_once(
     client.wait_for_consumers(5.0)
     client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=config.task, config=config.name))
     outcome = TeachOutcome(success=None, start_ns=None, end_ns=None)
-    perceived = not wait_for_perception
+    watch = ResetWatch(task=config.task, config=config.name, settle_s=observe_s)
     for _topic, msg in states.messages(stop, poll_s=10.0, drain_on_stop=False):
+        watch.feed(msg)
+        outcome.reset_ns = watch.reset_ns
         if isinstance(msg, m.ObjectPoses):
-            if outcome.reset_ns is not None and msg.stamp_ns >= outcome.reset_ns + int(observe_s * 1e9):
-                perceived = True
             continue
         if isinstance(msg, m.GroundTruthPoses):
-            if outcome.reset_ns is None and msg.task == config.task and msg.config == config.name:
-                outcome.reset_ns = msg.stamp_ns  # the reset is in effect from here on
-            elif outcome.end_ns is not None and msg.stamp_ns >= outcome.end_ns + int(settle_s * 1e9):
+            if outcome.end_ns is not None and msg.stamp_ns >= outcome.end_ns + int(settle_s * 1e9):
                 outcome.success = msg.success
                 return outcome
             continue
         if not isinstance(msg, m.RobotState) or outcome.reset_ns is None:
             continue
-        if outcome.start_ns is None and (msg.stamp_ns < outcome.reset_ns + int(observe_s * 1e9) or not perceived):
+        if outcome.start_ns is None and (not watch.settled(msg.stamp_ns) or (wait_for_perception and not watch.perceived)):
             continue
         if outcome.start_ns is None:
             outcome.start_ns = msg.stamp_ns

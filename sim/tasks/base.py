@@ -21,6 +21,7 @@ import numpy as np
 
 from sim.errors import TaskError
 from sim.objects import BoxPart, ObjectSpec
+from sim.registry import DuplicateNameError, Registry, UnknownNameError
 from sim.robot_model import Arm
 
 logger = logging.getLogger(__name__)
@@ -138,7 +139,16 @@ class Task(ABC):
 
 # ------------------------------------------------------------------ registry
 
-_TASKS: dict[str, type[Task]] = {}
+
+class UnknownTaskError(TaskError, UnknownNameError):
+    """No task is registered under the name asked for."""
+
+
+class DuplicateTaskError(TaskError, DuplicateNameError):
+    """Two different task classes were registered under one name."""
+
+
+_TASKS: Registry[type[Task]] = Registry("task", unknown_error=UnknownTaskError, duplicate_error=DuplicateTaskError)
 T = TypeVar("T", bound=type[Task])
 
 
@@ -146,10 +156,8 @@ def register_task(name: str) -> Callable[[T], T]:
     """Class decorator: register a :class:`Task` subclass under ``name``."""
 
     def decorator(cls: T) -> T:
-        if name in _TASKS and _TASKS[name] is not cls:
-            raise TaskError(f"task '{name}' registered twice")
+        _TASKS.register(name, cls)
         cls.name = name
-        _TASKS[name] = cls
         return cls
 
     return decorator
@@ -157,15 +165,12 @@ def register_task(name: str) -> Callable[[T], T]:
 
 def task_names() -> tuple[str, ...]:
     """Names of every registered task."""
-    return tuple(sorted(_TASKS))
+    return _TASKS.names()
 
 
 def make_task(name: str) -> Task:
     """An instance of the task registered as ``name``."""
-    try:
-        return _TASKS[name]()
-    except KeyError:
-        raise TaskError(f"unknown task '{name}' (known: {', '.join(task_names())})") from None
+    return _TASKS.get(name)()
 
 
 # ------------------------------------------------------------------ helpers

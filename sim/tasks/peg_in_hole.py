@@ -15,7 +15,7 @@ import logging
 import numpy as np
 
 from sim.fiducials import face_marker
-from sim.objects import BoxPart, ObjectSpec
+from sim.objects import BoxPart, ObjectSpec, marked_box
 from sim.tasks.base import (
     TABLE_COLOR,
     TABLE_TOP_Z_TORSO_M,
@@ -132,17 +132,15 @@ class PegInHoleTask(Task):
     def objects(self, config: TaskConfig) -> list[ObjectSpec]:
         return [
             _table_with_hole(config.pose("hole")),
-            ObjectSpec(
+            marked_box(
                 name="peg",
-                boxes=(BoxPart(PEG_HALF_M),),
+                half_extents_m=PEG_HALF_M,
                 color_rgba=(0.2, 0.35, 0.85, 1.0),
                 torso_from_object=config.pose("peg"),
                 mass_kg=PEG_MASS_KG,
-                fiducials=(
-                    face_marker(marker_id=PEG_MARKER_IDS[0], size_m=0.03, face="+z", half_extents_m=PEG_HALF_M),
-                    face_marker(marker_id=PEG_MARKER_IDS[1], size_m=0.03, face="-x", half_extents_m=PEG_HALF_M,
-                                offset_m=(0.0, 0.025)),
-                ),
+                marker_ids=PEG_MARKER_IDS,
+                marker_size_m=0.03,
+                marker_offsets_m=((0.0, 0.0), (0.0, 0.025)),
             ),
         ]
 

@@ -14,8 +14,7 @@ import logging
 
 import numpy as np
 
-from sim.fiducials import face_marker
-from sim.objects import BoxPart, ObjectSpec
+from sim.objects import ObjectSpec, marked_box
 from sim.tasks.base import (
     TABLE_TOP_Z_TORSO_M,
     Task,
@@ -96,31 +95,25 @@ class PickPlaceTask(Task):
         )
 
     def objects(self, config: TaskConfig) -> list[ObjectSpec]:
-        red_half = (RED_HALF_M,) * 3
-        green_half = (GREEN_HALF_M,) * 3
         return [
             table_spec(),
-            ObjectSpec(
+            marked_box(
                 name="red_block",
-                boxes=(BoxPart(red_half),),
+                half_extents_m=(RED_HALF_M,) * 3,
                 color_rgba=(0.85, 0.1, 0.1, 1.0),
                 torso_from_object=config.pose("red_block"),
                 mass_kg=RED_MASS_KG,
-                fiducials=(
-                    face_marker(marker_id=RED_MARKER_IDS[0], size_m=0.033, face="+z", half_extents_m=red_half),
-                    face_marker(marker_id=RED_MARKER_IDS[1], size_m=0.033, face="-x", half_extents_m=red_half),
-                ),
+                marker_ids=RED_MARKER_IDS,
+                marker_size_m=0.033,
             ),
-            ObjectSpec(
+            marked_box(
                 name="green_block",
-                boxes=(BoxPart(green_half),),
+                half_extents_m=(GREEN_HALF_M,) * 3,
                 color_rgba=(0.1, 0.7, 0.15, 1.0),
                 torso_from_object=config.pose("green_block"),
                 mass_kg=GREEN_MASS_KG,
-                fiducials=(
-                    face_marker(marker_id=GREEN_MARKER_IDS[0], size_m=0.05, face="+z", half_extents_m=green_half),
-                    face_marker(marker_id=GREEN_MARKER_IDS[1], size_m=0.05, face="-x", half_extents_m=green_half),
-                ),
+                marker_ids=GREEN_MARKER_IDS,
+                marker_size_m=0.05,
             ),
         ]
 

@@ -31,6 +31,7 @@ import numpy as np
 from schemas.geometry import Pose
 from schemas.messages import EndEffectorTarget, TeleopEvent
 from sim.errors import TeacherError
+from sim.registry import DuplicateNameError, Registry, UnknownNameError
 from sim.robot_model import ARMS, GRIPPER_OPENING_MAX_M, Arm
 from sim.tasks.base import TaskConfig
 from sim.transforms import interpolate_pose, matrix_to_xyz_quat, min_jerk
@@ -248,7 +249,18 @@ class Teacher(ABC):
 
 # ------------------------------------------------------------------ registry
 
-_TEACHERS: dict[str, type[Teacher]] = {}
+
+class UnknownTeacherError(TeacherError, UnknownNameError):
+    """No teacher is registered for the task asked for."""
+
+
+class DuplicateTeacherError(TeacherError, DuplicateNameError):
+    """Two different teacher classes were registered for one task."""
+
+
+_TEACHERS: Registry[type[Teacher]] = Registry(
+    "teacher for task", unknown_error=UnknownTeacherError, duplicate_error=DuplicateTeacherError
+)
 T = TypeVar("T", bound=type[Teacher])
 
 
@@ -256,10 +268,8 @@ def register_teacher(task: str) -> Callable[[T], T]:
     """Class decorator: register the scripted teacher of ``task``."""
 
     def decorator(cls: T) -> T:
-        if task in _TEACHERS and _TEACHERS[task] is not cls:
-            raise TeacherError(f"a teacher for '{task}' is already registered")
+        _TEACHERS.register(task, cls)
         cls.task = task
-        _TEACHERS[task] = cls
         return cls
 
     return decorator
@@ -267,13 +277,9 @@ def register_teacher(task: str) -> Callable[[T], T]:
 
 def teacher_names() -> tuple[str, ...]:
     """Tasks that have a teacher."""
-    return tuple(sorted(_TEACHERS))
+    return _TEACHERS.names()
 
 
 def make_teacher(task: str, config: TaskConfig, *, seed: int = 0, speed: float = 1.0) -> Teacher:
     """The teacher of ``task`` set up for ``config``."""
-    try:
-        cls = _TEACHERS[task]
-    except KeyError:
-        raise TeacherError(f"no teacher for task '{task}' (teachers: {', '.join(teacher_names())})") from None
-    return cls(config, seed=seed, speed=speed)
+    return _TEACHERS.get(task)(config, seed=seed, speed=speed)
