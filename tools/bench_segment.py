@@ -9,6 +9,8 @@ change points + k-means). Peers are optional imports: a missing one is reported,
 Every set also reports the Hamming distance of the kept sample against sweeps and chains
 (``convergence``: iterations -> chains -> Hamming), from one run with checkpoints.
 
+With ``--posterior-check``, one more chain starts from the true labels (see _posterior_check).
+
 Speed: the paper's workload (10 chains x 1000 sweeps, 7 sequences x 300 steps x 8 dims, 2
 workers) wall time; the kernel load/compile time reported separately (workers load the
 compiled kernels in their initializer, before any chain starts); single-chain seconds per
@@ -44,6 +46,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sets", default="mocap6,fox-synth,synthar", help="comma list of data sets")
     parser.add_argument("--no-peers", action="store_true", help="skip the peer methods")
     parser.add_argument("--no-speed", action="store_true", help="skip the speed section")
+    parser.add_argument("--posterior-check", action="store_true",
+                        help="also run one chain started from the true labels: is the labelled "
+                        "segmentation near a mode the kept chain's log probability beats?")
     parser.add_argument("--compile-time", action="store_true",
                         help="also time a from-scratch numba compile in a fresh process (slow)")
 
@@ -92,6 +97,36 @@ def _ours(seqs, labels, *, chains, iters, seed):
         "convergence_iters_chains_hamming": grid,
         "acceptance_chosen_chain": res.traces[res.chosen_chain].acceptance,
     }
+
+
+def _posterior_check(seqs, labels, *, iters: int, seed: int, kept_log_prob: float) -> dict:
+    """One chain started from the true labelling (default config): the joint log prob of the
+    labelling itself, the best one the chain reaches from there and that sample's Hamming
+    distance. When the kept chain's log prob is higher, the model prefers a segmentation that
+    differs from the labels by more than sampling noise: more or longer chains cannot close
+    the gap, only a different model can."""
+    from services.segmenter.bparhmm import SamplerConfig
+    from services.segmenter.bparhmm.sampler import Sampler, build_ar_data
+    from services.segmenter.metrics import hamming_distance
+
+    cfg = SamplerConfig()
+    data = build_ar_data(seqs, cfg.order)
+    sampler = Sampler(data, cfg, np.random.default_rng(seed))
+    sampler.start_from_labels(np.concatenate([np.asarray(l)[cfg.order:] for l in labels]).astype(np.int64))
+    start_lp = sampler.joint_log_prob()
+    best_lp, best_z = -np.inf, sampler.z.copy()
+    for _ in range(iters):
+        sampler.sweep()
+        lp = sampler.joint_log_prob()
+        if lp > best_lp:
+            best_lp, best_z = lp, sampler.z.copy()
+    est = [np.concatenate([best_z[a:b][:1].repeat(cfg.order), best_z[a:b]])
+           for a, b in zip(data.starts[:-1], data.starts[1:])]
+    return {"labels_log_prob": round(start_lp, 2), "iters": iters,
+            "best_log_prob_from_labels": round(float(best_lp), 2),
+            "hamming_of_that_sample": round(hamming_distance(labels, est), 4),
+            "kept_chain_log_prob": round(kept_log_prob, 2),
+            "kept_chain_more_probable": bool(kept_log_prob > best_lp)}
 
 
 def _peer_hmmlearn(seqs, labels, K, seed):
@@ -258,6 +293,9 @@ def run(args: argparse.Namespace) -> int:
         K = len(np.unique(np.concatenate(labels)))
         entry = {"n_seq": len(seqs), "D": int(seqs[0].shape[1]), "true_K": int(K),
                  "bparhmm": _ours(seqs, labels, chains=chains, iters=iters, seed=args.seed)}
+        if args.posterior_check:
+            kept = max(entry["bparhmm"]["chain_log_probs"])
+            entry["posterior_check"] = _posterior_check(seqs, labels, iters=iters, seed=args.seed, kept_log_prob=kept)
         if not args.no_peers:
             for peer, fn in PEERS.items():
                 t0 = time.perf_counter()

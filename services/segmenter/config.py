@@ -30,10 +30,10 @@ class PreprocessConfig(BaseModel):
 class SegmenterConfig(BaseModel):
     bus: BusConfig = Field(default_factory=BusConfig)
     sampler: SamplerConfig = Field(
-        default_factory=lambda: SamplerConfig(chains=4, iterations=300, sigma_prior="niekum", nu0_extra=4.0),
+        default_factory=lambda: SamplerConfig(chains=10, iterations=1000, sigma_prior="niekum", nu0_extra=4.0),
         description="BP-AR-HMM settings for robot demonstrations: the robotics adaptation's IW scale "
         "(5 x diag cov of the first differences) with nu0 = D + 4 (its advice against over-segmenting); "
-        "4 chains x 300 sweeps (requests may override)",
+        "the paper's 10 chains x 1000 sweeps (requests may override)",
     )
     preprocess: PreprocessConfig = Field(default_factory=PreprocessConfig)
     frames: FrameConfig = Field(default_factory=FrameConfig)

@@ -13,8 +13,8 @@ from tools.launcher import REPO_ROOT
 @pytest.mark.slow
 def test_pick_place_is_learned_and_replayed_in_novel_configurations(tmp_path):
     out = subprocess.run(
-        # The experiment's own sampler settings (4 chains x 300 sweeps): with 2 x 150 a chain
-        # can leave a whole demonstration as one skill, which Algorithm 1 may then replay.
+        # The experiment's own sampler settings (the paper's 10 chains x 1000 sweeps): with 2 x 150
+        # a chain can leave a whole demonstration as one skill, which Algorithm 1 may then replay.
         [sys.executable, "-m", "tools.cli", "experiment", "pick-place", "--demos", "5", "--trials", "2",
          "--seed", "0", "--out", str(tmp_path)],
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=1500,

@@ -299,6 +299,36 @@ class Sampler:
         self._theta()
         self._sample_eta()
 
+    def start_from_labels(self, z: np.ndarray) -> None:
+        """Replace the state by a given labelling of the AR steps (for posterior checks).
+
+        z (T,) non-negative integer labels of ``data.Y``'s rows (the first ``order`` samples of
+        each sequence have no AR step and no label here). Labels are renumbered densely;
+        every sequence owns exactly the features it uses; theta and eta are drawn from their
+        conditionals; hyperparameters keep their current values. Only without a library.
+        """
+        z = np.asarray(z)
+        T = self.data.Y.shape[0]
+        if z.shape != (T,) or z.dtype.kind not in "iu" or (T and z.min() < 0):
+            raise ConfigError(f"labels must be {T} non-negative integers, one per AR step")
+        if self._frozen[: self.K].any():
+            raise ConfigError("start_from_labels does not combine with frozen library skills")
+        _, dense = np.unique(z, return_inverse=True)
+        K = int(dense.max()) + 1 if T else 0
+        self._ensure_capacity(K + self.data.n_seq + self.cfg.split_merge_tries + 1)
+        self.z = dense.astype(np.int64)
+        self.K = K
+        self._F[:] = False
+        for i in range(self.data.n_seq):
+            self._F[i, np.unique(self.z[self.data.seq(i)])] = True
+        self._frozen[:] = False
+        self._lib_counts[:] = 0.0
+        self._lib_index[:] = -1
+        self._seq_ll[:] = np.nan
+        self._seed_numba()
+        self._theta()
+        self._sample_eta()
+
     # ------------------------------------------------------------------ one sweep
     def sweep(self) -> None:
         """One full MCMC sweep (all enabled moves, then compaction)."""
