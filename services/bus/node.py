@@ -137,7 +137,10 @@ class Inbox:
     """
 
     def __init__(self) -> None:
-        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        # queue.Queue, not SimpleQueue: on CPython 3.11 a signal arriving during
+        # SimpleQueue.get(timeout=...) can leave that call blocked for good, so a service
+        # idling in its inbox loop never saw SIGINT's stop (tests/foundation/test_foundation_signals.py)
+        self._queue: queue.Queue[Any] = queue.Queue()
         self.received = 0
         self.processed = 0
         self._closed = False

@@ -45,7 +45,8 @@ class SampleQueue:
     """
 
     def __init__(self) -> None:
-        self._queue: queue.SimpleQueue[object] = queue.SimpleQueue()
+        # not SimpleQueue: its timed get can hang for good when a signal interrupts it (CPython 3.11)
+        self._queue: queue.Queue[object] = queue.Queue()
         self._lock = threading.Lock()
         self.received = 0
         self.processed = 0

@@ -1,6 +1,7 @@
-"""stop_on_signals: SIGINT / SIGTERM set the stop event even when other threads run Python
-code and the main thread idles in a timed wait (a service's inbox loop); a second signal
-exits at once with 128 + signum."""
+"""A service idling in its inbox loop stops on SIGINT / SIGTERM, however the signal falls
+against the inbox's timed wait (on CPython 3.11 a signal during ``SimpleQueue.get(timeout)``
+could block that call for good, and the service ignored the stop); a second signal exits at
+once with 128 + signum."""
 
 from __future__ import annotations
 
@@ -13,12 +14,15 @@ import pytest
 
 from tools.launcher import REPO_ROOT
 
-# A service-like process: a busy Python thread (as Zenoh callbacks are) and a main thread
-# polling a queue with a timeout until the stop event is set.
+# A service's main loop over a real Inbox (nothing arrives), with a busy Python thread as
+# Zenoh callbacks are; SIGUSR1 has a no-op handler, so a burst of them interrupts the
+# inbox's wait many times before the stop signal comes.
 SERVICE = """
-import queue, sys, threading, time
+import signal, sys, threading, time
+from services.bus.node import Inbox
 from services.bus.signals import stop_on_signals
 stop = stop_on_signals()
+signal.signal(signal.SIGUSR1, lambda *_: None)
 ignore = len(sys.argv) > 1
 def busy():
     n = 0
@@ -27,13 +31,13 @@ def busy():
         if n % 1000 == 0:
             time.sleep(0)
 threading.Thread(target=busy, daemon=True).start()
-q = queue.SimpleQueue()
+inbox = Inbox()
 print("ready", flush=True)
-while ignore or not stop.is_set():
-    try:
-        q.get(timeout=0.1)
-    except queue.Empty:
+while True:
+    for _ in inbox.messages(stop, poll_s=0.05):
         pass
+    if not ignore:
+        break
 print("stopped", flush=True)
 """
 
@@ -45,14 +49,15 @@ def _start(*args: str) -> subprocess.Popen:
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_stops_the_loop_cleanly(signum):
-    for _ in range(5):
-        proc = _start()
-        time.sleep(0.2)
-        proc.send_signal(signum)
-        out, _ = proc.communicate(timeout=10)
-        assert proc.returncode == 0
-        assert out.strip() == "stopped"
+def test_a_signal_stops_the_inbox_loop_cleanly(signum):
+    proc = _start()
+    for _ in range(1500):  # interruptions of the inbox's timed wait
+        proc.send_signal(signal.SIGUSR1)
+        time.sleep(0.002)
+    proc.send_signal(signum)
+    out, _ = proc.communicate(timeout=10)
+    assert proc.returncode == 0
+    assert out.strip() == "stopped"
 
 
 def test_a_second_signal_exits_at_once():
