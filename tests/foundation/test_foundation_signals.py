@@ -42,15 +42,28 @@ print("stopped", flush=True)
 """
 
 
-def _start(*args: str) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-c", SERVICE, *args], cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
-    assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
-    return proc
+@pytest.fixture
+def start():
+    """Start the service-like process; every one started is killed at teardown (a hung one
+    must not keep its busy thread spinning after the test)."""
+    procs: list[subprocess.Popen] = []
+
+    def _start(*args: str) -> subprocess.Popen:
+        proc = subprocess.Popen([sys.executable, "-c", SERVICE, *args], cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
+        procs.append(proc)
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        return proc
+
+    yield _start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(10)
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_stops_the_inbox_loop_cleanly(signum):
-    proc = _start()
+def test_a_signal_stops_the_inbox_loop_cleanly(start, signum):
+    proc = start()
     for _ in range(1500):  # interruptions of the inbox's timed wait
         proc.send_signal(signal.SIGUSR1)
         time.sleep(0.002)
@@ -60,8 +73,8 @@ def test_a_signal_stops_the_inbox_loop_cleanly(signum):
     assert out.strip() == "stopped"
 
 
-def test_a_second_signal_exits_at_once():
-    proc = _start("ignore-stop")
+def test_a_second_signal_exits_at_once(start):
+    proc = start("ignore-stop")
     proc.send_signal(signal.SIGINT)
     time.sleep(0.5)
     assert proc.poll() is None, "the first signal only asks the loop to stop"
