@@ -8,7 +8,10 @@ seed and the full sampler config.
 A session is segmented exactly as the segmenter service does it: its demonstrations (the
 recorded ``Demonstration`` messages, or, if the segmenter was not running, demonstrations
 assembled from the recorded robot state, object poses and teleop events), preprocessed and
-segmented per arm, with coordinate frames; one result entry per demonstration and arm.
+segmented per arm, with coordinate frames; one result entry per demonstration and arm. A
+session uses the segmenter service's sampler settings (SegmenterConfig); matrix files use the
+reference defaults (SamplerConfig). ``--set KEY=VALUE`` changes any SamplerConfig field on
+top of either, e.g. ``--set k0=2 --set sigma_prior=hughes``.
 """
 
 from __future__ import annotations
@@ -67,16 +70,39 @@ def load_demonstrations(path: str | Path) -> list:
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="+", metavar="FILE", help="numeric matrix files (one step per line), or session .mcap files")
-    parser.add_argument("--chains", type=int, default=10, help="independent chains (default 10)")
-    parser.add_argument("--iters", type=int, default=1000, help="sweeps per chain (default 1000)")
+    parser.add_argument("--chains", type=int, default=None, help="independent chains (default 10)")
+    parser.add_argument("--iters", type=int, default=None, help="sweeps per chain (default 1000)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    parser.add_argument("--order", type=int, default=1, help="AR order r (default 1)")
+    parser.add_argument("--order", type=int, default=None, help="AR order r (default 1)")
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
     parser.add_argument("--out", default="result.json", help="output JSON path (default result.json)")
+    parser.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
+                        help="any sampler setting (a SamplerConfig field; VALUE is JSON or a plain string), repeatable")
+
+
+def sampler_config(base: dict, settings: list[str], **flags):
+    """A validated SamplerConfig: ``base`` fields, then the ``KEY=VALUE`` settings, then the
+    explicit flags (chains, iterations, order, workers). Raises InputDataError on a malformed
+    setting and pydantic's ValidationError (a ValueError) on an unknown key or a bad value."""
+    from services.segmenter.bparhmm import SamplerConfig
+    from services.segmenter.errors import InputDataError
+
+    fields = dict(base)
+    for item in settings:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise InputDataError(f"--set needs KEY=VALUE, got {item!r}")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        fields[key.strip()] = value
+    fields.update({k: v for k, v in flags.items() if v is not None})
+    return SamplerConfig.model_validate(fields)
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.segmenter.bparhmm import SamplerConfig, fit
+    from services.segmenter.bparhmm import fit
     from services.segmenter.errors import SegmenterError
 
     mcaps = [f for f in args.files if Path(f).suffix.lower() == ".mcap"]
@@ -91,8 +117,8 @@ def run(args: argparse.Namespace) -> int:
             for j, seq in enumerate(load_sequences(f)):
                 sequences.append(seq)
                 names.append(f if j == 0 else f"{f}#{j}")
-        config = SamplerConfig(order=args.order, iterations=args.iters, chains=args.chains,
-                               workers=args.workers)
+        config = sampler_config({}, args.settings, order=args.order, iterations=args.iters,
+                                chains=args.chains, workers=args.workers)
     except SegmenterError as exc:
         print(f"lfd segment: {exc}", file=sys.stderr)
         return 2
@@ -144,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_sessions(args: argparse.Namespace) -> int:
-    from services.segmenter.bparhmm import SamplerConfig
+    from services.segmenter.config import SegmenterConfig
     from services.segmenter.errors import SegmenterError
     from services.segmenter.pipeline import segment_demonstrations
 
@@ -154,8 +180,11 @@ def _run_sessions(args: argparse.Namespace) -> int:
             for demo in load_demonstrations(f):
                 demos.append(demo)
                 sources.append(f)
-        config = SamplerConfig(order=args.order, iterations=args.iters, chains=args.chains, workers=args.workers)
-        seg = segment_demonstrations(demos, sampler=config, seed=args.seed)
+        service = SegmenterConfig()
+        config = sampler_config(service.sampler.model_dump(), args.settings, order=args.order,
+                                iterations=args.iters, chains=args.chains, workers=args.workers)
+        seg = segment_demonstrations(demos, sampler=config, preprocess=service.preprocess, frames=service.frames,
+                                     min_segment_samples=service.min_segment_samples, seed=args.seed)
     except SegmenterError as exc:
         print(f"lfd segment: {exc}", file=sys.stderr)
         return 2

@@ -154,3 +154,51 @@ def test_smoothing_keeps_quaternions_unit_and_edges():
     np.testing.assert_allclose(np.linalg.norm(out[:, 3:7], axis=1), 1.0)
     assert np.diff(out[:, :3], 2, axis=0).std() < np.diff(v[:, :3], 2, axis=0).std()
     np.testing.assert_array_equal(smooth_stream(v, 0), v)
+
+
+def _one_session(tmp_path):
+    from schemas import topics as T
+    from schemas.geometry import Pose
+    from services.bus.node import encode
+    from services.recorder.mcap_io import SessionWriter
+    from services.recorder.pipeline import channel_specs
+
+    rng = np.random.default_rng(2)
+    msgs, t = [], 0
+    for k in range(2):
+        demo = _demo(k, rng)
+        msgs.append((T.TELEOP_EVENT, m.TeleopEvent(stamp_ns=t, kind="demo_start", arm="left")))
+        for row in demo.left:
+            arm = m.ArmState(torso_from_tool=Pose.from_list(row[:7]), gripper_opening_m=row[7])
+            other = m.ArmState(torso_from_tool=Pose.from_list([0.3, -0.4, 0.1, 0, 0, 0, 1]), gripper_opening_m=0.0)
+            msgs.append((T.ROBOT_STATE, m.RobotState(stamp_ns=t, joint_names=[], joint_positions_rad=[], joint_velocities_rad_s=[], left=arm, right=other)))
+            t += 100_000_000
+        msgs.append((T.TELEOP_EVENT, m.TeleopEvent(stamp_ns=t, kind="demo_end")))
+        t += 100_000_000
+    with SessionWriter(directory=tmp_path, session_id="q", channels=channel_specs(with_foxglove=False), rotate_size_bytes=1 << 30) as w:
+        for i, (topic, msg) in enumerate(msgs):
+            w.write(topic.key, encode(msg), log_time_ns=i + 1, publish_time_ns=msg.stamp_ns, sequence=i)
+    return tmp_path / "q.mcap"
+
+
+def test_lfd_segment_on_a_session_uses_the_service_settings_and_takes_overrides(tmp_path, capsys):
+    import json
+
+    from services.segmenter.config import SegmenterConfig
+    from tools.cli import main
+
+    session = _one_session(tmp_path)
+    out = tmp_path / "r.json"
+    base = ["segment", str(session), "--chains", "1", "--iters", "5", "--workers", "1", "--out", str(out)]
+    assert main(base) == 0
+    config = json.loads(out.read_text())["config"]
+    service = SegmenterConfig().sampler
+    assert (config["sigma_prior"], config["nu0_extra"]) == (service.sigma_prior, service.nu0_extra)
+    assert (config["chains"], config["iterations"]) == (1, 5)
+    assert main([*base, "--set", "k0=2", "--set", "sigma_prior=hughes", "--set", "checkpoints=[5]"]) == 0
+    config = json.loads(out.read_text())["config"]
+    assert (config["k0"], config["sigma_prior"], config["checkpoints"], config["nu0_extra"]) == (2.0, "hughes", [5], service.nu0_extra)
+    assert main([*base, "--set", "no_such_knob=1"]) == 2
+    assert "no_such_knob" in capsys.readouterr().err
+    assert main([*base, "--set", "k0"]) == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
