@@ -94,29 +94,9 @@ def test_lfd_segment_reads_a_recorded_session(tmp_path):
     """A session MCAP with only the segmenter's inputs: demonstrations are assembled from it."""
     import json
 
-    from schemas import topics as T
-    from schemas.geometry import Pose
-    from services.bus.node import encode
-    from services.recorder.mcap_io import SessionWriter
-    from services.recorder.pipeline import channel_specs
     from tools.cli import main
 
-    rng = np.random.default_rng(1)
-    msgs = []
-    t = 0
-    for k in range(3):
-        demo = _demo(k, rng)
-        msgs.append((T.TELEOP_EVENT, m.TeleopEvent(stamp_ns=t, kind="demo_start", arm="left")))
-        for row in demo.left:
-            arm = m.ArmState(torso_from_tool=Pose.from_list(row[:7]), gripper_opening_m=row[7])
-            other = m.ArmState(torso_from_tool=Pose.from_list([0.3, -0.4, 0.1, 0, 0, 0, 1]), gripper_opening_m=0.0)
-            msgs.append((T.ROBOT_STATE, m.RobotState(stamp_ns=t, joint_names=[], joint_positions_rad=[], joint_velocities_rad_s=[], left=arm, right=other)))
-            t += 100_000_000
-        msgs.append((T.TELEOP_EVENT, m.TeleopEvent(stamp_ns=t, kind="demo_end")))
-        t += 100_000_000
-    with SessionWriter(directory=tmp_path, session_id="s", channels=channel_specs(with_foxglove=False), rotate_size_bytes=1 << 30) as w:
-        for i, (topic, msg) in enumerate(msgs):
-            w.write(topic.key, encode(msg), log_time_ns=i + 1, publish_time_ns=msg.stamp_ns, sequence=i)
+    _write_session(tmp_path, session_id="s", n_demos=3, seed=1)
     out = tmp_path / "r.json"
     assert main(["segment", str(tmp_path / "s.mcap"), "--chains", "1", "--iters", "20", "--workers", "1", "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
@@ -156,16 +136,17 @@ def test_smoothing_keeps_quaternions_unit_and_edges():
     np.testing.assert_array_equal(smooth_stream(v, 0), v)
 
 
-def _one_session(tmp_path):
+def _write_session(tmp_path, *, session_id: str, n_demos: int, seed: int):
+    """A recorded session (tmp_path/<session_id>.mcap) of ``n_demos`` left-arm demonstrations."""
     from schemas import topics as T
     from schemas.geometry import Pose
     from services.bus.node import encode
     from services.recorder.mcap_io import SessionWriter
     from services.recorder.pipeline import channel_specs
 
-    rng = np.random.default_rng(2)
+    rng = np.random.default_rng(seed)
     msgs, t = [], 0
-    for k in range(2):
+    for k in range(n_demos):
         demo = _demo(k, rng)
         msgs.append((T.TELEOP_EVENT, m.TeleopEvent(stamp_ns=t, kind="demo_start", arm="left")))
         for row in demo.left:
@@ -175,10 +156,10 @@ def _one_session(tmp_path):
             t += 100_000_000
         msgs.append((T.TELEOP_EVENT, m.TeleopEvent(stamp_ns=t, kind="demo_end")))
         t += 100_000_000
-    with SessionWriter(directory=tmp_path, session_id="q", channels=channel_specs(with_foxglove=False), rotate_size_bytes=1 << 30) as w:
+    with SessionWriter(directory=tmp_path, session_id=session_id, channels=channel_specs(with_foxglove=False), rotate_size_bytes=1 << 30) as w:
         for i, (topic, msg) in enumerate(msgs):
             w.write(topic.key, encode(msg), log_time_ns=i + 1, publish_time_ns=msg.stamp_ns, sequence=i)
-    return tmp_path / "q.mcap"
+    return tmp_path / f"{session_id}.mcap"
 
 
 def test_lfd_segment_on_a_session_uses_the_service_settings_and_takes_overrides(tmp_path, capsys):
@@ -187,7 +168,7 @@ def test_lfd_segment_on_a_session_uses_the_service_settings_and_takes_overrides(
     from services.segmenter.config import SegmenterConfig
     from tools.cli import main
 
-    session = _one_session(tmp_path)
+    session = _write_session(tmp_path, session_id="q", n_demos=2, seed=2)
     out = tmp_path / "r.json"
     base = ["segment", str(session), "--chains", "1", "--iters", "5", "--workers", "1", "--out", str(out)]
     assert main(base) == 0
