@@ -20,6 +20,7 @@ import numpy as np
 
 from sim.errors import KinematicsError
 from sim.robot_model import ARM_JOINTS, ARMS, TOOL_FRAMES, TORSO_LINK, Arm, load_pinocchio_model
+from sim.transforms import wrap_near
 
 logger = logging.getLogger(__name__)
 
@@ -187,7 +188,7 @@ class ArmKinematics:
         q = np.asarray(joint_positions_rad, dtype=float).copy()
         ref = np.asarray(reference_rad, dtype=float)
         c = self._continuous
-        q[c] = ref[c] + (q[c] - ref[c] + np.pi) % (2 * np.pi) - np.pi
+        q[c] = wrap_near(q[c], ref[c])
         return q
 
     # ------------------------------------------------------------------ IK

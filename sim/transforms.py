@@ -62,3 +62,9 @@ def rot_z(angle_rad: float) -> np.ndarray:
 def yaw_of(pose: np.ndarray) -> float:
     """Rotation of the pose's x axis about z (rad), for objects standing upright."""
     return float(np.arctan2(pose[1, 0], pose[0, 0]))
+
+
+def wrap_near(angle_rad, reference_rad=0.0):
+    """``angle_rad`` shifted by whole turns to lie within pi of ``reference_rad`` (scalars or
+    arrays, broadcast): the same rotation, on the reference's branch."""
+    return reference_rad + (angle_rad - reference_rad + np.pi) % (2.0 * np.pi) - np.pi

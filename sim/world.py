@@ -31,6 +31,7 @@ from sim.objects import ObjectSpec, build_object, check_unique_marker_ids
 from sim.robot_model import ARM_JOINTS, ARMS, CONTINUOUS_ARM_JOINTS, HEAD_CAMERA_LINK, Arm
 from sim.robot_sim import COMMANDABLE_JOINTS, Pr2Sim, pose_to_matrix
 from sim.tasks import Task, TaskConfig, make_task
+from sim.transforms import wrap_near
 
 logger = logging.getLogger(__name__)
 
@@ -243,8 +244,7 @@ class World:
             if name in _CONTINUOUS_JOINTS:
                 if measured is None:
                     measured = dict(zip(robot.joint_names, robot.joint_positions()))
-                now = float(measured[name])
-                out[i] = now + (out[i] - now + np.pi) % (2.0 * np.pi) - np.pi
+                out[i] = wrap_near(out[i], float(measured[name]))
         return out
 
     def step(self, targets: JointTargets | None = None, *, ticks: int = 1) -> None:

@@ -48,6 +48,7 @@ from services.executor.skill_config import SkillConfig, SkillIkConfig, SkillSafe
 from sim.errors import KinematicsError
 from sim.kinematics import IkOptions, Pr2Kinematics
 from sim.robot_model import ARM_JOINTS, GRIPPER_OPENING_MAX_M
+from sim.transforms import wrap_near
 
 log = logging.getLogger(__name__)
 
@@ -230,8 +231,7 @@ def unwrap_path(joints: np.ndarray, continuous_mask: np.ndarray) -> np.ndarray:
     out = joints.copy()
     c = np.asarray(continuous_mask, dtype=bool)
     for k in range(1, out.shape[0]):
-        ref = out[k - 1, c]
-        out[k, c] = ref + (out[k, c] - ref + np.pi) % (2.0 * np.pi) - np.pi
+        out[k, c] = wrap_near(out[k, c], out[k - 1, c])
     return out
 
 

@@ -79,7 +79,7 @@ from sim.tasks.base import (
     register_task,
     table_spec,
 )
-from sim.transforms import rot_z
+from sim.transforms import rot_z, wrap_near
 
 logger = logging.getLogger(__name__)
 
@@ -220,7 +220,7 @@ def screw_state(torso_from_top: np.ndarray, torso_from_leg: np.ndarray) -> tuple
     # twist: swing-twist decomposition about z
     qx, qy, qz, qw = Rotation.from_matrix(hole_from_tip[:3, :3]).as_quat()
     twist = float(2.0 * np.arctan2(qz, qw))
-    twist = float((twist + np.pi) % (2.0 * np.pi) - np.pi)
+    twist = float(wrap_near(twist))
     return depth, offset, tilt, twist
 
 
@@ -309,7 +309,7 @@ class AssemblyTask(Task):
             if depth >= ENGAGE_DEPTH_M and offset <= ENGAGE_RADIUS_M and tilt <= ENGAGE_TILT_RAD:
                 self._engage(world, state, depth=depth, twist=twist)
             return
-        step = (twist - state["twist_last_rad"] + np.pi) % (2.0 * np.pi) - np.pi
+        step = wrap_near(twist - state["twist_last_rad"])
         state["twist_last_rad"] = twist
         state["twist_rad"] += step
         if depth < DISENGAGE_DEPTH_M or offset > 2.0 * ENGAGE_RADIUS_M:
