@@ -110,7 +110,7 @@ def _posterior_check(seqs, labels, *, iters: int, seed: int, kept_log_prob: floa
     from services.segmenter.metrics import hamming_distance
 
     cfg = SamplerConfig()
-    data = build_ar_data(seqs, cfg.order)
+    data = build_ar_data(seqs, cfg.order, cfg.intercept)
     sampler = Sampler(data, cfg, np.random.default_rng(seed))
     sampler.start_from_labels(np.concatenate([np.asarray(l)[cfg.order:] for l in labels]).astype(np.int64))
     start_lp = sampler.joint_log_prob()

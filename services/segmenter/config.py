@@ -21,6 +21,9 @@ class PreprocessConfig(BaseModel):
     rate_hz: float = Field(default=10.0, gt=0, description="segmentation rate, the paper's 10 Hz")
     idle_speed_m_s: float = Field(default=0.005, ge=0, description="below this tool speed a step may be idle")
     idle_gripper_m_s: float = Field(default=0.002, ge=0, description="... if the gripper also moves slower than this")
+    idle_angular_rad_s: float = Field(
+        default=0.05, ge=0, description="... and the hand also turns slower than this (a wrist screwing in place is not idle)"
+    )
     idle_min_s: float = Field(default=0.5, ge=0, description="only idle stretches at least this long are removed")
     smooth_sigma_samples: float = Field(
         default=1.0, ge=0, description="Gaussian smoothing of the 10 Hz streams (std, samples), as the paper smoothed them"

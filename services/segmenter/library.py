@@ -1,8 +1,8 @@
 """Skill library: learned AR skills saved as JSON, and segmentation against frozen skills.
 
-A library holds, per skill, its AR parameters (A (D, D*r), Sigma (D, D)) and how many
-library sequences used it, plus the number of library sequences, the AR order, the data dim
-and optionally the per-arm normalisation. Segmenting new sequences against it freezes those
+A library holds, per skill, its AR parameters (A (D, D*r), or (D, D*r + 1) for affine AR
+skills, Sigma (D, D)) and how many library sequences used it, plus the number of library
+sequences, the AR order, whether the skills have an intercept, the data dim and optionally the per-arm normalisation. Segmenting new sequences against it freezes those
 skills (recognised by their fixed theta, never re-estimated) while new skills can still be
 born (the paper's experiment 2). JSON only, no pickle.
 """
@@ -44,11 +44,17 @@ class SkillLibrary:
     n_sequences: int
     normaliser: dict | None = None
     meta: dict = field(default_factory=dict)
+    intercept: bool = False
+
+    @property
+    def regressors(self) -> int:
+        """Columns of every skill's A: D * r lags, plus 1 with an intercept."""
+        return self.dim * self.order + int(self.intercept)
 
     def frozen(self) -> FrozenSkills:
         """The skills as the sampler's frozen features."""
         if not self.skills:
-            P = self.dim * self.order
+            P = self.regressors
             return FrozenSkills(A=np.zeros((0, self.dim, P)), Sigma=np.zeros((0, self.dim, self.dim)),
                                 usage=np.zeros(0), n_sequences=self.n_sequences, ids=())
         return FrozenSkills(
@@ -58,7 +64,7 @@ class SkillLibrary:
 
     def to_json(self) -> dict:
         return {
-            "version": LIBRARY_VERSION, "order": self.order, "dim": self.dim,
+            "version": LIBRARY_VERSION, "order": self.order, "dim": self.dim, "intercept": self.intercept,
             "n_sequences": self.n_sequences, "normaliser": self.normaliser, "meta": self.meta,
             "skills": [{"id": s.skill_id, "A": s.A.tolist(), "Sigma": s.Sigma.tolist(), "usage": s.usage}
                        for s in self.skills],
@@ -71,12 +77,17 @@ class SkillLibrary:
             if major != LIBRARY_VERSION.split(".")[0]:
                 raise LibraryError(f"library version {d['version']} is not compatible with {LIBRARY_VERSION}")
             order, dim = int(d["order"]), int(d["dim"])
+            intercept = d.get("intercept", False)
+            if not isinstance(intercept, bool):
+                raise LibraryError(f"'intercept' must be true or false, not {intercept!r}")
+            P = dim * order + int(intercept)
             skills = []
             for s in d["skills"]:
                 A = np.asarray(s["A"], float)
                 Sigma = np.asarray(s["Sigma"], float)
-                if A.shape != (dim, dim * order) or Sigma.shape != (dim, dim):
-                    raise LibraryError(f"skill {s['id']}: A {A.shape} / Sigma {Sigma.shape} do not fit dim {dim}, order {order}")
+                if A.shape != (dim, P) or Sigma.shape != (dim, dim):
+                    raise LibraryError(f"skill {s['id']}: A {A.shape} / Sigma {Sigma.shape} do not fit "
+                                       f"dim {dim}, order {order}, intercept {intercept}")
                 if not (np.all(np.isfinite(A)) and np.all(np.isfinite(Sigma))):
                     raise LibraryError(f"skill {s['id']}: non-finite parameters")
                 try:
@@ -85,7 +96,7 @@ class SkillLibrary:
                     raise LibraryError(f"skill {s['id']}: Sigma is not positive definite") from None
                 skills.append(Skill(skill_id=str(s["id"]), A=A, Sigma=0.5 * (Sigma + Sigma.T), usage=int(s["usage"])))
             return cls(skills=tuple(skills), order=order, dim=dim, n_sequences=int(d["n_sequences"]),
-                       normaliser=d.get("normaliser"), meta=dict(d.get("meta") or {}))
+                       normaliser=d.get("normaliser"), meta=dict(d.get("meta") or {}), intercept=intercept)
         except (KeyError, TypeError, ValueError) as exc:
             raise LibraryError(f"malformed skill library: {exc}") from None
 
@@ -121,7 +132,9 @@ def library_from_result(result: SegmentationResult, *, previous: SkillLibrary | 
             used[sid] = Skill(sid, f.A.copy(), f.Sigma.copy(), len(f.owners))
     skills = [used.get(sid, s) for sid, s in prev.items()] + [s for sid, s in used.items() if sid not in prev]
     D = result.features[0].A.shape[0] if result.features else (previous.dim if previous else 0)
-    return SkillLibrary(skills=tuple(skills), order=result.config.order, dim=D,
+    if previous is not None and previous.intercept != result.config.intercept:
+        raise LibraryError(f"library skills have intercept {previous.intercept}, the result {result.config.intercept}")
+    return SkillLibrary(skills=tuple(skills), order=result.config.order, dim=D, intercept=result.config.intercept,
                         n_sequences=(previous.n_sequences if previous else 0) + n_new,
                         normaliser=normaliser if normaliser is not None else (previous.normaliser if previous else None))
 
@@ -132,7 +145,9 @@ def segment_with_library(sequences, library: SkillLibrary, config: SamplerConfig
 
     ``result.features[i].library_id`` names the recognised skill, or is None for a new one.
     """
-    config = config or SamplerConfig(order=library.order)
+    config = config or SamplerConfig(order=library.order, intercept=library.intercept)
     if config.order != library.order:
         raise LibraryError(f"library has AR order {library.order}, config asks for {config.order}")
+    if config.intercept != library.intercept:
+        raise LibraryError(f"library skills have intercept {library.intercept}, config asks for {config.intercept}")
     return fit(sequences, config, seed, library=library.frozen(), **fit_kwargs)

@@ -131,6 +131,7 @@ def segment_demonstrations(
         rate_hz=preprocess.rate_hz,
         idle_speed_mps=preprocess.idle_speed_m_s,
         idle_gripper_mps=preprocess.idle_gripper_m_s,
+        idle_angular_rad_s=preprocess.idle_angular_rad_s,
         idle_min_s=preprocess.idle_min_s,
         smooth_sigma_samples=preprocess.smooth_sigma_samples,
     )

@@ -33,6 +33,9 @@ class PreprocessSettings:
     rate_hz: float = 10.0            #: segmentation rate, the paper's 10 Hz
     idle_speed_mps: float = 0.005    #: below this end-effector speed (m/s) a step is idle
     idle_gripper_mps: float = 0.002  #: ... and the gripper moves slower than this (m/s)
+    #: ... and the hand turns slower than this (rad/s): a wrist turning in place (screwing)
+    #: is a motion, not a pause
+    idle_angular_rad_s: float = 0.05
     idle_min_s: float = 0.5          #: only idle stretches at least this long are removed
     #: Gaussian smoothing (std in samples at rate_hz) after resampling; the paper smoothed its
     #: 10 Hz streams. Tracking jitter in dims that barely move would otherwise be scaled up to
@@ -131,8 +134,20 @@ def smooth_stream(values: np.ndarray, sigma_samples: float) -> np.ndarray:
     return out
 
 
+def rotation_angles_rad(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
+    """(n,) angle of the rotation between quaternions q_a[i] and q_b[i] (n, 4), in [0, pi],
+    whatever their signs, norms or component order (both arrays in the same order); a zero
+    quaternion (no orientation data) counts as no rotation."""
+    na = np.linalg.norm(q_a, axis=1, keepdims=True)
+    nb = np.linalg.norm(q_b, axis=1, keepdims=True)
+    qa = np.where(na > 1e-12, q_a / np.maximum(na, 1e-12), [[0.0, 0.0, 0.0, 1.0]])
+    qb = np.where(nb > 1e-12, q_b / np.maximum(nb, 1e-12), qa)
+    return 2.0 * np.arccos(np.clip(np.abs(np.sum(qa * qb, axis=1)), 0.0, 1.0))
+
+
 def idle_mask(values: np.ndarray, settings: PreprocessSettings = PreprocessSettings()) -> np.ndarray:
-    """(T,) True for steps to keep: idle runs (slow hand and gripper) of idle_min_s or longer are dropped."""
+    """(T,) True for steps to keep: idle runs (hand still, not turning, gripper still) of
+    idle_min_s or longer are dropped."""
     v = _check(values, "values", STREAM_DIM)
     T = v.shape[0]
     keep = np.ones(T, bool)
@@ -141,7 +156,9 @@ def idle_mask(values: np.ndarray, settings: PreprocessSettings = PreprocessSetti
     dt = 1.0 / settings.rate_hz
     speed = np.linalg.norm(np.diff(v[:, :3], axis=0), axis=1) / dt
     grip = np.abs(np.diff(v[:, 7])) / dt
-    idle = np.concatenate([[False], (speed < settings.idle_speed_mps) & (grip < settings.idle_gripper_mps)])
+    turn = rotation_angles_rad(v[:-1, 3:7], v[1:, 3:7]) / dt
+    idle = np.concatenate([[False], (speed < settings.idle_speed_mps) & (grip < settings.idle_gripper_mps)
+                           & (turn < settings.idle_angular_rad_s)])
     min_steps = max(1, int(round(settings.idle_min_s * settings.rate_hz)))
     t = 0
     while t < T:

@@ -6,7 +6,7 @@ import pytest
 from services.segmenter.errors import InputDataError
 from services.segmenter.preprocess import (
     PreprocessSettings, fit_normaliser, idle_mask, preprocess_demonstrations, quaternion_continuity,
-    resample_stream, split_arm_streams)
+    resample_stream, rotation_angles_rad, split_arm_streams)
 
 
 def _stream(T, rng, moving=True):
@@ -42,6 +42,31 @@ def test_idle_removal():
     v[35:, :3] += v[19, :3] - v[35, :3]
     keep = idle_mask(v, PreprocessSettings(idle_min_s=0.5))
     assert not keep[21:35].any() and keep[:20].all() and keep[36:].all()
+
+
+def test_a_wrist_turning_in_place_is_not_idle():
+    """Screwing: the hand barely translates (a thread lead per turn) but turns 2 rad/s."""
+    rng = np.random.default_rng(3)
+    v = np.vstack([_stream(20, rng), _stream(30, rng, moving=False), _stream(20, rng)])
+    v[20:50, :3] = v[19, :3] + np.linspace(0, 1, 30)[:, None] * [0.0, 0.0, -0.005]  # 1.7 mm/s down
+    v[50:, :3] += v[49, :3] - v[50, :3]
+    half = 0.5 * 0.2 * np.arange(30)  # 0.2 rad per 0.1 s step, about z
+    v[20:50, 3:7] = np.column_stack([np.zeros(30), np.zeros(30), np.sin(half), np.cos(half)])
+    v[50:, 3:7] = v[49, 3:7]
+    assert idle_mask(v, PreprocessSettings(idle_min_s=0.5)).all()
+    # the same stretch without the turn is a pause, and is dropped
+    v[20:50, 3:7] = v[19, 3:7]
+    keep = idle_mask(v, PreprocessSettings(idle_min_s=0.5))
+    assert not keep[21:50].any() and keep[:20].all() and keep[51:].all()
+    # and with the angular threshold raised above the turn rate, the turn counts as idle again
+    v[20:50, 3:7] = np.column_stack([np.zeros(30), np.zeros(30), np.sin(half), np.cos(half)])
+    assert not idle_mask(v, PreprocessSettings(idle_min_s=0.5, idle_angular_rad_s=3.0))[21:50].any()
+
+
+def test_rotation_angles_ignore_sign_and_norm():
+    q = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    r = np.array([[0.0, 0.0, -np.sin(0.25), -np.cos(0.25)], [0.0, 0.0, 0.0, 2.0], [0.0, 0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(rotation_angles_rad(q, r), [0.5, 0.0, 0.0], atol=1e-7)
 
 
 def test_normaliser_pooled():

@@ -54,9 +54,10 @@ class Segment:
 
 @dataclass(frozen=True)
 class LearnedFeature:
-    """One behaviour: y_t = A x_t + N(0, Sigma), x_t = [y_{t-1} .. y_{t-r}].
+    """One behaviour: y_t = A x_t + N(0, Sigma), x_t = [y_{t-1} .. y_{t-r}] (then 1 with the
+    config's intercept).
 
-    A (D, D * r), Sigma (D, D) in the (kept) input dims; ``library_id`` is the id of the
+    A (D, D * r) or (D, D * r + 1), Sigma (D, D) in the (kept) input dims; ``library_id`` is the id of the
     frozen library skill it is, or None for a new skill; ``owners`` the sequences owning it.
     """
 
@@ -190,15 +191,17 @@ def fit(sequences, config: SamplerConfig | None = None, seed: int = 0, *, chains
         seqs = [np.ascontiguousarray(a[:, kept]) for a in seqs]
     if library is not None:
         D = seqs[0].shape[1]
-        if library.A.shape[1:] != (D, D * config.order):
+        want = (D, D * config.order + int(config.intercept))
+        if library.A.shape[1:] != want:
             raise InputDataError(
-                f"library skills have A of shape {library.A.shape[1:]}, data needs {(D, D * config.order)}")
+                f"library skills have A of shape {library.A.shape[1:]}, data needs {want} "
+                f"(order {config.order}, intercept {config.intercept})")
     outputs: list[ChainOutput] = run_chains(seqs, config, seed, library=library, progress=progress,
                                             mp_context=mp_context)
     best = max(outputs, key=lambda o: (o.log_prob, -o.index))
     st = best.state
     from services.segmenter.bparhmm.sampler import build_ar_data  # local: cheap, avoids cycles
-    data = build_ar_data(seqs, config.order)
+    data = build_ar_data(seqs, config.order, config.intercept)
     labels_feat, first_seen = _canonical(st, data.starts, data.raw_lengths, config.order)
     labels = [np.array([first_seen[int(k)] for k in lf], np.int64) for lf in labels_feat]
     features = []

@@ -92,7 +92,10 @@ def anchor_embedding(Y: np.ndarray, X: np.ndarray, starts: np.ndarray, *, half: 
     # whiten the dims so that every channel weighs alike
     scale = np.sqrt(np.maximum(np.var(Y, axis=0), 1e-12))
     Yw = np.ascontiguousarray(Y / scale)
-    Xw = np.ascontiguousarray(X / np.tile(scale, P // D))
+    x_scale = np.tile(scale, P // D)
+    if P % D:  # the intercept's constant column stays as it is
+        x_scale = np.concatenate([x_scale, np.ones(P % D)])
+    Xw = np.ascontiguousarray(X / x_scale)
     raw = np.empty((T, D * P))
     _window_ridge(Yw, Xw, np.asarray(starts, np.int64), int(half), float(ridge), raw)
     raw -= raw.mean(axis=0)

@@ -61,7 +61,7 @@ def run_chain(sequences: list[np.ndarray], config: SamplerConfig, seed_seq: np.r
               index: int, library: FrozenSkills | None = None,
               progress: ProgressFn | None = None) -> ChainOutput:
     """Run one chain for ``config.iterations`` sweeps (pure: depends only on its arguments)."""
-    data: ARData = build_ar_data(sequences, config.order)
+    data: ARData = build_ar_data(sequences, config.order, config.intercept)
     sampler = Sampler(data, config, np.random.default_rng(seed_seq), library=library)
     best_state, best_lp, best_sweep = None, -math.inf, -1
     lps, nfs = [], []

@@ -23,14 +23,24 @@ class SamplerConfig(BaseModel):
     sigma_prior: Literal["hughes", "fox", "niekum"] = Field("hughes", description=(
         "How S0 of the inverse-Wishart is set from the pooled first-difference covariance C "
         "of the data: hughes S0 = s0_scale*C (s0_scale default 0.5); fox S0 = (nu0-D-1)*0.75*C; "
-        "niekum S0 = (nu0-D-1)*5*diag(C) (the robotics adaptation's meanSigma)."))
+        "niekum S0 = (nu0-D-1)*mean_sigma_scale*diag(C) (the robotics adaptation's meanSigma)."))
     s0_scale: float = Field(0.5, gt=0, description="Scale of C in the 'hughes' S0 (unitless).")
+    mean_sigma_scale: float = Field(5.0, gt=0, description=(
+        "Scale of diag(C) in the 'niekum' S0: the prior mean of every Sigma is this times the "
+        "per-dim first-difference variance (the robotics adaptation used 5)."))
     nu0_extra: float = Field(2.0, gt=0, description=(
         "nu0 = D + nu0_extra (degrees of freedom of the IW prior). Reference 2; the robotics "
         "adaptation suggests 6 when over-segmenting."))
     k0: float = Field(0.5, gt=0, description=(
         "Column precision of the matrix-normal prior on A: K0 = k0 * I (Hughes 0.5, Fox 0.1). "
         "Units: 1/(data units)^2; larger pulls A towards M0 = 0."))
+    intercept: bool = Field(False, description=(
+        "Affine AR: y_t = A x_t + b + e with the regressor x_t extended by a constant 1, so each "
+        "behaviour has its own fixed point (a goal-directed motion's attractor) instead of all "
+        "sharing the data mean. Off in the references (Fox, Hughes)."))
+    k0_intercept: float = Field(0.05, gt=0, description=(
+        "Prior precision of the intercept column of A when `intercept` is on: b | Sigma ~ "
+        "N(0, Sigma / k0_intercept). Units: 1 (the regressor is the constant 1)."))
     # ---- transition model -------------------------------------------------------------
     alpha: float = Field(1.0, gt=0, description="Initial transition concentration alpha.")
     kappa: float = Field(25.0, ge=0, description="Initial sticky self-transition bonus kappa.")

@@ -42,7 +42,8 @@ class ARData:
     """All sequences as AR pairs: Y (T, D) targets, X (T, P) lagged regressors.
 
     ``starts`` (N + 1,) offsets of each sequence's AR steps; ``raw_lengths`` (N,) the input
-    lengths; ``is_first`` (T,) marks each sequence's first AR step; ``order`` = r.
+    lengths; ``is_first`` (T,) marks each sequence's first AR step; ``order`` = r;
+    ``intercept``: X ends with a constant-1 column (P = D * r + 1), else P = D * r.
     """
 
     Y: np.ndarray
@@ -52,6 +53,7 @@ class ARData:
     is_first: np.ndarray
     order: int
     diff_cov: np.ndarray
+    intercept: bool = False
 
     @property
     def n_seq(self) -> int:
@@ -61,8 +63,9 @@ class ARData:
         return slice(int(self.starts[i]), int(self.starts[i + 1]))
 
 
-def build_ar_data(sequences: list[np.ndarray], order: int) -> ARData:
-    """AR pairs of order r: x_t = [y_{t-1}, ..., y_{t-r}] for t = r .. T_i - 1."""
+def build_ar_data(sequences: list[np.ndarray], order: int, intercept: bool = False) -> ARData:
+    """AR pairs of order r: x_t = [y_{t-1}, ..., y_{t-r}] (then 1 if ``intercept``) for
+    t = r .. T_i - 1."""
     Ys, Xs, starts, firsts, diffs = [], [], [0], [], []
     for i, y in enumerate(sequences):
         T = y.shape[0]
@@ -70,7 +73,10 @@ def build_ar_data(sequences: list[np.ndarray], order: int) -> ARData:
             raise InputDataError(
                 f"sequence {i} has {T} steps, not more than the AR order {order}")
         Ys.append(y[order:])
-        Xs.append(np.hstack([y[order - lag: T - lag] for lag in range(1, order + 1)]))
+        lags = [y[order - lag: T - lag] for lag in range(1, order + 1)]
+        if intercept:
+            lags.append(np.ones((T - order, 1)))
+        Xs.append(np.hstack(lags))
         starts.append(starts[-1] + T - order)
         first = np.zeros(T - order, bool)
         first[0] = True
@@ -81,7 +87,7 @@ def build_ar_data(sequences: list[np.ndarray], order: int) -> ARData:
     return ARData(
         Y=np.ascontiguousarray(np.vstack(Ys)), X=np.ascontiguousarray(np.vstack(Xs)),
         starts=np.asarray(starts, np.int64), raw_lengths=np.asarray([s.shape[0] for s in sequences]),
-        is_first=np.concatenate(firsts), order=order, diff_cov=diff_cov,
+        is_first=np.concatenate(firsts), order=order, diff_cov=diff_cov, intercept=bool(intercept),
     )
 
 
@@ -98,10 +104,13 @@ def build_prior(config: SamplerConfig, data: ARData) -> mniw.MNIW:
     elif config.sigma_prior == "fox":
         S0 = (nu0 - D - 1) * 0.75 * C
     else:
-        S0 = (nu0 - D - 1) * 5.0 * np.diag(np.diag(C))
+        S0 = (nu0 - D - 1) * config.mean_sigma_scale * np.diag(np.diag(C))
     if not np.all(np.linalg.eigvalsh(S0) > 0):
         raise ConfigError("the IW scale S0 is not positive definite for these settings")
-    return mniw.MNIW(M=np.zeros((D, P)), K=config.k0 * np.eye(P), S=S0, nu=float(nu0))
+    k0_diag = np.full(P, config.k0)
+    if data.intercept:
+        k0_diag[-1] = config.k0_intercept
+    return mniw.MNIW(M=np.zeros((D, P)), K=np.diag(k0_diag), S=S0, nu=float(nu0))
 
 
 @dataclass(frozen=True)
