@@ -109,12 +109,13 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(prog="python -m services.segmenter", description=__doc__.splitlines()[0])
     add_bus_args(parser)
     parser.add_argument("--seed", type=int, default=0, help="run seed when a request gives none")
-    defaults = SegmenterConfig().sampler
-    parser.add_argument("--chains", type=int, default=defaults.chains, help="chains when a request gives none")
-    parser.add_argument("--iters", type=int, default=defaults.iterations, help="sweeps per chain when a request gives none")
+    cfg = SegmenterConfig()
+    parser.add_argument("--chains", type=int, default=cfg.sampler.chains, help="chains when a request gives none")
+    parser.add_argument("--iters", type=int, default=cfg.sampler.iterations, help="sweeps per chain when a request gives none")
     args = parser.parse_args()
     setup_logging(args)
-    cfg = SegmenterConfig(bus=bus_config_from_args(args), seed=args.seed)
+    cfg.bus = bus_config_from_args(args)
+    cfg.seed = args.seed
     cfg.sampler = cfg.sampler.model_copy(update={"chains": args.chains, "iterations": args.iters})
     try:
         main(cfg)

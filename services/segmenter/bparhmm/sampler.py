@@ -324,7 +324,7 @@ class Sampler:
             raise ConfigError("start_from_labels does not combine with frozen library skills")
         _, dense = np.unique(z, return_inverse=True)
         K = int(dense.max()) + 1 if T else 0
-        self._ensure_capacity(K + self.data.n_seq + self.cfg.split_merge_tries + 1)
+        self._ensure_sweep_capacity(K)
         self.z = dense.astype(np.int64)
         self.K = K
         self._F[:] = False
@@ -362,8 +362,12 @@ class Sampler:
         """Seed numba's generator from the chain's, make room for new features, reset caches."""
         self._seed_numba()
         self._stats_fresh = False
-        self._ensure_capacity(self.K + self.data.n_seq + self.cfg.split_merge_tries + 1)
+        self._ensure_sweep_capacity(self.K)
         self._seq_ll[:] = np.nan
+
+    def _ensure_sweep_capacity(self, K: int) -> None:
+        """Room for one sweep from K features: a birth per sequence and a split per try."""
+        self._ensure_capacity(K + self.data.n_seq + self.cfg.split_merge_tries + 1)
 
     def _sample_shared(self) -> None:
         data = self.data
