@@ -36,16 +36,12 @@ from services.bus.node import Inbox
 from services.teleop.client import TeleopClient, TeleopError
 from tools.launcher import REPO_ROOT
 from tools.local_bus import free_loopback_port
-from tools.skill_recognition import Phase, consistency, phases_from_steps, score_demonstration
+from tools.skill_recognition import PAPER_SKILL_FRAMES, Phase, phases_from_steps, phases_to_json, score_segmentation
 
 log = logging.getLogger("experiment")
 
 STACK = ["recorder", "simulator", "perception", "executor", "segmenter", "planner"]
 TASKS = {"pick-place": "demo"}  # task -> its configuration set of demonstrations
-#: task -> the frame each skill of the paper is defined in (section 3.3.1, Figure 6)
-PAPER_SKILL_FRAMES = {
-    "pick-place": {"reach": "red_block", "grasp-and-lift": "red_block", "return home": "torso", "place": "green_block"},
-}
 
 
 class ExperimentError(RuntimeError):
@@ -217,7 +213,8 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
         for d in seg.demos
     ]
     framed = all(s.frame is not None for d in seg.demos for s in d.segments)
-    skills = _score_skills(segmentation, phases, h.assembled_demonstrations(), PAPER_SKILL_FRAMES.get(args.task, {}))
+    times = {demo_id: np.asarray(d.times_ns) for demo_id, d in h.assembled_demonstrations().items()}
+    skills = score_segmentation(segmentation, phases, times, PAPER_SKILL_FRAMES.get(args.task, {}))
     print(f"paper skills recognised: {skills['recognised']}/{skills['phases']} phases", file=sys.stderr)
     trials = []
     for k, name in enumerate(novel_configurations(args.seed, args.trials)):
@@ -231,32 +228,10 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
         "segmentation_log_probability": seg.log_probability,
         "all_segments_framed": framed,
         "paper_skills": skills,
+        "phases": phases_to_json(phases),
         "trials": len(trials),
         "successes": sum(t["success"] for t in trials),
         "trial_results": trials,
-    }
-
-
-def _score_skills(segmentation: list[dict], phases: dict[str, list[Phase]], demonstrations: dict[str, m.Demonstration],
-                  expected_frames: dict[str, str]) -> dict:
-    """The paper's named skills against the segmentation (see tools.skill_recognition)."""
-    per_demo, rows = [], []
-    for d in segmentation:
-        demo = demonstrations.get(d["demo_id"])
-        if demo is None or d["demo_id"] not in phases:
-            continue
-        scores = score_demonstration(np.asarray(demo.times_ns), d["segments"], phases[d["demo_id"]], expected_frames)
-        per_demo.append(scores)
-        rows.append({
-            "demo_id": d["demo_id"],
-            "phases": [{"skill": p.skill, "label": p.label, "frame": p.frame, "expected_frame": p.expected_frame,
-                        "coverage": round(p.coverage, 3), "recognised": p.recognised} for p in scores],
-        })
-    return {
-        "phases": sum(len(p) for p in per_demo),
-        "recognised": sum(s.recognised for p in per_demo for s in p),
-        "consistent_labels": consistency(per_demo),
-        "demos": rows,
     }
 
 

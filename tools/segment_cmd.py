@@ -11,7 +11,9 @@ assembled from the recorded robot state, object poses and teleop events), prepro
 segmented per arm, with coordinate frames; one result entry per demonstration and arm. A
 session uses the segmenter service's sampler settings (SegmenterConfig); matrix files use the
 reference defaults (SamplerConfig). ``--set KEY=VALUE`` changes any SamplerConfig field on
-top of either, e.g. ``--set k0=2 --set sigma_prior=hughes``.
+top of either, e.g. ``--set k0=2 --set sigma_prior=hughes``. ``--phases RESULT.json`` (sessions
+only) scores the result against the teacher's phases that ``lfd experiment`` stored, as the
+experiment scored it (``paper_skills`` in the output).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+from tools.skill_recognition import PAPER_SKILL_FRAMES, phases_from_json, score_segmentation
 
 logger = logging.getLogger(__name__)
 
@@ -78,6 +82,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="result.json", help="output JSON path (default result.json)")
     parser.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                         help="any sampler setting (a SamplerConfig field; VALUE is JSON or a plain string), repeatable")
+    parser.add_argument("--phases", metavar="RESULT.json", default=None,
+                        help="sessions only: score the paper's skills against the teacher's phases "
+                             "stored in this lfd experiment result (adds paper_skills to the output)")
 
 
 def sampler_config(base: dict, settings: list[str], **flags):
@@ -111,6 +118,9 @@ def run(args: argparse.Namespace) -> int:
             print("lfd segment: give either numeric matrix files or session .mcap files, not both", file=sys.stderr)
             return 2
         return _run_sessions(args)
+    if args.phases:
+        print("lfd segment: --phases scores recorded sessions (.mcap), not matrix files", file=sys.stderr)
+        return 2
     try:
         sequences, names = [], []
         for f in args.files:
@@ -175,6 +185,7 @@ def _run_sessions(args: argparse.Namespace) -> int:
     from services.segmenter.pipeline import segment_demonstrations
 
     try:
+        scoring = _load_phases(args.phases) if args.phases else None
         demos, sources = [], []
         for f in args.files:
             for demo in load_demonstrations(f):
@@ -206,6 +217,17 @@ def _run_sessions(args: argparse.Namespace) -> int:
             for ds in seg.demos
         ],
     }
+    if scoring is not None:
+        phases, expected_frames = scoring
+        segmentation = [{"demo_id": ds.demo_id, "segments": [s.model_dump() for s in ds.segments]} for ds in seg.demos]
+        times = {d.demo_id: np.asarray(d.times_ns) for d in demos}
+        doc["paper_skills"] = score_segmentation(segmentation, phases, times, expected_frames)
+        scored = {row["demo_id"] for row in doc["paper_skills"]["demos"]}
+        if not scored:
+            print(f"lfd segment: {args.phases} has phases of none of these demonstrations", file=sys.stderr)
+            return 2
+        logger.info("paper skills recognised: %d/%d phases (%d demonstrations scored)",
+                    doc["paper_skills"]["recognised"], doc["paper_skills"]["phases"], len(scored))
     try:
         Path(args.out).write_text(json.dumps(doc, indent=1))
     except OSError as exc:
@@ -213,3 +235,22 @@ def _run_sessions(args: argparse.Namespace) -> int:
         return 2
     logger.info("wrote %s: %d demonstration streams, log prob %.1f", args.out, len(seg.demos), seg.log_probability)
     return 0
+
+
+def _load_phases(path: str) -> tuple[dict, dict[str, str]]:
+    """The teacher's phases and the task's skill frames from an lfd experiment result.json."""
+    from services.segmenter.errors import InputDataError
+
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputDataError(f"{path}: cannot read the experiment result ({exc})") from None
+    if not isinstance(doc, dict) or "phases" not in doc:
+        raise InputDataError(f"{path}: no 'phases' (written by lfd experiment since the skills were scored offline)")
+    frames = PAPER_SKILL_FRAMES.get(str(doc.get("task")))
+    if frames is None:
+        raise InputDataError(f"{path}: no paper skills are defined for task {doc.get('task')!r}")
+    try:
+        return phases_from_json(doc["phases"]), frames
+    except ValueError as exc:
+        raise InputDataError(f"{path}: {exc}") from None

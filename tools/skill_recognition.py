@@ -7,7 +7,10 @@ phase (the last one to the demonstration's end). A phase is *recognised* when th
 segment covering most of its samples has the coordinate frame the skill is defined in;
 its *coverage* is that segment's share of the phase's samples. Across demonstrations, the
 n-th phase is *consistent* when the same skill label covers it in every demonstration.
-Pure functions, no I/O.
+:func:`score_segmentation` scores every demonstration of a segmentation at once; phases
+travel in an experiment's result.json (:func:`phases_to_json`, :func:`phases_from_json`), so a
+recorded session can be re-segmented and re-scored offline (``lfd segment SESSION.mcap
+--phases result.json``). Pure functions, no I/O.
 """
 
 from __future__ import annotations
@@ -15,6 +18,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+#: task -> the frame each skill of the paper is defined in (section 3.3.1, Figure 6)
+PAPER_SKILL_FRAMES: dict[str, dict[str, str]] = {
+    "pick-place": {"reach": "red_block", "grasp-and-lift": "red_block", "return home": "torso", "place": "green_block"},
+}
 
 
 @dataclass(frozen=True)
@@ -87,3 +95,51 @@ def consistency(per_demo: list[list[PhaseScore]]) -> list[bool]:
         return []
     n = min(len(p) for p in per_demo)
     return [len({p[i].label for p in per_demo}) == 1 and per_demo[0][i].label is not None for i in range(n)]
+
+
+def score_segmentation(segmentation: list[dict], phases: dict[str, list[Phase]], times_ns: dict[str, np.ndarray],
+                       expected_frames: dict[str, str]) -> dict:
+    """The paper's named skills against a segmentation: per demonstration and in total.
+
+    segmentation: dicts with demo_id and segments (start, end, label, frame); phases and
+    times_ns (the demonstration's sample times) by demo_id. Demonstrations without phases or
+    times are skipped. Returns phases (count), recognised (count), consistent_labels (per
+    phase position) and demos (per-phase rows).
+    """
+    per_demo, rows = [], []
+    for d in segmentation:
+        if d["demo_id"] not in times_ns or d["demo_id"] not in phases:
+            continue
+        scores = score_demonstration(np.asarray(times_ns[d["demo_id"]]), d["segments"], phases[d["demo_id"]], expected_frames)
+        per_demo.append(scores)
+        rows.append({
+            "demo_id": d["demo_id"],
+            "phases": [{"skill": p.skill, "label": p.label, "frame": p.frame, "expected_frame": p.expected_frame,
+                        "coverage": round(p.coverage, 3), "recognised": p.recognised} for p in scores],
+        })
+    return {
+        "phases": sum(len(p) for p in per_demo),
+        "recognised": sum(s.recognised for p in per_demo for s in p),
+        "consistent_labels": consistency(per_demo),
+        "demos": rows,
+    }
+
+
+def phases_to_json(phases: dict[str, list[Phase]]) -> dict[str, list[dict]]:
+    """{demo_id: [{skill, start_ns, end_ns}, ...]} (an experiment's result.json "phases")."""
+    return {demo: [{"skill": p.skill, "start_ns": int(p.start_ns), "end_ns": int(p.end_ns)} for p in ps]
+            for demo, ps in phases.items()}
+
+
+def phases_from_json(doc: dict) -> dict[str, list[Phase]]:
+    """Inverse of :func:`phases_to_json`; ValueError on a malformed document."""
+    if not isinstance(doc, dict):
+        raise ValueError("phases must be an object of demo_id -> list of phases")
+    try:
+        out = {str(demo): [Phase(str(p["skill"]), int(p["start_ns"]), int(p["end_ns"])) for p in ps] for demo, ps in doc.items()}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"malformed phase: {exc!r}") from None
+    for demo, ps in out.items():
+        if any(p.end_ns <= p.start_ns for p in ps):
+            raise ValueError(f"{demo}: a phase ends before it starts")
+    return out

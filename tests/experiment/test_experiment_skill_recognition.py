@@ -39,3 +39,26 @@ def test_consistency_compares_labels_phase_by_phase() -> None:
     a = score_demonstration(t, [{"start": 0, "end": 10, "label": 0, "frame": "red"}, {"start": 10, "end": 20, "label": 1, "frame": "torso"}], phases, FRAMES)
     b = score_demonstration(t, [{"start": 0, "end": 10, "label": 0, "frame": "red"}, {"start": 10, "end": 20, "label": 2, "frame": "torso"}], phases, FRAMES)
     assert consistency([a, b]) == [True, False]
+
+
+def test_score_segmentation_totals_and_the_phase_json_round_trip() -> None:
+    from tools.skill_recognition import phases_from_json, phases_to_json, score_segmentation
+
+    t = _times(20)
+    phases = {"d1": phases_from_steps([(t[0], "reach"), (t[10], "home")], end_ns=int(t[-1]) + 1)}
+    back = phases_from_json(json_round_trip(phases_to_json(phases)))
+    assert back == phases
+    segmentation = [
+        {"demo_id": "d1", "segments": [{"start": 0, "end": 10, "label": 0, "frame": "red"}, {"start": 10, "end": 20, "label": 1, "frame": "green"}]},
+        {"demo_id": "d2", "segments": []},  # no phases: skipped
+    ]
+    out = score_segmentation(segmentation, back, {"d1": t, "d2": t}, FRAMES)
+    assert (out["phases"], out["recognised"]) == (2, 1)
+    assert [p["recognised"] for p in out["demos"][0]["phases"]] == [True, False]
+    assert [d["demo_id"] for d in out["demos"]] == ["d1"]
+
+
+def json_round_trip(doc):
+    import json
+
+    return json.loads(json.dumps(doc))

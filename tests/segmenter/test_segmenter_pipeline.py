@@ -183,3 +183,45 @@ def test_lfd_segment_on_a_session_uses_the_service_settings_and_takes_overrides(
     assert "no_such_knob" in capsys.readouterr().err
     assert main([*base, "--set", "k0"]) == 2
     assert "KEY=VALUE" in capsys.readouterr().err
+
+
+def test_lfd_segment_scores_a_session_against_an_experiments_phases(tmp_path, capsys):
+    import json
+
+    from tools.cli import main
+
+    session = _write_session(tmp_path, session_id="p", n_demos=2, seed=3)
+    phases = {"demo-001": [{"skill": "reach", "start_ns": 0, "end_ns": 2_900_000_000},
+                           {"skill": "return home", "start_ns": 2_900_000_000, "end_ns": 5_800_000_000}]}
+    result = tmp_path / "result.json"
+    result.write_text(json.dumps({"task": "pick-place", "phases": phases}))
+    out = tmp_path / "r.json"
+    base = ["segment", str(session), "--chains", "1", "--iters", "10", "--workers", "1", "--out", str(out)]
+    assert main([*base, "--phases", str(result)]) == 0
+    doc = json.loads(out.read_text())
+    skills = doc["paper_skills"]
+    assert skills["phases"] == 2 and [d["demo_id"] for d in skills["demos"]] == ["demo-001"]
+    # each phase is judged by the segment that covers most of it, against the skill's frame
+    segments = next(e["segments"] for e in doc["inputs"] if "demo-001/" in e["file"])
+    for row, (lo, hi), expected in zip(skills["demos"][0]["phases"], [(0, 29), (29, 58)], ["red_block", "torso"]):
+        overlap = [max(0, min(hi, s["end"]) - max(lo, s["start"])) for s in segments]
+        dominant = segments[int(np.argmax(overlap))]
+        assert (row["frame"], row["expected_frame"]) == (dominant["frame"], expected)
+        assert row["recognised"] == (dominant["frame"] == expected)
+    assert skills["recognised"] == sum(r["recognised"] for r in skills["demos"][0]["phases"])
+    # bad phase files: a clear message and exit 2
+    result.write_text(json.dumps({"task": "pick-place"}))
+    assert main([*base, "--phases", str(result)]) == 2
+    assert "no 'phases'" in capsys.readouterr().err
+    result.write_text(json.dumps({"task": "pick-place", "phases": {"demo-009": phases["demo-001"]}}))
+    assert main([*base, "--phases", str(result)]) == 2
+    assert "none of these demonstrations" in capsys.readouterr().err
+    result.write_text(json.dumps({"task": "pick-place", "phases": {"demo-001": [{"skill": "reach", "start_ns": 5, "end_ns": 1}]}}))
+    assert main([*base, "--phases", str(result)]) == 2
+    assert "ends before it starts" in capsys.readouterr().err
+    assert main([*base, "--phases", str(tmp_path / "missing.json")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    matrix = tmp_path / "m.txt"
+    np.savetxt(matrix, np.random.default_rng(0).normal(size=(20, 2)))
+    assert main(["segment", str(matrix), "--phases", str(result), "--out", str(out)]) == 2
+    assert "not matrix files" in capsys.readouterr().err

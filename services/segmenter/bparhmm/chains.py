@@ -124,12 +124,20 @@ def run_chains(sequences: list[np.ndarray], config: SamplerConfig, seed: int, *,
                                 initargs=(q,)) as pool:
         futures = [pool.submit(_worker, (sequences, config, s, j, library)) for j, s in enumerate(seeds)]
         pending = set(futures)
-        while pending:
-            done, pending = cf.wait(pending, timeout=0.2)
-            _drain(q, progress)
-            for f in done:
-                out = f.result()
-                outputs[out.index] = out
+        try:
+            while pending:
+                done, pending = cf.wait(pending, timeout=0.2)
+                _drain(q, progress)
+                for f in done:
+                    out = f.result()
+                    outputs[out.index] = out
+        except BaseException:
+            # interrupted (Ctrl-C, SIGTERM) or a chain failed: do not wait for the other chains
+            for f in pending:
+                f.cancel()
+            for child in ctx.active_children():
+                child.terminate()
+            raise
         _drain(q, progress)
     return [outputs[j] for j in range(config.chains)]
 
