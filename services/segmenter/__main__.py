@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import threading
 
 from schemas import messages as m
 from schemas import topics as T
@@ -19,7 +20,7 @@ from services.bus.node import Node
 from services.bus.signals import stop_on_signals
 from services.segmenter.assembly import DemoAssembler
 from services.segmenter.config import SegmenterConfig
-from services.segmenter.errors import SegmenterError
+from services.segmenter.errors import SegmentationCancelled, SegmenterError
 from services.segmenter.pipeline import segment_demonstrations
 from services.segmenter.progress import ProgressGate
 
@@ -57,11 +58,14 @@ def main(cfg: SegmenterConfig) -> None:
             # A request waits for demonstrations still waiting on perception, so it always
             # covers every demonstration that ended before it.
             while deferred and not assembler.pending:
-                _segment(cfg, deferred.pop(0), demos, pub_progress, pub_seg)
+                _segment(cfg, deferred.pop(0), demos, pub_progress, pub_seg, stop)
     log.info("segmenter stopped")
 
 
-def _segment(cfg: SegmenterConfig, req: m.SegmentRequest, demos: list[m.Demonstration], pub_progress, pub_seg) -> None:
+def _segment(cfg: SegmenterConfig, req: m.SegmentRequest, demos: list[m.Demonstration], pub_progress, pub_seg,
+             stop: threading.Event) -> None:
+    """Segment and publish; a stop (SIGINT / SIGTERM) cancels a running segmentation at its next
+    progress report (its chain workers are stopped) and reports it failed."""
     chosen = [d for d in demos if not req.demo_ids or d.demo_id in req.demo_ids]
     sampler = cfg.sampler.model_copy(
         update={k: v for k, v in (("chains", req.chains), ("iterations", req.iterations)) if v is not None}
@@ -76,6 +80,8 @@ def _segment(cfg: SegmenterConfig, req: m.SegmentRequest, demos: list[m.Demonstr
     gate = ProgressGate(chains=sampler.chains, steps=cfg.progress_steps)
 
     def on_progress(arm: str, chain: int, done: int, total: int) -> None:
+        if stop.is_set():
+            raise SegmentationCancelled("cancelled: the segmenter is stopping")
         for arm_, sweeps, total_ in gate.update(arm, chain, done, total):
             report("sampling", sweeps, total_, detail=arm_)
 
@@ -92,6 +98,10 @@ def _segment(cfg: SegmenterConfig, req: m.SegmentRequest, demos: list[m.Demonstr
             stamp_ns=req.stamp_ns,
             progress=on_progress,
         )
+    except SegmentationCancelled as exc:
+        log.info("segmentation %s %s", req.request_id, exc)
+        report("failed", detail=str(exc))
+        return
     except SegmenterError as exc:
         log.error("segmentation %s failed: %s", req.request_id, exc)
         report("failed", detail=str(exc))

@@ -17,3 +17,7 @@ class ConfigError(SegmenterError, ValueError):
 
 class LibraryError(SegmenterError):
     """A skill library file is malformed or does not match the data."""
+
+
+class SegmentationCancelled(SegmenterError):
+    """A segmentation was stopped before it finished (the service is shutting down)."""

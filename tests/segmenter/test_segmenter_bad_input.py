@@ -119,3 +119,15 @@ def test_cli_writes_result(tmp_path):
     assert len(doc["inputs"][0]["labels"]) == 30
     assert doc["inputs"][0]["segments"][-1]["end"] == 30
     assert doc["config"]["iterations"] == 3
+
+
+def test_transition_weights_that_underflow_do_not_break_the_sampler():
+    """With alpha and kappa near 0 (the vague hyperpriors let them drift there on little
+    data: seen at alpha 1e-8, kappa 4e-3 after 14,824 sweeps on two short demonstrations)
+    Gamma draws of eta underflow to exactly 0; a row of zeros used to raise ZeroDivisionError
+    in the compiled transition normalisation and failed the whole segmentation."""
+    seqs = [_seq(60, 2, seed=s) for s in range(2)]
+    config = SamplerConfig(alpha=1e-12, kappa=0.0, move_alpha_kappa=False, iterations=40, workers=1)
+    res = fit(seqs, config, seed=0, chains=2)
+    assert np.isfinite(res.log_prob)
+    assert all(np.isfinite(t.log_probs).all() for t in res.traces)

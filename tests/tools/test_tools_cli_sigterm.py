@@ -50,10 +50,10 @@ def test_sigterm_stops_lfd_segment_and_its_chain_workers(tmp_path):
         files.append(str(path))
     cmd = [sys.executable, "-m", "tools.cli", "segment", *files, "--chains", "2", "--iters", "1000000",
            "--workers", "2", "--out", str(tmp_path / "r.json")]
-    proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers: list[int] = []
     try:
         deadline = time.monotonic() + 120.0
-        workers: list[int] = []
         while time.monotonic() < deadline and len(workers) < 2:
             time.sleep(0.5)
             workers = [c for c in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
@@ -70,5 +70,6 @@ def test_sigterm_stops_lfd_segment_and_its_chain_workers(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-        for w in _children(proc.pid):
-            os.kill(w, signal.SIGKILL)
+        for w in workers:  # never leave sampling workers behind, even on failure
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)

@@ -42,6 +42,10 @@ from services.segmenter.bparhmm.linalg_jit import (
 )
 
 NEG_INF = -np.inf
+#: Smallest transition weight. Gamma draws with a tiny shape (alpha, kappa near 0, which the
+#: vague hyperpriors allow on little data) underflow to exactly 0; a row of zeros cannot be
+#: normalised, so every eta draw is floored here (the true value is positive anyway).
+ETA_FLOOR = 1e-300
 LOG_2PI = math.log(2.0 * math.pi)
 
 
@@ -273,12 +277,18 @@ def shared_moves(ll, starts, eta, F, K, lib_counts, denom, seq_ll):
 
 # ----------------------------------------------------------------------------- unique features
 @njit(cache=True)
+def _gamma_weight(shape):
+    """A Gamma(shape, 1) transition weight, floored at ETA_FLOOR."""
+    return max(np.random.gamma(shape, 1.0), ETA_FLOOR)
+
+
+@njit(cache=True)
 def _draw_eta_feature(eta, j, k, alpha, kappa):
     """Prior draws of the row and column of feature k in eta[j] (live slots 0..k)."""
     for b in range(k):
-        eta[j, k, b] = np.random.gamma(alpha, 1.0)
-        eta[j, b, k] = np.random.gamma(alpha, 1.0)
-    eta[j, k, k] = np.random.gamma(alpha + kappa, 1.0)
+        eta[j, k, b] = _gamma_weight(alpha)
+        eta[j, b, k] = _gamma_weight(alpha)
+    eta[j, k, k] = _gamma_weight(alpha + kappa)
 
 
 @njit(cache=True)
@@ -493,7 +503,7 @@ def z_moves(ll, starts, eta, F, K, z):
 @njit(cache=True)
 def eta_moves(z, starts, F, K, eta, alpha, kappa):
     """eta_i | z_i: per owned row pi ~ Dir(counts + alpha + kappa delta), scale ~
-    Gamma(n_i alpha + kappa), eta = scale * pi (floored at 1e-300); entries of unowned
+    Gamma(n_i alpha + kappa), eta = scale * pi (floored at ETA_FLOOR); entries of unowned
     features are prior draws Gamma(alpha + kappa delta)."""
     N = F.shape[0]
     Kc = eta.shape[1]
@@ -504,7 +514,7 @@ def eta_moves(z, starts, F, K, eta, alpha, kappa):
     for i in range(N):
         for a in range(K):
             for b in range(K):
-                eta[i, a, b] = np.random.gamma(alpha + (kappa if a == b else 0.0), 1.0)
+                eta[i, a, b] = _gamma_weight(alpha + (kappa if a == b else 0.0))
         n = _owned(F, i, K, own)
         for a in range(n):
             pos[own[a]] = a
@@ -521,11 +531,11 @@ def eta_moves(z, starts, F, K, eta, alpha, kappa):
         for a in range(n):
             s = 0.0
             for b in range(n):
-                g[b] = np.random.gamma(counts[a, b] + alpha + (kappa if a == b else 0.0), 1.0)
+                g[b] = _gamma_weight(counts[a, b] + alpha + (kappa if a == b else 0.0))
                 s += g[b]
             scale = np.random.gamma(n * alpha + kappa, 1.0)
             for b in range(n):
-                eta[i, own[a], own[b]] = max(scale * g[b] / s, 1e-300)
+                eta[i, own[a], own[b]] = max(scale * g[b] / s, ETA_FLOOR)
         for a in range(n):
             pos[own[a]] = -1
 

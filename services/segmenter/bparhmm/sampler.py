@@ -496,15 +496,21 @@ class Sampler:
 
     def joint_log_prob(self) -> float:
         """Collapsed log p(F, z, y, alpha, kappa, gamma, c): eta and theta integrated out,
-        frozen features scored with their fixed theta. Label-permutation invariant."""
+        frozen features scored with their fixed theta; hyperparameters held fixed contribute
+        no prior term. Label-permutation invariant."""
         cfg, data = self.cfg, self.data
         total = float(moves.collapsed_log_prob(
             data.Y, data.X, data.starts, self.z, self._F, self.K, self._frozen, self._lib_counts,
             self._ll, float(self.n_all), self.alpha, self.kappa, self.gamma, self.c, self._Sxx,
             self._Syx, self._Syy, self._cnt, self._stats_fresh, self._K0, self._M0K0, self._M0K0M0, self._S0,
             self._nu0, self._const0))
-        total += (_log_gamma_pdf(self.alpha, *cfg.alpha_prior) + _log_gamma_pdf(self.kappa, *cfg.kappa_prior)
-                  + _log_gamma_pdf(self.gamma, *cfg.gamma_prior) + _log_gamma_pdf(self.c, *cfg.c_prior))
+        sampled = (cfg.move_alpha_kappa, cfg.move_alpha_kappa, cfg.move_gamma, cfg.move_c)
+        for value, prior, random in zip((self.alpha, self.kappa, self.gamma, self.c),
+                                        (cfg.alpha_prior, cfg.kappa_prior, cfg.gamma_prior, cfg.c_prior), sampled):
+            # a hyperparameter held fixed (its move off, or 0, where its MH never moves) is a
+            # constant, not a random variable: no prior term (kappa = 0 has no Gamma density)
+            if random and value > 0:
+                total += _log_gamma_pdf(value, *prior)
         return total if math.isfinite(total) else -math.inf
 
 

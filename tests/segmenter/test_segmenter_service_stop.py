@@ -1,0 +1,94 @@
+"""The segmenter service stops promptly on SIGTERM in the middle of a long segmentation: it
+reports the request failed (cancelled), stops its chain workers and exits 0, as
+``docker compose stop`` expects within its 10 s grace period."""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from schemas import messages as m
+from schemas import topics
+from schemas.geometry import Pose
+from services.bus.config import BusConfig
+from services.bus.node import Node
+from tests.segmenter.test_segmenter_pipeline import _demo
+from tests.tools.test_tools_cli_sigterm import _alive, _children
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+PERIOD_NS = 100_000_000
+
+
+def _state(stamp_ns: int, row) -> m.RobotState:
+    arm = m.ArmState(torso_from_tool=Pose.from_list(list(row[:7])), gripper_opening_m=float(row[7]))
+    other = m.ArmState(torso_from_tool=Pose.from_list([0.3, -0.4, 0.1, 0, 0, 0, 1]), gripper_opening_m=0.0)
+    return m.RobotState(stamp_ns=stamp_ns, joint_names=[], joint_positions_rad=[], joint_velocities_rad_s=[], left=arm, right=other)
+
+
+def test_sigterm_cancels_a_running_segmentation(router_endpoint: str, tmp_path: Path) -> None:
+    rng = np.random.default_rng(4)
+    progress: queue.Queue = queue.Queue()
+    stderr_path = tmp_path / "segmenter.stderr"
+    with Node("test-segmenter-stop", BusConfig(connect=[router_endpoint])) as node:
+        node.subscribe(topics.SEGMENTER_PROGRESS, lambda _topic, msg: progress.put(msg))
+        with stderr_path.open("wb") as stderr:
+            proc = subprocess.Popen([sys.executable, "-m", "services.segmenter", "--connect", router_endpoint],
+                                    cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=stderr)
+            workers: list[int] = []
+            try:
+                pubs = {t: node.publisher(t) for t in (topics.ROBOT_STATE, topics.TELEOP_EVENT, topics.SEGMENT_REQUEST)}
+                for pub in pubs.values():
+                    assert pub.wait_for_subscribers(60.0), f"the segmenter never subscribed to {pub.topic.key}"
+                t = 0
+                for k in range(2):
+                    demo = _demo(k, rng)
+                    pubs[topics.TELEOP_EVENT].publish(m.TeleopEvent(stamp_ns=t, kind="demo_start", arm="left"))
+                    time.sleep(0.2)
+                    for row in demo.left:
+                        pubs[topics.ROBOT_STATE].publish(_state(t, row))
+                        t += PERIOD_NS
+                    time.sleep(0.2)
+                    pubs[topics.TELEOP_EVENT].publish(m.TeleopEvent(stamp_ns=t, kind="demo_end"))
+                    time.sleep(0.2)
+                for _ in range(60):  # sim time runs on past perception's wait: the demonstrations finish
+                    pubs[topics.ROBOT_STATE].publish(_state(t, demo.left[-1]))
+                    t += PERIOD_NS
+                time.sleep(0.5)
+                pubs[topics.SEGMENT_REQUEST].publish(m.SegmentRequest(stamp_ns=t, request_id="long", chains=2, iterations=10_000_000))
+                msg = progress.get(timeout=60.0)
+                assert msg.phase == "preprocessing", msg
+                deadline = time.monotonic() + 120.0
+                while time.monotonic() < deadline and len(workers) < 2:
+                    time.sleep(0.5)
+                    workers = [c for c in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+                assert len(workers) == 2, "the chain workers never started"
+                time.sleep(3.0)  # past their warm-up: the chains are sampling
+                assert progress.empty(), progress.get()  # still running (10 million sweeps)
+                proc.send_signal(signal.SIGTERM)
+                code = proc.wait(timeout=15.0)
+                while True:
+                    msg = progress.get(timeout=10.0)
+                    if msg.phase == "failed":
+                        break
+                assert "cancelled" in msg.detail
+                deadline = time.monotonic() + 10.0
+                while time.monotonic() < deadline and any(_alive(w) for w in workers):
+                    time.sleep(0.2)
+                assert not any(_alive(w) for w in workers), "chain workers outlived the service"
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+                for w in workers:  # never leave sampling workers behind, even on failure
+                    if _alive(w):
+                        os.kill(w, signal.SIGKILL)
+    log = stderr_path.read_text()
+    assert code == 0, log
+    assert "Traceback" not in log
