@@ -131,3 +131,19 @@ def test_transition_weights_that_underflow_do_not_break_the_sampler():
     res = fit(seqs, config, seed=0, chains=2)
     assert np.isfinite(res.log_prob)
     assert all(np.isfinite(t.log_probs).all() for t in res.traces)
+
+
+def test_a_non_sticky_model_kappa_zero_runs_with_every_move():
+    """kappa = 0 (no self-transition bonus) is allowed; its MH never moves it, and it must not
+    enter the hyperprior terms (no Gamma density at 0): the alpha move and the joint log
+    probability used to fail with a math domain error."""
+    seqs = [_seq(50, 2, seed=s) for s in range(2)]
+    res = fit(seqs, SamplerConfig(kappa=0.0, iterations=20, workers=1), seed=1, chains=1)
+    assert np.isfinite(res.log_prob) and res.hyperparameters["kappa"] == 0.0
+
+
+def test_a_single_ar_step_is_segmented():
+    """One sequence of order + 1 samples has one AR step: split-merge has no second anchor
+    (it raised 'empty range for randrange()'); the step gets one label."""
+    res = fit([_seq(4, 3)], SamplerConfig(order=3, iterations=10, workers=1), seed=2, chains=1)
+    assert [len(l) for l in res.labels] == [4] and len(set(res.labels[0].tolist())) == 1

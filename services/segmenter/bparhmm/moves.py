@@ -768,6 +768,8 @@ def split_merge_moves(Y, X, starts, is_first, seq_of, z, F, K, frozen, lib_count
     S2yy = np.empty((D, D))
     log_gc = math.log(gamma * c)
     s_acc = s_prop = m_acc = m_prop = 0
+    if T < 2:
+        tries = 0  # a move needs two anchor steps
     for _ in range(tries):
         t1 = np.random.randint(0, T)
         if data_anchors:

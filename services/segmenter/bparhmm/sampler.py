@@ -436,7 +436,8 @@ class Sampler:
         def log_target(alpha: float, kappa: float) -> float:
             return ((alpha + kappa - 1) * sd - nd * math.lgamma(alpha + kappa)
                     + (alpha - 1) * so - no * math.lgamma(alpha)
-                    + _log_gamma_pdf(alpha, *cfg.alpha_prior) + _log_gamma_pdf(kappa, *cfg.kappa_prior))
+                    + _log_gamma_pdf(alpha, *cfg.alpha_prior)
+                    + (_log_gamma_pdf(kappa, *cfg.kappa_prior) if kappa > 0 else 0.0))  # kappa = 0: fixed
 
         shape = cfg.hyper_proposal_shape
         for which in ("alpha", "kappa"):
