@@ -48,10 +48,14 @@ def test_same_seed_same_result_bit_for_bit(small_set):
 
 def test_result_independent_of_worker_count(small_set):
     seqs, _ = small_set
-    one = fit(seqs, SamplerConfig(iterations=8, workers=1), seed=5, chains=2)
-    two = fit(seqs, SamplerConfig(iterations=8, workers=2), seed=5, chains=2)
+    reports: dict[int, list] = {1: [], 2: []}
+    one = fit(seqs, SamplerConfig(iterations=8, workers=1), seed=5, chains=2, progress=lambda *r: reports[1].append(r))
+    two = fit(seqs, SamplerConfig(iterations=8, workers=2), seed=5, chains=2, progress=lambda *r: reports[2].append(r))
     assert all(np.array_equal(x, y) for x, y in zip(one.labels, two.labels))
     assert [t.log_prob for t in one.traces] == [t.log_prob for t in two.traces]
+    # every chain's end is reported, however late a worker's last report reaches its queue
+    for calls in reports.values():
+        assert {(chain, done) for chain, done, _total in calls if done == 8} == {(0, 8), (1, 8)}
 
 
 def test_single_sequence_and_order_two(small_set):

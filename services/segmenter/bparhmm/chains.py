@@ -139,6 +139,11 @@ def run_chains(sequences: list[np.ndarray], config: SamplerConfig, seed: int, *,
                 child.terminate()
             raise
         _drain(q, progress)
+    if progress is not None:
+        # A worker's last report can still be in its queue's feeder when its result arrives;
+        # report every chain's end from here, so the sequence of reports never depends on it.
+        for j in range(config.chains):
+            progress(j, config.iterations, config.iterations)
     return [outputs[j] for j in range(config.chains)]
 
 

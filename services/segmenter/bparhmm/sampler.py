@@ -505,13 +505,15 @@ class Sampler:
             self._ll, float(self.n_all), self.alpha, self.kappa, self.gamma, self.c, self._Sxx,
             self._Syx, self._Syy, self._cnt, self._stats_fresh, self._K0, self._M0K0, self._M0K0M0, self._S0,
             self._nu0, self._const0))
-        sampled = (cfg.move_alpha_kappa, cfg.move_alpha_kappa, cfg.move_gamma, cfg.move_c)
-        for value, prior, random in zip((self.alpha, self.kappa, self.gamma, self.c),
-                                        (cfg.alpha_prior, cfg.kappa_prior, cfg.gamma_prior, cfg.c_prior), sampled):
-            # a hyperparameter held fixed (its move off, or 0, where its MH never moves) is a
-            # constant, not a random variable: no prior term (kappa = 0 has no Gamma density)
-            if random and value > 0:
-                total += _log_gamma_pdf(value, *prior)
+        # a hyperparameter held fixed (its move off, or 0, where its MH never moves) is a
+        # constant, not a random variable: no prior term (kappa = 0 has no Gamma density).
+        # One sum, in this order, so that results stay bit-identical with earlier recordings.
+        terms = [_log_gamma_pdf(value, *prior) if random and value > 0 else 0.0
+                 for value, prior, random in ((self.alpha, cfg.alpha_prior, cfg.move_alpha_kappa),
+                                              (self.kappa, cfg.kappa_prior, cfg.move_alpha_kappa),
+                                              (self.gamma, cfg.gamma_prior, cfg.move_gamma),
+                                              (self.c, cfg.c_prior, cfg.move_c))]
+        total += terms[0] + terms[1] + terms[2] + terms[3]
         return total if math.isfinite(total) else -math.inf
 
 
