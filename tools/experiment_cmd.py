@@ -164,12 +164,16 @@ def run(args: argparse.Namespace) -> int:
     if launcher_cmd.up(up) != 0:
         return 1
     result: dict = {"task": args.task, "seed": args.seed, "session": session}
+    interrupted: KeyboardInterrupt | None = None
     try:
         with TeleopClient(BusConfig(connect=[endpoint], session_id=session)) as client:
-            result.update(_experiment(Harness(client), task, demo_names, args))
+            _experiment(Harness(client), task, demo_names, args, result)
     except (BusError, TeleopError, ExperimentError, SimError) as exc:
         print(f"lfd experiment: {exc}", file=sys.stderr)
         result["error"] = str(exc)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: keep what was done so far
+        result["error"] = "interrupted"
+        interrupted = exc
     finally:
         launcher_cmd.down(argparse.Namespace(services=[], logs=out_dir))
     result["mcap"] = str(out_dir / f"{session}.mcap")
@@ -180,16 +184,21 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         args.json.write_text(text)
     print(json.dumps({k: result.get(k) for k in ("task", "seed", "successes", "trials", "all_segments_framed", "mcap", "figure", "error")}, indent=1))
+    if interrupted is not None:
+        raise interrupted
     return 0 if result.get("trials") and result.get("successes") == result.get("trials") else 1
 
 
-def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
+def _experiment(h: Harness, task, demo_names, args: argparse.Namespace, result: dict) -> None:
+    """Demonstrate, segment, replay; ``result`` is filled as each step finishes, so an
+    experiment that fails or is interrupted still reports what it did."""
     from sim.teachers import make_teacher
     from tools.teach_cmd import teach_once
 
     states = h.world
-    demos = []
+    demos: list[dict] = []
     phases: dict[str, list[Phase]] = {}
+    result["demonstrations"] = demos
     for i, name in enumerate(demo_names):
         config = task.configuration(name)
         teacher = make_teacher(args.task, config, seed=args.seed * 100 + i)
@@ -202,6 +211,7 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
         phases[teacher.demo_id] = phases_from_steps(
             [(stamp, steps[k].skill if k < len(steps) else "") for stamp, k in outcome.step_starts], outcome.end_ns or 0
         )
+        result["phases"] = phases_to_json(phases)
     print(f"segmenting {len(demos)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
     seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=1800.0)
     segmentation = [
@@ -216,23 +226,20 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace) -> dict:
     times = {demo_id: np.asarray(d.times_ns) for demo_id, d in h.assembled_demonstrations().items()}
     skills = score_segmentation(segmentation, phases, times, PAPER_SKILL_FRAMES.get(args.task, {}))
     print(f"paper skills recognised: {skills['recognised']}/{skills['phases']} phases", file=sys.stderr)
-    trials = []
-    for k, name in enumerate(novel_configurations(args.seed, args.trials)):
-        h.reset_and_settle(args.task, name, args.perception_settle)
-        success, detail = h.replay(args.task, timeout_s=args.trial_timeout)
-        trials.append({"config": name, "success": bool(success), "detail": detail})
-        print(f"trial {k + 1}/{args.trials} {name}: {'success' if success else 'FAILED'} ({detail})", file=sys.stderr)
-    return {
-        "demonstrations": demos,
+    result.update({
         "segmentation": segmentation,
         "segmentation_log_probability": seg.log_probability,
         "all_segments_framed": framed,
         "paper_skills": skills,
-        "phases": phases_to_json(phases),
-        "trials": len(trials),
-        "successes": sum(t["success"] for t in trials),
-        "trial_results": trials,
-    }
+    })
+    trials: list[dict] = []
+    result.update({"trials": 0, "successes": 0, "trial_results": trials})
+    for k, name in enumerate(novel_configurations(args.seed, args.trials)):
+        h.reset_and_settle(args.task, name, args.perception_settle)
+        success, detail = h.replay(args.task, timeout_s=args.trial_timeout)
+        trials.append({"config": name, "success": bool(success), "detail": detail})
+        result.update({"trials": len(trials), "successes": sum(t["success"] for t in trials)})
+        print(f"trial {k + 1}/{args.trials} {name}: {'success' if success else 'FAILED'} ({detail})", file=sys.stderr)
 
 
 def _plot(segmentation: list[dict], path: Path) -> Path:
