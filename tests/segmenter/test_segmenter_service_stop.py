@@ -4,7 +4,6 @@ reports the request failed (cancelled), stops its chain workers and exits 0, as
 
 from __future__ import annotations
 
-import os
 import queue
 import signal
 import subprocess
@@ -20,7 +19,7 @@ from schemas.geometry import Pose
 from services.bus.config import BusConfig
 from services.bus.node import Node
 from tests.segmenter.test_segmenter_pipeline import _demo
-from tests.tools.test_tools_cli_sigterm import _alive, _children
+from tests.process_tree import all_gone, kill_alive, wait_for_chain_workers
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PERIOD_NS = 100_000_000
@@ -64,10 +63,7 @@ def test_sigterm_cancels_a_running_segmentation(router_endpoint: str, tmp_path: 
                 pubs[topics.SEGMENT_REQUEST].publish(m.SegmentRequest(stamp_ns=t, request_id="long", chains=2, iterations=10_000_000))
                 msg = progress.get(timeout=60.0)
                 assert msg.phase == "preprocessing", msg
-                deadline = time.monotonic() + 120.0
-                while time.monotonic() < deadline and len(workers) < 2:
-                    time.sleep(0.5)
-                    workers = [c for c in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+                workers = wait_for_chain_workers(proc.pid, 2, timeout_s=120.0)
                 assert len(workers) == 2, "the chain workers never started"
                 time.sleep(3.0)  # past their warm-up: the chains are sampling
                 assert progress.empty(), progress.get()  # still running (10 million sweeps)
@@ -78,17 +74,12 @@ def test_sigterm_cancels_a_running_segmentation(router_endpoint: str, tmp_path: 
                     if msg.phase == "failed":
                         break
                 assert "cancelled" in msg.detail
-                deadline = time.monotonic() + 10.0
-                while time.monotonic() < deadline and any(_alive(w) for w in workers):
-                    time.sleep(0.2)
-                assert not any(_alive(w) for w in workers), "chain workers outlived the service"
+                assert all_gone(workers, timeout_s=10.0), "chain workers outlived the service"
             finally:
                 if proc.poll() is None:
                     proc.kill()
                     proc.wait()
-                for w in workers:  # never leave sampling workers behind, even on failure
-                    if _alive(w):
-                        os.kill(w, signal.SIGKILL)
+                kill_alive(workers)  # never leave sampling workers behind, even on failure
     log = stderr_path.read_text()
     assert code == 0, log
     assert "Traceback" not in log

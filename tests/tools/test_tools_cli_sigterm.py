@@ -7,38 +7,15 @@ chain workers computing.
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
+from tests.process_tree import all_gone, kill_alive, wait_for_chain_workers
 from tools.launcher import REPO_ROOT
-
-
-def _children(pid: int) -> list[int]:
-    out = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(entry.name))
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def test_sigterm_stops_lfd_segment_and_its_chain_workers(tmp_path):
@@ -53,23 +30,15 @@ def test_sigterm_stops_lfd_segment_and_its_chain_workers(tmp_path):
     proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers: list[int] = []
     try:
-        deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline and len(workers) < 2:
-            time.sleep(0.5)
-            workers = [c for c in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+        workers = wait_for_chain_workers(proc.pid, 2, timeout_s=120.0)
         assert len(workers) == 2, "the chain workers never started"
         time.sleep(2.0)  # the chains are sampling now
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=10) == 143  # without the fix: 24 s, the pool waits for its chains
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline and any(_alive(w) for w in workers):
-            time.sleep(0.2)
-        assert not any(_alive(w) for w in workers), "chain workers outlived the command"
+        assert all_gone(workers, timeout_s=10.0), "chain workers outlived the command"
         assert not (tmp_path / "r.json").exists()
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-        for w in workers:  # never leave sampling workers behind, even on failure
-            if _alive(w):
-                os.kill(w, signal.SIGKILL)
+        kill_alive(workers)  # never leave sampling workers behind, even on failure
