@@ -68,3 +68,16 @@ def wrap_near(angle_rad, reference_rad=0.0):
     """``angle_rad`` shifted by whole turns to lie within pi of ``reference_rad`` (scalars or
     arrays, broadcast): the same rotation, on the reference's branch."""
     return reference_rad + (angle_rad - reference_rad + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def quaternion_angles_rad(quat_a, quat_b):
+    """Angle (rad, in [0, pi]) of the rotation between quaternions ``quat_a`` and ``quat_b``
+    (..., 4), broadcast over leading axes; either sign, any norm; a zero quaternion (no
+    orientation data) counts as no rotation."""
+    a = np.asarray(quat_a, dtype=float)
+    b = np.asarray(quat_b, dtype=float)
+    na = np.linalg.norm(a, axis=-1, keepdims=True)
+    nb = np.linalg.norm(b, axis=-1, keepdims=True)
+    a = np.where(na > 1e-12, a / np.maximum(na, 1e-12), [0.0, 0.0, 0.0, 1.0])
+    b = np.where(nb > 1e-12, b / np.maximum(nb, 1e-12), a)
+    return 2.0 * np.arccos(np.clip(np.abs(np.sum(a * b, axis=-1)), 0.0, 1.0))

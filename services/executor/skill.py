@@ -48,7 +48,7 @@ from services.executor.skill_config import SkillConfig, SkillIkConfig, SkillSafe
 from sim.errors import KinematicsError
 from sim.kinematics import IkOptions, Pr2Kinematics
 from sim.robot_model import ARM_JOINTS, GRIPPER_OPENING_MAX_M
-from sim.transforms import wrap_near
+from sim.transforms import quaternion_angles_rad, wrap_near
 
 log = logging.getLogger(__name__)
 
@@ -152,12 +152,6 @@ def check_plan_excursion(
         raise SkillRefused(
             f"DMP plan leaves the demonstrated region by {excess * 100:.1f} cm (limit {safety.max_plan_excursion_m * 100:.0f} cm)"
         )
-
-
-def rotation_angle_rad(quat_a_xyzw: np.ndarray, quat_b_xyzw: np.ndarray) -> float:
-    """Angle (rad) of the rotation between two unit quaternions (sign-agnostic)."""
-    dot = abs(float(np.dot(quat_a_xyzw, quat_b_xyzw)))
-    return 2.0 * float(np.arccos(min(1.0, dot)))
 
 
 # --------------------------------------------------------------------------- joint path
@@ -365,7 +359,7 @@ def plan_skill(
     goal = skill_goal(request, model.demo_goal, safety)
     if (
         np.linalg.norm(goal[:3] - start_pose[:3]) < safety.same_pose_position_m
-        and rotation_angle_rad(goal[3:7], start_pose[3:7]) < safety.same_pose_rotation_rad
+        and quaternion_angles_rad(goal[3:7], start_pose[3:7]) < safety.same_pose_rotation_rad
         and abs(goal[7] - start_pose[7]) < safety.same_pose_gripper_m
     ):
         raise SkillAlreadyDone("the goal equals the current pose: nothing to do")

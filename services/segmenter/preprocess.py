@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.segmenter.errors import InputDataError
+from sim.transforms import quaternion_angles_rad
 
 logger = logging.getLogger(__name__)
 
@@ -134,17 +135,6 @@ def smooth_stream(values: np.ndarray, sigma_samples: float) -> np.ndarray:
     return out
 
 
-def rotation_angles_rad(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
-    """(n,) angle of the rotation between quaternions q_a[i] and q_b[i] (n, 4), in [0, pi],
-    whatever their signs, norms or component order (both arrays in the same order); a zero
-    quaternion (no orientation data) counts as no rotation."""
-    na = np.linalg.norm(q_a, axis=1, keepdims=True)
-    nb = np.linalg.norm(q_b, axis=1, keepdims=True)
-    qa = np.where(na > 1e-12, q_a / np.maximum(na, 1e-12), [[0.0, 0.0, 0.0, 1.0]])
-    qb = np.where(nb > 1e-12, q_b / np.maximum(nb, 1e-12), qa)
-    return 2.0 * np.arccos(np.clip(np.abs(np.sum(qa * qb, axis=1)), 0.0, 1.0))
-
-
 def idle_mask(values: np.ndarray, settings: PreprocessSettings = PreprocessSettings()) -> np.ndarray:
     """(T,) True for steps to keep: idle runs (hand still, not turning, gripper still) of
     idle_min_s or longer are dropped."""
@@ -156,7 +146,7 @@ def idle_mask(values: np.ndarray, settings: PreprocessSettings = PreprocessSetti
     dt = 1.0 / settings.rate_hz
     speed = np.linalg.norm(np.diff(v[:, :3], axis=0), axis=1) / dt
     grip = np.abs(np.diff(v[:, 7])) / dt
-    turn = rotation_angles_rad(v[:-1, 3:7], v[1:, 3:7]) / dt
+    turn = quaternion_angles_rad(v[:-1, 3:7], v[1:, 3:7]) / dt
     idle = np.concatenate([[False], (speed < settings.idle_speed_mps) & (grip < settings.idle_gripper_mps)
                            & (turn < settings.idle_angular_rad_s)])
     min_steps = max(1, int(round(settings.idle_min_s * settings.rate_hz)))

@@ -6,7 +6,8 @@ import pytest
 from services.segmenter.errors import InputDataError
 from services.segmenter.preprocess import (
     PreprocessSettings, fit_normaliser, idle_mask, preprocess_demonstrations, quaternion_continuity,
-    resample_stream, rotation_angles_rad, split_arm_streams)
+    resample_stream, split_arm_streams)
+from sim.transforms import quaternion_angles_rad
 
 
 def _stream(T, rng, moving=True):
@@ -66,7 +67,8 @@ def test_a_wrist_turning_in_place_is_not_idle():
 def test_rotation_angles_ignore_sign_and_norm():
     q = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
     r = np.array([[0.0, 0.0, -np.sin(0.25), -np.cos(0.25)], [0.0, 0.0, 0.0, 2.0], [0.0, 0.0, 0.0, 1.0]])
-    np.testing.assert_allclose(rotation_angles_rad(q, r), [0.5, 0.0, 0.0], atol=1e-7)
+    np.testing.assert_allclose(quaternion_angles_rad(q, r), [0.5, 0.0, 0.0], atol=1e-7)
+    assert abs(float(quaternion_angles_rad(q[0], r[0])) - 0.5) < 1e-7  # one pair, as the executor asks
 
 
 def test_normaliser_pooled():
