@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from services.segmenter.bparhmm import FrozenSkills, SamplerConfig, SegmentationResult, fit
+from services.segmenter.bparhmm.config import ar_regressors
 from services.segmenter.errors import LibraryError
 
 logger = logging.getLogger(__name__)
@@ -49,7 +50,7 @@ class SkillLibrary:
     @property
     def regressors(self) -> int:
         """Columns of every skill's A: D * r lags, plus 1 with an intercept."""
-        return self.dim * self.order + int(self.intercept)
+        return ar_regressors(self.dim, self.order, self.intercept)
 
     def frozen(self) -> FrozenSkills:
         """The skills as the sampler's frozen features."""
@@ -80,7 +81,7 @@ class SkillLibrary:
             intercept = d.get("intercept", False)
             if not isinstance(intercept, bool):
                 raise LibraryError(f"'intercept' must be true or false, not {intercept!r}")
-            P = dim * order + int(intercept)
+            P = ar_regressors(dim, order, intercept)
             skills = []
             for s in d["skills"]:
                 A = np.asarray(s["A"], float)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.segmenter.bparhmm.chains import ChainOutput, ProgressFn, chain_seeds, run_chains
-from services.segmenter.bparhmm.config import SamplerConfig
+from services.segmenter.bparhmm.config import SamplerConfig, ar_regressors
 from services.segmenter.bparhmm.sampler import FrozenSkills
 from services.segmenter.errors import InputDataError
 
@@ -191,7 +191,7 @@ def fit(sequences, config: SamplerConfig | None = None, seed: int = 0, *, chains
         seqs = [np.ascontiguousarray(a[:, kept]) for a in seqs]
     if library is not None:
         D = seqs[0].shape[1]
-        want = (D, D * config.order + int(config.intercept))
+        want = (D, ar_regressors(D, config.order, config.intercept))
         if library.A.shape[1:] != want:
             raise InputDataError(
                 f"library skills have A of shape {library.A.shape[1:]}, data needs {want} "

@@ -103,3 +103,8 @@ class SamplerConfig(BaseModel):
     checkpoints: tuple[int, ...] = Field((), description=(
         "Sweeps at which every chain records its kept sample (labels and joint log prob) for "
         "convergence studies; see ChainTrace.checkpoints."))
+
+
+def ar_regressors(dim: int, order: int, intercept: bool) -> int:
+    """Columns of a behaviour's A: D * r lagged values, plus the constant 1 with an intercept."""
+    return dim * order + int(intercept)
