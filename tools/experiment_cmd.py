@@ -176,6 +176,9 @@ def run(args: argparse.Namespace) -> int:
         interrupted = exc
     finally:
         launcher_cmd.down(argparse.Namespace(services=[], logs=out_dir))
+    if "trial_results" in result:  # the trials done, also when the run stopped early
+        result["trials"] = len(result["trial_results"])
+        result["successes"] = sum(t["success"] for t in result["trial_results"])
     result["mcap"] = str(out_dir / f"{session}.mcap")
     if "segmentation" in result:
         result["figure"] = str(_plot(result["segmentation"], out_dir / "segmentation.png"))
@@ -233,12 +236,11 @@ def _experiment(h: Harness, task, demo_names, args: argparse.Namespace, result: 
         "paper_skills": skills,
     })
     trials: list[dict] = []
-    result.update({"trials": 0, "successes": 0, "trial_results": trials})
+    result["trial_results"] = trials
     for k, name in enumerate(novel_configurations(args.seed, args.trials)):
         h.reset_and_settle(args.task, name, args.perception_settle)
         success, detail = h.replay(args.task, timeout_s=args.trial_timeout)
         trials.append({"config": name, "success": bool(success), "detail": detail})
-        result.update({"trials": len(trials), "successes": sum(t["success"] for t in trials)})
         print(f"trial {k + 1}/{args.trials} {name}: {'success' if success else 'FAILED'} ({detail})", file=sys.stderr)
 
 

@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_sessions(args: argparse.Namespace) -> int:
     from services.segmenter.config import SegmenterConfig
-    from services.segmenter.errors import SegmenterError
+    from services.segmenter.errors import InputDataError, SegmenterError
     from services.segmenter.pipeline import segment_demonstrations
 
     try:
@@ -191,6 +191,8 @@ def _run_sessions(args: argparse.Namespace) -> int:
             for demo in load_demonstrations(f):
                 demos.append(demo)
                 sources.append(f)
+        if scoring is not None and not set(scoring[0]) & {d.demo_id for d in demos}:
+            raise InputDataError(f"{args.phases} has phases of none of these demonstrations")
         service = SegmenterConfig()
         config = sampler_config(service.sampler.model_dump(), args.settings, order=args.order,
                                 iterations=args.iters, chains=args.chains, workers=args.workers)
@@ -222,12 +224,8 @@ def _run_sessions(args: argparse.Namespace) -> int:
         segmentation = [{"demo_id": ds.demo_id, "segments": [s.model_dump() for s in ds.segments]} for ds in seg.demos]
         times = {d.demo_id: np.asarray(d.times_ns) for d in demos}
         doc["paper_skills"] = score_segmentation(segmentation, phases, times, expected_frames)
-        scored = {row["demo_id"] for row in doc["paper_skills"]["demos"]}
-        if not scored:
-            print(f"lfd segment: {args.phases} has phases of none of these demonstrations", file=sys.stderr)
-            return 2
         logger.info("paper skills recognised: %d/%d phases (%d demonstrations scored)",
-                    doc["paper_skills"]["recognised"], doc["paper_skills"]["phases"], len(scored))
+                    doc["paper_skills"]["recognised"], doc["paper_skills"]["phases"], len(doc["paper_skills"]["demos"]))
     try:
         Path(args.out).write_text(json.dumps(doc, indent=1))
     except OSError as exc:
