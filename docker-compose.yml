@@ -69,7 +69,8 @@ services:
 
   perception:
     <<: *lfd-service
-    command: ["python", "-m", "services.perception"]
+    # The marker map is written by the simulated tasks (`lfd markers --out deploy/marker-map.json`).
+    command: ["python", "-m", "services.perception", "--marker-map", "deploy/marker-map.json"]
 
   segmenter:
     <<: *lfd-service

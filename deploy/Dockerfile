@@ -4,8 +4,9 @@ FROM python:3.11-slim-bookworm
 # Mesa >= 24.3 (lavapipe) for SAPIEN's CPU rendering comes from bookworm-backports;
 # deploy/setup.sh adds it. The image's Python is used for the venv.
 WORKDIR /app
-COPY deploy/setup.sh deploy/requirements.lock deploy/
+COPY deploy/setup.sh deploy/requirements.lock deploy/marker-map.json deploy/
 COPY pyproject.toml README.md ./
+COPY robot robot
 COPY schemas schemas
 COPY services services
 COPY sim sim

@@ -6,8 +6,9 @@ from typing import ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
-#: Version of the wire contract. The major number is part of every topic key (``lfd/v1/...``).
-SCHEMA_VERSION = "1.0"
+#: Version of the wire contract. The major number is part of every topic key (``lfd/v1/...``);
+#: a minor bump adds optional fields (1.1: ``Segmentation.object_poses_at_start``).
+SCHEMA_VERSION = "1.1"
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
 
 

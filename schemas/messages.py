@@ -12,11 +12,15 @@ from typing import ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from robot.model import ARMS, Arm
 from schemas.base import Message
 from schemas.geometry import Pose
 
-Arm = Literal["left", "right"]
-ARMS: tuple[Arm, Arm] = ("left", "right")
+__all__ = ["ARMS", "Arm", "TORSO_FRAME"]  # re-exported: the arms are the robot model's
+
+#: Name of the robot's own frame in segment frames, skill requests and FSA nodes (every pose on
+#: the bus is already in it: ``torso_lift_link``); the other frames are object names.
+TORSO_FRAME = "torso"
 
 
 class _Part(BaseModel):
@@ -188,13 +192,23 @@ class Demonstration(Message):
         default_factory=dict, description="name -> (T, 7) torso_from_object, None where never seen"
     )
 
+    def first_seen_object_poses(self) -> dict[str, Pose]:
+        """Object name -> its pose at the first sample where it was seen (objects never seen are
+        absent): the pose a segment's frame has at the start of the demonstration (paper 3.2.4)."""
+        out: dict[str, Pose] = {}
+        for name, series in self.object_poses.items():
+            first = next((p for p in series if p is not None), None)
+            if first is not None:
+                out[name] = Pose.from_list(first)
+        return out
+
 
 class Segment(_Part):
     start: int = Field(ge=0, description="first sample, inclusive")
     end: int = Field(description="last sample, exclusive")
     label: int = Field(ge=0, description="skill id in the arm's library")
     skill: str = Field(description="stable skill name, e.g. 'left/3' or 'left/3@red_block'")
-    frame: str | None = Field(default=None, description="'torso', an object name, or None")
+    frame: str | None = Field(default=None, description="TORSO_FRAME ('torso'), an object name, or None")
 
 
 class DemoSegmentation(_Part):
@@ -228,6 +242,13 @@ class Segmentation(Message):
     iterations: int
     log_probability: float
     chain_log_probabilities: list[float]
+    object_poses_at_start: dict[str, dict[str, Pose]] = Field(
+        default_factory=dict,
+        description=(
+            "demo_id -> object name -> torso_from_object at the first sample where it was seen "
+            "(Demonstration.first_seen_object_poses): the frames of the segmentation and of every goal shift (schema 1.1)"
+        ),
+    )
 
 
 # --------------------------------------------------------------------------- planner

@@ -1,9 +1,8 @@
 """The simulated PR2 world (SAPIEN 3, CPU rendering through Mesa lavapipe).
 
-Modules, from the bottom up (import what you need; nothing heavy is imported here):
+Modules, from the bottom up (import what you need; nothing heavy is imported here). The PR2
+model, its kinematics and transforms are in :mod:`robot`, shared with the executor.
 
-- :mod:`sim.robot_model`  the PR2 URDF from example-robot-data, prepared at load time; joint names
-- :mod:`sim.kinematics`   pinocchio FK/IK of both tool frames in the torso frame (shared with the executor)
 - :mod:`sim.robot_sim`    the PR2 articulation: drives, software gripper coupling, gravity compensation
 - :mod:`sim.world`        :class:`~sim.world.World`: reset(task, config|seed), step(targets), state, render
 - :mod:`sim.camera`       head RGB-D camera and PNG/JPEG encoding

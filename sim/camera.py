@@ -1,6 +1,6 @@
 """The PR2 head RGB-D camera (Kinect-like) rendered on the CPU, and image encoding helpers.
 
-The camera is mounted on the head's optical frame link (:data:`sim.robot_model.HEAD_CAMERA_LINK`,
+The camera is mounted on the head's optical frame link (:data:`robot.model.HEAD_CAMERA_LINK`,
 z forward, x right, y down). SAPIEN's camera frame is x forward, y left, z up, so the camera
 sits on the link with the fixed rotation :data:`OPTICAL_FROM_SAPIEN_CAMERA`.
 Depth is the z coordinate in the optical frame (metres); 0 where nothing was hit.

@@ -1,5 +1,5 @@
 """Typed configuration of the simulated world. Every field has its unit and the reason it
-exists; defaults are the values measured to work (see the design notes, SIM_NOTES.md)."""
+exists; defaults are the values measured to work (docs/simulation.md)."""
 
 from __future__ import annotations
 

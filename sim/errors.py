@@ -1,20 +1,13 @@
 """The exception family of the ``sim`` package: every error raised on purpose derives from
 :class:`SimError`, so a caller can catch user mistakes (unknown task, bad config, bad
-command) in one place."""
+command) in one place. Errors of the robot model, kinematics and transforms are
+:class:`robot.errors.RobotError` s."""
 
 from __future__ import annotations
 
 
 class SimError(Exception):
     """Base class of every error raised by ``sim``."""
-
-
-class RobotModelError(SimError):
-    """The PR2 description could not be found, prepared or loaded."""
-
-
-class KinematicsError(SimError):
-    """Bad input to a kinematics call (wrong shape, unknown arm, non-finite numbers)."""
 
 
 class WorldError(SimError):

@@ -6,9 +6,7 @@ publisher numbers its messages.
 
 from __future__ import annotations
 
-import numpy as np
-
-from schemas.geometry import Pose
+from schemas.conversions import pose_from_matrix
 from schemas.messages import (
     ArmState,
     CameraImage,
@@ -20,13 +18,7 @@ from schemas.messages import (
 )
 from sim.camera import RgbdFrame, encode_color, encode_depth_png16
 from sim.errors import WorldError
-from sim.transforms import matrix_to_xyz_quat
 from sim.world import JointTargets, RobotStateSnapshot, World
-
-
-def pose_message(pose: np.ndarray) -> Pose:
-    """(4, 4) transform -> :class:`schemas.geometry.Pose`."""
-    return Pose.from_list(matrix_to_xyz_quat(pose).tolist())
 
 
 def robot_state_message(state: RobotStateSnapshot) -> RobotState:
@@ -36,9 +28,9 @@ def robot_state_message(state: RobotStateSnapshot) -> RobotState:
         joint_names=list(state.joint_names),
         joint_positions_rad=[float(v) for v in state.joint_positions_rad],
         joint_velocities_rad_s=[float(v) for v in state.joint_velocities_rad_s],
-        left=ArmState(torso_from_tool=pose_message(state.torso_from_tool["left"]),
+        left=ArmState(torso_from_tool=pose_from_matrix(state.torso_from_tool["left"]),
                       gripper_opening_m=float(state.gripper_opening_m["left"])),
-        right=ArmState(torso_from_tool=pose_message(state.torso_from_tool["right"]),
+        right=ArmState(torso_from_tool=pose_from_matrix(state.torso_from_tool["right"]),
                        gripper_opening_m=float(state.gripper_opening_m["right"])),
     )
 
@@ -52,7 +44,7 @@ def camera_image_message(
         stamp_ns=stamp_ns,
         camera="head",
         intrinsics=CameraIntrinsics(width=cfg.width, height=cfg.height, fx=cfg.fx, fy=cfg.fy, cx=cfg.cx, cy=cfg.cy),
-        torso_from_camera=pose_message(world.torso_from_camera()),
+        torso_from_camera=pose_from_matrix(world.torso_from_camera()),
         color_encoding=color_encoding,  # type: ignore[arg-type]
         color=encode_color(frame.color, encoding=color_encoding),
         depth_encoding="png16" if with_depth else None,
@@ -69,7 +61,7 @@ def ground_truth_message(world: World) -> GroundTruthPoses:
         stamp_ns=world.time_ns,
         task=config.task,
         config=config.name,
-        objects=[GroundTruthObject(name=n, torso_from_object=pose_message(world.object_pose(n))) for n in names],
+        objects=[GroundTruthObject(name=n, torso_from_object=pose_from_matrix(world.object_pose(n))) for n in names],
         success=world.success(),
     )
 

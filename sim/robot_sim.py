@@ -3,7 +3,7 @@ gravity compensation, and state read-out.
 
 Fixed base with ``base_footprint`` at the world origin. Arms: force-mode PD drives plus
 gravity compensation (``compute_passive_force`` into ``set_qf``) every physics step. Grippers:
-mimic joints are off (see :mod:`sim.robot_model`); each physics step both finger targets are
+mimic joints are off (see :mod:`robot.model`); each physics step both finger targets are
 set to the commanded finger angle clipped to within ``gripper_squeeze_rad`` of the mean
 measured finger angle (a bounded, constant squeeze when an object blocks them), and each
 fingertip and parallel link follows its own finger's measured angle (pads stay parallel).
@@ -18,9 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 
-from sim.config import DriveGains, PhysicsConfig, RobotConfig
-from sim.errors import WorldError
-from sim.robot_model import (
+from robot.model import (
     ARM_JOINTS,
     ARMS,
     GRIPPER_JOINTS,
@@ -32,6 +30,8 @@ from sim.robot_model import (
     opening_from_finger_angle,
     prepared_urdf_path,
 )
+from sim.config import DriveGains, PhysicsConfig, RobotConfig
+from sim.errors import WorldError
 
 logger = logging.getLogger(__name__)
 
@@ -51,7 +51,7 @@ LASER_TILT_JOINT = "laser_tilt_mount_joint"
 COMMANDABLE_JOINTS: tuple[str, ...] = ARM_JOINTS["left"] + ARM_JOINTS["right"] + (HEAD_PAN_JOINT, HEAD_TILT_JOINT)
 
 
-def pose_to_matrix(pose: sapien.Pose) -> np.ndarray:
+def matrix_from_sapien_pose(pose: sapien.Pose) -> np.ndarray:
     """(4, 4) float64 homogeneous matrix of a SAPIEN pose."""
     return np.asarray(pose.to_transformation_matrix(), dtype=float)
 
@@ -215,7 +215,7 @@ class Pr2Sim:
             link = self._links[link_name]
         except KeyError:
             raise WorldError(f"no link '{link_name}' on the PR2") from None
-        return pose_to_matrix(link.entity_pose)
+        return matrix_from_sapien_pose(link.entity_pose)
 
     def world_from_torso(self) -> np.ndarray:
         """(4, 4) pose of ``torso_lift_link`` in the world."""

@@ -23,15 +23,15 @@ from typing import Mapping
 import numpy as np
 import sapien
 
+from robot.model import ARM_JOINTS, ARMS, CONTINUOUS_ARM_JOINTS, HEAD_CAMERA_LINK, Arm
+from robot.transforms import wrap_near
 from sim.camera import CameraConfig, HeadCamera, RgbdFrame
 from sim.config import WorldConfig
 from sim.errors import WorldError
 from sim.fiducials import Fiducial
 from sim.objects import ObjectSpec, build_object, check_unique_marker_ids
-from sim.robot_model import ARM_JOINTS, ARMS, CONTINUOUS_ARM_JOINTS, HEAD_CAMERA_LINK, Arm
-from sim.robot_sim import COMMANDABLE_JOINTS, Pr2Sim, pose_to_matrix
+from sim.robot_sim import COMMANDABLE_JOINTS, Pr2Sim, matrix_from_sapien_pose
 from sim.tasks import Task, TaskConfig, make_task
-from sim.transforms import wrap_near
 
 logger = logging.getLogger(__name__)
 
@@ -330,7 +330,7 @@ class World:
 
     def object_pose(self, name: str) -> np.ndarray:
         """(4, 4) torso_from_object now."""
-        return self._torso_from_world @ pose_to_matrix(self._entity(name).pose)
+        return self._torso_from_world @ matrix_from_sapien_pose(self._entity(name).pose)
 
     def set_object_pose(self, name: str, torso_from_object: np.ndarray) -> None:
         """Teleport a dynamic object (scene setup and tests; never a control input), at rest."""

@@ -35,10 +35,11 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from robot.transforms import invert_transform, rotation_angle_rad
+from schemas.conversions import pose_from_matrix
 from schemas.messages import CameraImage, CameraIntrinsics
 from services.perception import synthetic as syn
-from services.perception.config import MarkerMap, MarkerSpec, PerceptionConfig, marker_map_for_task
-from services.perception.geometry import invert, pose_from_matrix, rotation_angle_rad
+from services.perception.config import MarkerMap, MarkerSpec, PerceptionConfig, parse_marker_map
 from services.perception.pipeline import PerceptionPipeline
 
 log = logging.getLogger("bench.perception")
@@ -165,6 +166,7 @@ class SapienSource:
 
     def scenes(self) -> Iterator[BenchScene]:
         from sim.camera import encode_color, encode_depth_png16
+        from sim.marker_map import marker_map_document
         from sim.tasks import make_task, task_names
         from sim.world import World
 
@@ -172,7 +174,7 @@ class SapienSource:
         try:
             for task_name in self.tasks or task_names():
                 task = make_task(task_name)
-                marker_map = marker_map_for_task(task_name)
+                marker_map = parse_marker_map(marker_map_document(task_name))
                 configs = list(task.configuration_sets().get("demo", ())) + [f"seed-{s}" for s in self.seeds]
                 for config in configs:
                     world.reset(task_name, config=config)
@@ -180,7 +182,7 @@ class SapienSource:
                     frame = world.render()
                     cam = world.camera_config
                     torso_from_camera = world.torso_from_camera()
-                    camera_from_torso = invert(torso_from_camera)
+                    camera_from_torso = invert_transform(torso_from_camera)
                     truth = {
                         fid.marker_id: (camera_from_torso @ world.object_pose(name) @ fid.object_from_marker, fid.size_m)
                         for name, fiducials in world.fiducials().items()

@@ -34,7 +34,8 @@ import numpy as np
 
 logger = logging.getLogger(__name__)
 
-DATA = Path(os.environ.get("LFD_SHARED_DATA", "/work/shared/data"))
+#: mocap6 and fox-synth (small public sets, with their READMEs) ship in the repository
+DATA = Path(os.environ.get("LFD_BENCH_DATA", Path(__file__).resolve().parent.parent / "tests" / "data"))
 _CHECKPOINTS = (25, 50, 100, 200, 300, 500, 1000, 2000, 5000)
 
 

@@ -136,7 +136,7 @@ def _teacher_success(world, kinematics, task: str, n: int) -> dict[str, object]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim.kinematics import Pr2Kinematics
+    from robot.kinematics import Pr2Kinematics
     from sim.teachers import teacher_names
     from sim.world import World
 

@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("tools.replay_cmd", "publish a recorded MCAP session back onto the bus"),
     "teleop": ("tools.teleop_cmd", "send joystick, stop and correction events"),
     "teach": ("tools.teach_cmd", "run a scripted teacher against the running stack"),
+    "markers": ("tools.markers_cmd", "write the simulated tasks' marker map for perception"),
     "segment": ("tools.segment_cmd", "segment demonstrations offline with the BP-AR-HMM"),
     "dmp": ("tools.dmp_cmd", "DMP utilities (`lfd dmp reproduce`)"),
     "experiment": ("tools.experiment_cmd", "run a full learning experiment on the real stack"),

@@ -40,7 +40,7 @@ from services.bus.signals import stop_on_signals
 from services.recorder.errors import McapReadError
 from services.recorder.mcap_io import Recording, read_recording
 from tools.local_bus import REPO_ROOT, PrivateRouter
-from tools.replay import ReplayError, Replayer, ReplayItem, build_items, compare_outputs, select_topics
+from tools.replay import Replayer, ReplayError, ReplayItem, build_items, compare_outputs, select_topics
 
 log = logging.getLogger("replay")
 

@@ -1,6 +1,6 @@
 """Skill execution (pure logic, no I/O): a skill request becomes a DMP plan, then joint commands.
 
-Pipeline of :func:`plan_skill` (paper 3.2.4, ALGORITHMS.md sections 4-5):
+Pipeline of :func:`plan_skill` (paper 3.2.4, docs/algorithms.md sections 5-6):
 
 1. Check the exemplar: (T, 8) tool pose + gripper in the torso frame at times (T,) s, at least
    ``min_exemplar_samples``, finite, strictly increasing times.
@@ -41,18 +41,17 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from robot.errors import KinematicsError
+from robot.kinematics import IkOptions, Pr2Kinematics
+from robot.model import ARM_JOINTS, GRIPPER_OPENING_MAX_M
+from robot.transforms import quaternion_angles_rad, wrap_near
 from schemas.conversions import matrix_from_pose
-from schemas.messages import Arm, DmpPlan, ExecutorStatus, JointCommand, RobotState, SkillRequest, TeleopEvent
+from schemas.messages import TORSO_FRAME, Arm, DmpPlan, ExecutorStatus, JointCommand, RobotState, SkillRequest, TeleopEvent
 from services.executor.dmp import DmpError, fit_pose_dmp, shift_goal_pose
 from services.executor.skill_config import SkillConfig, SkillIkConfig, SkillSafetyConfig
-from sim.errors import KinematicsError
-from sim.kinematics import IkOptions, Pr2Kinematics
-from sim.robot_model import ARM_JOINTS, GRIPPER_OPENING_MAX_M
-from sim.transforms import quaternion_angles_rad, wrap_near
 
 log = logging.getLogger(__name__)
 
-TORSO_FRAME = "torso"
 POSE_WIDTH = 8
 ARM_DOF = 7
 

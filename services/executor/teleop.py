@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot.kinematics import IkOptions, Pr2Kinematics
+from robot.model import ARM_JOINTS
 from schemas.conversions import matrix_from_pose
 from schemas.messages import ARMS, Arm, EndEffectorTarget, ExecutorStatus, JointCommand, RobotState, TeleopEvent
 from services.executor.config import TeleopTrackingConfig
-from sim.kinematics import IkOptions, Pr2Kinematics
-from sim.robot_model import ARM_JOINTS
 
 log = logging.getLogger(__name__)
 

@@ -1,6 +1,6 @@
 """The perception service: head-camera images in, object poses out.
 
-``python -m services.perception [--task NAME | --marker-map FILE] [--config FILE] [--connect ENDPOINT]``
+``python -m services.perception [--marker-map FILE] [--config FILE] [--connect ENDPOINT]``
 
 Images are taken from one ordered inbox and processed on this thread, one
 :class:`~schemas.messages.ObjectPoses` per image, stamped with the image's stamp: the output
@@ -20,8 +20,8 @@ from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
 from services.bus.node import Node
 from services.bus.signals import stop_on_signals
-from services.perception.config import PerceptionConfig, load_config, marker_map_for_task, parse_marker_map
-from services.perception.errors import MarkerMapUnavailableError, PerceptionConfigError, PerceptionError
+from services.perception.config import PerceptionConfig, load_config, parse_marker_map
+from services.perception.errors import PerceptionConfigError, PerceptionError
 from services.perception.pipeline import PerceptionPipeline
 
 log = logging.getLogger("perception")
@@ -68,28 +68,23 @@ def _marker_map_file(path: Path) -> dict:
 
 
 def config_from_args(args: argparse.Namespace) -> PerceptionConfig:
-    """The config file (or defaults), the bus flags, and the marker map from ``--marker-map``,
-    ``--task``, the config file, or else the union of every simulated task's markers."""
+    """The config file (or defaults), the bus flags, and the marker map from ``--marker-map``
+    (else the config file's). Without one, every detected marker counts as unknown."""
     overrides: dict = {"bus": bus_config_from_args(args)}
     if args.marker_map is not None:
         overrides["marker_map"] = _marker_map_file(args.marker_map)
-    elif args.task is not None:
-        overrides["marker_map"] = marker_map_for_task(args.task)
     cfg = load_config(args.config, **overrides)
-    if not cfg.marker_map and "marker_map" not in overrides:
-        try:
-            cfg = load_config(args.config, **{**overrides, "marker_map": marker_map_for_task(None)})
-        except MarkerMapUnavailableError as exc:
-            log.warning("no marker map (%s): every detected marker will count as unknown", exc)
+    if not cfg.marker_map:
+        log.warning("no marker map (give --marker-map FILE, e.g. deploy/marker-map.json): every detected marker will count as unknown")
     return cfg
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m services.perception", description=__doc__.splitlines()[0])
     parser.add_argument("--config", type=Path, metavar="FILE", help="PerceptionConfig as JSON or YAML")
-    source = parser.add_mutually_exclusive_group()
-    source.add_argument("--task", metavar="NAME", help="take the marker map from this simulated task")
-    source.add_argument("--marker-map", type=Path, metavar="FILE", help="marker map as JSON or YAML")
+    parser.add_argument(
+        "--marker-map", type=Path, metavar="FILE", help="which object carries which marker, as JSON or YAML (lfd markers writes one)"
+    )
     add_bus_args(parser)
     return parser
 

@@ -2,24 +2,22 @@
 
 Every length is in metres, every angle in degrees (named ``*_deg``), every time in seconds
 (``*_s``). The marker map says which object carries which ArUco markers and where; it comes
-from the simulated task (:func:`marker_map_for_task`) or from a file.
+from the config file or a marker-map file (``--marker-map``; for the simulated tasks
+``deploy/marker-map.json``, written by ``lfd markers``), never from the simulator.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from schemas.geometry import Pose
 from services.bus.config import BusConfig
-from services.perception.errors import MarkerMapUnavailableError, PerceptionConfigError
-from services.perception.geometry import pose_from_matrix
+from services.perception.errors import PerceptionConfigError
 
 ArucoDictionaryName = Literal[
     "DICT_4X4_50",
@@ -325,60 +323,3 @@ def load_config(path: Path | None = None, **overrides: Any) -> PerceptionConfig:
             for e in exc.errors()
         ]
         raise PerceptionConfigError("bad perception config: " + "; ".join(lines)) from None
-
-
-def marker_map_for_task(task_name: str | None = None) -> MarkerMap:
-    """The marker map of a simulated task, read from the ``sim.tasks`` registry (imported lazily:
-    perception needs SAPIEN only when asked for a task's map).
-
-    ``task_name=None`` gives the union over every registered task; an id used by two tasks
-    for different objects makes that union ambiguous and raises (name the task then).
-    Uses ``sim.tasks.make_task(name).objects(config)``: each object's ``fiducials``
-    (``marker_id``, ``size_m``, ``object_from_marker`` ``(4, 4)``). Fiducials do not move
-    between configurations, so any configuration (``seed-0``) gives them.
-    """
-    try:
-        tasks = importlib.import_module("sim.tasks")
-    except ImportError as exc:
-        raise MarkerMapUnavailableError(f"no task registry to take the marker map from (sim.tasks: {exc})") from None
-    make_task = getattr(tasks, "make_task", None)
-    task_names = getattr(tasks, "task_names", None)
-    if not callable(make_task) or not callable(task_names):
-        raise MarkerMapUnavailableError("sim.tasks has no make_task()/task_names(); pass --marker-map FILE")
-    names = list(task_names()) if task_name is None else [task_name]
-    if not names:
-        raise MarkerMapUnavailableError("sim.tasks has no registered task")
-    merged: MarkerMap = {}
-    owner: dict[int, tuple[str, str]] = {}
-    for name in names:
-        try:
-            task = make_task(name)
-            objects = task.objects(task.configuration("seed-0"))
-        except Exception as exc:  # the registry's own error family (unknown task, ...)
-            raise MarkerMapUnavailableError(f"sim.tasks cannot describe task {name!r}: {exc}") from None
-        for obj in objects:
-            fiducials = tuple(getattr(obj, "fiducials", ()) or ())
-            if not fiducials:
-                continue
-            specs = []
-            for fid in fiducials:
-                marker_id = int(fid.marker_id)
-                previous = owner.get(marker_id)
-                if previous is not None and previous[1] != obj.name:
-                    raise MarkerMapUnavailableError(
-                        f"marker {marker_id} is {previous[1]!r} in {previous[0]!r} but {obj.name!r} in {name!r}: "
-                        "choose one task (--task)"
-                    )
-                owner[marker_id] = (name, obj.name)
-                specs.append(
-                    MarkerSpec(id=marker_id, side_m=float(fid.size_m), object_from_marker=_pose_of(fid.object_from_marker))
-                )
-            known = {m.id for m in merged.get(obj.name, [])}
-            merged.setdefault(obj.name, []).extend(m for m in specs if m.id not in known)
-    if not merged:
-        raise MarkerMapUnavailableError(f"no object of {', '.join(names)} carries a fiducial")
-    return merged
-
-
-def _pose_of(transform: Any) -> Pose:
-    return pose_from_matrix(np.asarray(transform, dtype=float))

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from robot.transforms import make_transform
 from schemas.messages import CameraImage, CameraIntrinsics
 from services.perception.config import DepthConfig, DetectorConfig
 from services.perception.errors import BadImageError
-from services.perception.geometry import make_transform
 
 log = logging.getLogger(__name__)
 

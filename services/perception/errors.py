@@ -12,11 +12,6 @@ class PerceptionConfigError(PerceptionError):
     """A bad perception configuration: marker map, dictionary, thresholds."""
 
 
-class MarkerMapUnavailableError(PerceptionConfigError):
-    """The marker map of a simulated task cannot be loaded (no ``sim.tasks`` registry yet,
-    an unknown task, or a task without fiducials)."""
-
-
 class BadImageError(PerceptionError):
     """One camera frame that cannot be used. ``kind`` names the failure for counting
     (``empty_color``, ``undecodable_color``, ``bad_intrinsics``, ...)."""

@@ -11,9 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.transforms import average_transforms, invert_transform, rotation_angle_rad
+from schemas.conversions import matrix_from_pose
 from services.perception.config import FusionConfig, MarkerSpec
 from services.perception.detect import MarkerPose
-from services.perception.geometry import average_transforms, invert, matrix_from_pose, rotation_angle_rad
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,6 @@ def observe_objects(
         if owner is None:
             continue
         name, spec = owner
-        torso_from_object = torso_from_camera @ marker.camera_from_marker @ invert(matrix_from_pose(spec.object_from_marker))
+        torso_from_object = torso_from_camera @ marker.camera_from_marker @ invert_transform(matrix_from_pose(spec.object_from_marker))
         votes.setdefault(name, []).append(_Vote(marker.marker_id, torso_from_object, marker.quality))
     return {name: fuse_votes(name, object_votes, cfg) for name, object_votes in sorted(votes.items())}

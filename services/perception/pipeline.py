@@ -12,12 +12,12 @@ import logging
 
 import numpy as np
 
+from schemas.conversions import matrix_from_pose
 from schemas.messages import CameraImage, ObjectPoses
 from services.perception.config import PerceptionConfig
 from services.perception.detect import MarkerDetector, MarkerPose, decode_frame, estimate_marker_pose
 from services.perception.errors import BadImageError
 from services.perception.fuse import observe_objects
-from services.perception.geometry import matrix_from_pose
 from services.perception.track import Tracker
 
 log = logging.getLogger(__name__)

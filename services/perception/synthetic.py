@@ -19,8 +19,9 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from robot.transforms import make_transform
+from schemas.conversions import pose_from_matrix
 from schemas.messages import CameraImage, CameraIntrinsics
-from services.perception.geometry import make_transform, pose_from_matrix
 
 #: The Kinect-like head camera of the tests: 640x480, fx = fy = 525, centre (319.5, 239.5).
 KINECT_INTRINSICS = CameraIntrinsics(width=640, height=480, fx=525.0, fy=525.0, cx=319.5, cy=239.5)

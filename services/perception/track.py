@@ -30,10 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.transforms import average_transforms, rotation_angle_rad
+from schemas.conversions import pose_from_matrix
 from schemas.messages import ObjectPose
 from services.perception.config import TrackerConfig
 from services.perception.fuse import ObjectObservation
-from services.perception.geometry import average_transforms, pose_from_matrix, rotation_angle_rad
 
 log = logging.getLogger(__name__)
 

@@ -8,9 +8,9 @@ per segment) and perception's current object poses:
    remaining segment has a frame ('torso' or an object), whose frame objects were seen in
    that demonstration and are seen by perception now.
 2. Object configuration: the positions (torso frame) of the compared objects, concatenated
-   in sorted name order: in a demonstration, each object's pose at the first sample where it
-   was seen (as the segmenter's frame detection and the goal shift use it); now, perception's
-   latest estimate. The compared objects are those seen now and in every candidate.
+   in sorted name order: in a demonstration, each object's pose at its start as the
+   segmentation carries it (``Segmentation.object_poses_at_start``: what the segmenter's frame
+   detection used, and what the goal shift uses); now, perception's latest estimate. The compared objects are those seen now and in every candidate.
 3. The candidate nearest (Euclidean) to the current configuration is chosen (ties: the first
    one received).
 4. One :class:`SkillRequest` per segment of that demonstration, in time order (both arms'
@@ -36,7 +36,7 @@ from services.planner.errors import ReplayError
 
 log = logging.getLogger(__name__)
 
-TORSO_FRAME = "torso"
+TORSO_FRAME = m.TORSO_FRAME
 
 
 @dataclass(frozen=True)
@@ -76,15 +76,14 @@ def seen_object_poses(objects: m.ObjectPoses | None) -> dict[str, Pose]:
     return {o.name: o.torso_from_object for o in objects.objects if o.torso_from_object is not None}
 
 
-def first_seen_poses(demo: m.Demonstration) -> dict[str, Pose]:
-    """Object name -> pose at the first sample where it was seen in ``demo`` (never-seen objects
-    are absent). Same definition as the segmenter's ``initial_object_frames``."""
-    out: dict[str, Pose] = {}
-    for name, series in demo.object_poses.items():
-        first = next((p for p in series if p is not None), None)
-        if first is not None:
-            out[name] = Pose.from_list(first)
-    return out
+def start_poses(segmentation: m.Segmentation, demo_id: str) -> dict[str, Pose]:
+    """Object name -> pose at the start of the demonstration, as the segmentation carries it;
+    :class:`ReplayError` for a segmentation of schema 1.0, which did not carry them."""
+    if demo_id not in segmentation.object_poses_at_start:
+        raise ReplayError(
+            f"the segmentation has no object poses for {demo_id} (made before schema 1.1): segment the demonstrations again"
+        )
+    return segmentation.object_poses_at_start[demo_id]
 
 
 def configuration_vector(poses: dict[str, Pose], names: Sequence[str]) -> np.ndarray:
@@ -109,7 +108,11 @@ def ordered_segments(segmentation: m.Segmentation, demo_id: str, *, min_samples:
 
 
 def _ineligible_reason(
-    demo: m.Demonstration | None, segments: list[PlannedSegment], seen_now: dict[str, Pose], config: ReplayConfig
+    demo: m.Demonstration | None,
+    segments: list[PlannedSegment],
+    starts: dict[str, Pose],
+    seen_now: dict[str, Pose],
+    config: ReplayConfig,
 ) -> str:
     if demo is None:
         return "demonstration not received"
@@ -117,7 +120,6 @@ def _ineligible_reason(
         return "a correction"
     if not segments:
         return "no segments"
-    starts = first_seen_poses(demo)
     n_samples = len(demo.times_ns)
     for p in segments:
         seg = p.segment
@@ -183,7 +185,7 @@ def plan_replay(
     rejected: list[Candidate] = []
     for demo_id in demo_ids:
         segments, dropped = ordered_segments(segmentation, demo_id, min_samples=config.min_segment_samples)
-        reason = _ineligible_reason(by_id.get(demo_id), segments, seen_now, config)
+        reason = _ineligible_reason(by_id.get(demo_id), segments, start_poses(segmentation, demo_id), seen_now, config)
         if reason:
             rejected.append(Candidate(demo_id, None, reason))
         else:
@@ -192,7 +194,7 @@ def plan_replay(
         detail = "; ".join(f"{c.demo_id}: {c.reason}" for c in rejected) or "the segmentation is empty"
         raise ReplayError(f"no demonstration has a frame for every segment and its objects in view ({detail})")
 
-    starts = {d.demo_id: first_seen_poses(d) for d, _s, _n in eligible}
+    starts = {d.demo_id: start_poses(segmentation, d.demo_id) for d, _s, _n in eligible}
     names = sorted(set(seen_now).intersection(*(set(starts[d.demo_id]) for d, _s, _n in eligible)))
     if not names:
         raise ReplayError("no object is seen both now and in the demonstrations: cannot compare configurations")

@@ -26,8 +26,14 @@ class PreprocessConfig(BaseModel):
     )
     idle_min_s: float = Field(default=0.5, ge=0, description="only idle stretches at least this long are removed")
     smooth_sigma_samples: float = Field(
-        default=1.0, ge=0, description="Gaussian smoothing of the 10 Hz streams (std, samples), as the paper smoothed them"
+        default=1.0,
+        ge=0,
+        description=(
+            "Gaussian smoothing of the 10 Hz streams (std, samples), as the paper smoothed them: tracking jitter in dims "
+            "that barely move would otherwise be scaled up to unit first-difference variance and dominate the AR fit (0: off)"
+        ),
     )
+    min_stream_steps: int = Field(default=3, ge=1, description="single-arm stretches shorter than this after cleaning are dropped")
 
 
 class SegmenterConfig(BaseModel):

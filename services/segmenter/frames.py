@@ -1,4 +1,4 @@
-"""Coordinate frame detection for segments (paper section 3.2.3, ALGORITHMS.md section 3).
+"""Coordinate frame detection for segments (paper section 3.2.3, docs/algorithms.md section 4).
 
 Each segment's final point is expressed in every candidate frame (one per object plus the
 torso). For each skill label and frame, the final points of that label's segments are
@@ -15,21 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.segmenter.config import FrameConfig
 from services.segmenter.errors import InputDataError
 
 logger = logging.getLogger(__name__)
 
 NO_FRAME = "none"
-
-
-@dataclass(frozen=True)
-class FrameSettings:
-    """Frame detection settings."""
-
-    #: cluster radius (m) for final positions in a frame; paper-scale tasks use a few cm
-    threshold_m: float = 0.05
-    #: smallest cluster kept (segments); 2 = drop singletons as the paper does
-    min_cluster: int = 2
 
 
 @dataclass(frozen=True)
@@ -69,7 +60,7 @@ def _clusters(points: np.ndarray, threshold: float) -> np.ndarray:
 
 
 def assign_frames(labels: np.ndarray, endpoints: np.ndarray, frame_names: list[str],
-                  settings: FrameSettings = FrameSettings()) -> FrameAssignment:
+                  settings: FrameConfig = FrameConfig()) -> FrameAssignment:
     """Frame per segment.
 
     labels (S,) skill label of each segment; endpoints (S, F, 3) the final position (m) of

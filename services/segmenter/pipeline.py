@@ -18,16 +18,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from schemas import messages as m
-from schemas.conversions import matrix_from_pose_list
-from services.segmenter.bparhmm import SamplerConfig, fit
+from schemas.conversions import matrix_from_pose
+from services.segmenter.bparhmm import SamplerConfig, fit, segments_from_labels
 from services.segmenter.config import FrameConfig, PreprocessConfig
 from services.segmenter.errors import InputDataError
-from services.segmenter.frames import NO_FRAME, FrameSettings, assign_frames
-from services.segmenter.preprocess import PreprocessSettings, preprocess_demonstrations
+from services.segmenter.frames import NO_FRAME, assign_frames
+from services.segmenter.preprocess import preprocess_demonstrations
 
 log = logging.getLogger(__name__)
 
-TORSO = "torso"
 #: progress(arm, chain, sweeps_done, sweeps_per_chain)
 ArmProgress = Callable[[str, int, int, int], None]
 
@@ -44,13 +43,9 @@ def _arm_seed(seed: int, arm: str) -> int:
 
 
 def initial_object_frames(demo: m.Demonstration) -> dict[str, np.ndarray]:
-    """Object name -> (4, 4) torso_from_object at the first sample where it was seen."""
-    frames = {}
-    for name, series in demo.object_poses.items():
-        first = next((p for p in series if p is not None), None)
-        if first is not None:
-            frames[name] = matrix_from_pose_list(first)
-    return frames
+    """Object name -> (4, 4) torso_from_object at the start of ``demo``
+    (:meth:`~schemas.messages.Demonstration.first_seen_object_poses`)."""
+    return {name: matrix_from_pose(pose) for name, pose in demo.first_seen_object_poses().items()}
 
 
 def _labels_on_samples(times_ns: np.ndarray, mask: np.ndarray, stream_stamps: list[np.ndarray], stream_labels: list[np.ndarray]) -> np.ndarray:
@@ -68,18 +63,8 @@ def _labels_on_samples(times_ns: np.ndarray, mask: np.ndarray, stream_stamps: li
 
 
 def _runs(labels: np.ndarray) -> list[tuple[int, int, int]]:
-    """Maximal runs (start, end, label) of labels >= 0."""
-    runs = []
-    start = None
-    for t in range(labels.shape[0] + 1):
-        cur = labels[t] if t < labels.shape[0] else -2
-        if start is not None and (cur != labels[start]):
-            if labels[start] >= 0:
-                runs.append((start, t, int(labels[start])))
-            start = None
-        if start is None and t < labels.shape[0]:
-            start = t
-    return runs
+    """Maximal runs (start, end, label) of labels >= 0 (-1: the other arm)."""
+    return [(s.start, s.end, s.label) for s in segments_from_labels(labels) if s.label >= 0]
 
 
 def absorb_short_runs(labels: np.ndarray, min_samples: int) -> np.ndarray:
@@ -127,23 +112,15 @@ def segment_demonstrations(
     """Segment ``demos`` (every one, from scratch) and detect frames; see the module docstring."""
     if not demos:
         raise InputDataError("no demonstrations to segment")
-    settings = PreprocessSettings(
-        rate_hz=preprocess.rate_hz,
-        idle_speed_mps=preprocess.idle_speed_m_s,
-        idle_gripper_mps=preprocess.idle_gripper_m_s,
-        idle_angular_rad_s=preprocess.idle_angular_rad_s,
-        idle_min_s=preprocess.idle_min_s,
-        smooth_sigma_samples=preprocess.smooth_sigma_samples,
-    )
     raw = [
         (np.asarray(d.times_ns, np.int64), np.asarray(d.left, float), np.asarray(d.right, float), np.asarray(d.active_arm))
         for d in demos
     ]
-    prepared = preprocess_demonstrations(raw, settings)
+    prepared = preprocess_demonstrations(raw, preprocess)
     # Frames common to every demonstration (an object never seen in one cannot ground a skill).
     object_frames = [initial_object_frames(d) for d in demos]
     common = sorted(set.intersection(*(set(f) for f in object_frames))) if object_frames else []
-    frame_names = [TORSO, *common]
+    frame_names = [m.TORSO_FRAME, *common]
 
     per_demo: dict[tuple[int, str], tuple[np.ndarray, list[tuple[int, int, int]]]] = {}
     results: list[ArmResult] = []
@@ -179,7 +156,7 @@ def segment_demonstrations(
             for f, name in enumerate(common, start=1):
                 frame = object_frames[d][name]
                 endpoints[s, f] = frame[:3, :3].T @ (tool - frame[:3, 3])
-        fa = assign_frames(np.array([run[2] for _, run in keys]), endpoints, frame_names, FrameSettings(frames.threshold_m, frames.min_cluster))
+        fa = assign_frames(np.array([run[2] for _, run in keys]), endpoints, frame_names, frames)
         for (d, run), frame in zip(keys, fa.frames):
             assignments[(d, arm, run[0])] = frame
 
@@ -208,4 +185,5 @@ def segment_demonstrations(
         iterations=sampler.iterations,
         log_probability=sum(r.log_prob for r in results),
         chain_log_probabilities=[lp for r in results for lp in r.chain_log_probs],
+        object_poses_at_start={d.demo_id: d.first_seen_object_poses() for d in demos},
     )

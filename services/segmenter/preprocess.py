@@ -1,10 +1,10 @@
-"""Demonstration preprocessing for segmentation (ALGORITHMS.md section 1). Pure numpy.
+"""Demonstration preprocessing for segmentation (docs/algorithms.md section 2). Pure numpy.
 
 Per arm the stream is 8-D: position (3, m, torso frame) + quaternion (4, x y z w) + gripper
 opening (1, m), resampled to 10 Hz. The pipeline for one demonstration::
 
     streams = split_arm_streams(stamps_ns, left, right, active_arm)   # forced breaks
-    each stream: resample_stream -> quaternion_continuity -> remove_idle
+    each stream: clean_stream = resample_stream (quaternion continuity) -> smooth_stream -> idle_mask
     normaliser = fit_normaliser(all streams of one arm)                # pooled over demos
     segment normaliser.apply(stream) for every stream of that arm
 
@@ -18,31 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot.transforms import quaternion_angles_rad
+from services.segmenter.config import PreprocessConfig
 from services.segmenter.errors import InputDataError
-from sim.transforms import quaternion_angles_rad
 
 logger = logging.getLogger(__name__)
 
 STREAM_DIM = 8
 QUAT = slice(3, 7)
-
-
-@dataclass(frozen=True)
-class PreprocessSettings:
-    """Preprocessing knobs (units in the names)."""
-
-    rate_hz: float = 10.0            #: segmentation rate, the paper's 10 Hz
-    idle_speed_mps: float = 0.005    #: below this end-effector speed (m/s) a step is idle
-    idle_gripper_mps: float = 0.002  #: ... and the gripper moves slower than this (m/s)
-    #: ... and the hand turns slower than this (rad/s): a wrist turning in place (screwing)
-    #: is a motion, not a pause
-    idle_angular_rad_s: float = 0.05
-    idle_min_s: float = 0.5          #: only idle stretches at least this long are removed
-    #: Gaussian smoothing (std in samples at rate_hz) after resampling; the paper smoothed its
-    #: 10 Hz streams. Tracking jitter in dims that barely move would otherwise be scaled up to
-    #: unit first-difference variance and dominate the AR fit. 0 turns it off.
-    smooth_sigma_samples: float = 1.0
-    min_stream_steps: int = 3        #: streams shorter than this after cleaning are dropped
 
 
 @dataclass(frozen=True)
@@ -135,7 +118,7 @@ def smooth_stream(values: np.ndarray, sigma_samples: float) -> np.ndarray:
     return out
 
 
-def idle_mask(values: np.ndarray, settings: PreprocessSettings = PreprocessSettings()) -> np.ndarray:
+def idle_mask(values: np.ndarray, settings: PreprocessConfig = PreprocessConfig()) -> np.ndarray:
     """(T,) True for steps to keep: idle runs (hand still, not turning, gripper still) of
     idle_min_s or longer are dropped."""
     v = _check(values, "values", STREAM_DIM)
@@ -147,7 +130,7 @@ def idle_mask(values: np.ndarray, settings: PreprocessSettings = PreprocessSetti
     speed = np.linalg.norm(np.diff(v[:, :3], axis=0), axis=1) / dt
     grip = np.abs(np.diff(v[:, 7])) / dt
     turn = quaternion_angles_rad(v[:-1, 3:7], v[1:, 3:7]) / dt
-    idle = np.concatenate([[False], (speed < settings.idle_speed_mps) & (grip < settings.idle_gripper_mps)
+    idle = np.concatenate([[False], (speed < settings.idle_speed_m_s) & (grip < settings.idle_gripper_m_s)
                            & (turn < settings.idle_angular_rad_s)])
     min_steps = max(1, int(round(settings.idle_min_s * settings.rate_hz)))
     t = 0
@@ -192,7 +175,7 @@ def split_arm_streams(stamps_ns: np.ndarray, left: np.ndarray, right: np.ndarray
     return out
 
 
-def clean_stream(stream: ArmStream, settings: PreprocessSettings = PreprocessSettings()) -> ArmStream:
+def clean_stream(stream: ArmStream, settings: PreprocessConfig = PreprocessConfig()) -> ArmStream:
     """Resample to rate_hz (quaternion continuity), smooth, remove idle stretches."""
     grid, v = resample_stream(stream.stamps_ns, stream.values, settings.rate_hz)
     v = smooth_stream(v, settings.smooth_sigma_samples)
@@ -233,7 +216,7 @@ class PreprocessedArm:
 
 
 def preprocess_demonstrations(demos: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
-                              settings: PreprocessSettings = PreprocessSettings(),
+                              settings: PreprocessConfig = PreprocessConfig(),
                               normalisers: dict[str, Normaliser] | None = None) -> dict[str, PreprocessedArm]:
     """Full pipeline for demonstrations given as (stamps_ns, left (T, 8), right (T, 8), active_arm).
 

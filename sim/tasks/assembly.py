@@ -67,6 +67,7 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from robot.transforms import rot_z, wrap_near
 from sim.errors import TaskError
 from sim.fiducials import face_marker
 from sim.objects import BoxPart, ObjectSpec
@@ -79,7 +80,6 @@ from sim.tasks.base import (
     register_task,
     table_spec,
 )
-from sim.transforms import rot_z, wrap_near
 
 logger = logging.getLogger(__name__)
 

@@ -19,10 +19,10 @@ from typing import Callable, ClassVar, Mapping, Protocol, TypeVar
 
 import numpy as np
 
+from robot.model import Arm
 from sim.errors import TaskError
 from sim.objects import BoxPart, ObjectSpec
 from sim.registry import DuplicateNameError, Registry, UnknownNameError
-from sim.robot_model import Arm
 
 logger = logging.getLogger(__name__)
 

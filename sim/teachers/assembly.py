@@ -31,8 +31,9 @@ import logging
 
 import numpy as np
 
+from robot.model import Arm
+from robot.transforms import rot_z, yaw_of
 from sim.errors import TeacherError
-from sim.robot_model import Arm
 from sim.tasks.assembly import (
     FAMILIES,
     HOLD_POINT_IN_TOP_M,
@@ -46,7 +47,6 @@ from sim.tasks.assembly import (
 from sim.tasks.base import TABLE_TOP_Z_TORSO_M, TaskConfig
 from sim.teachers.base import CLOSED_M, OPEN_M, ObservedRobot, Segment, Teacher, register_teacher
 from sim.teachers.pick_place import top_down_pose
-from sim.transforms import rot_z, yaw_of
 
 logger = logging.getLogger(__name__)
 

@@ -28,13 +28,13 @@ from typing import Callable, ClassVar, Mapping, Protocol, TypeVar
 
 import numpy as np
 
-from schemas.geometry import Pose
+from robot.model import ARMS, GRIPPER_OPENING_MAX_M, Arm
+from robot.transforms import interpolate_pose, min_jerk
+from schemas.conversions import pose_from_matrix
 from schemas.messages import EndEffectorTarget, TeleopEvent
 from sim.errors import TeacherError
 from sim.registry import DuplicateNameError, Registry, UnknownNameError
-from sim.robot_model import ARMS, GRIPPER_OPENING_MAX_M, Arm
 from sim.tasks.base import TaskConfig
-from sim.transforms import interpolate_pose, matrix_to_xyz_quat, min_jerk
 
 logger = logging.getLogger(__name__)
 
@@ -242,7 +242,7 @@ class Teacher(ABC):
         return EndEffectorTarget(
             stamp_ns=stamp_ns,
             arm=arm,
-            torso_from_tool=Pose.from_list(matrix_to_xyz_quat(command.pose).tolist()),
+            torso_from_tool=pose_from_matrix(command.pose),
             gripper_opening_m=max(0.0, command.gripper_m),
         )
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from robot.transforms import rot_z, yaw_of
 from sim.tasks.pick_place import GREEN_HALF_M, RED_HALF_M
 from sim.teachers.base import CLOSED_M, OPEN_M, ObservedRobot, Segment, Teacher, register_teacher
-from sim.transforms import rot_z, yaw_of
 
 #: Tool orientation of a top-down grasp at yaw 0: approach (tool x) down, fingers closing
 #: along the torso y axis (tool y), tool z forward.

@@ -14,11 +14,11 @@ from typing import Callable
 
 import numpy as np
 
+from robot.kinematics import IkOptions, Pr2Kinematics
+from robot.model import Arm
+from robot.transforms import xyz_quat_to_matrix
 from schemas.messages import EndEffectorTarget, TeleopEvent
-from sim.kinematics import IkOptions, Pr2Kinematics
-from sim.robot_model import Arm
 from sim.teachers.base import Teacher, TeacherMessage
-from sim.transforms import xyz_quat_to_matrix
 from sim.world import JointTargets, RobotStateSnapshot, World
 
 logger = logging.getLogger(__name__)

@@ -5,9 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.executor.dmp import (DemonstrationError, DmpError, GoalError, NonFiniteInputError,
-                                   TimeStampError, TooFewSamplesError, fit_dmp, fit_pose_dmp,
-                                   fit_quaternion_dmp)
+from services.executor.dmp import (
+    DemonstrationError,
+    DmpError,
+    GoalError,
+    NonFiniteInputError,
+    TimeStampError,
+    TooFewSamplesError,
+    fit_dmp,
+    fit_pose_dmp,
+    fit_quaternion_dmp,
+)
 
 
 def test_too_few_samples() -> None:

@@ -6,8 +6,18 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from services.executor.dmp import (FrameError, fit_pose_dmp, invert_transform, matrix_to_pose,
-                                   pose_to_matrix, shift_goal_pose)
+from robot.errors import TransformError
+from robot.transforms import invert_transform, matrix_to_xyz_quat, xyz_quat_to_matrix
+from services.executor.dmp import FrameError, fit_pose_dmp, shift_goal_pose
+
+
+def pose_to_matrix(position: np.ndarray, quaternion_xyzw: np.ndarray) -> np.ndarray:
+    return xyz_quat_to_matrix(np.concatenate([position, quaternion_xyzw]))
+
+
+def matrix_to_pose(transform: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    v = matrix_to_xyz_quat(transform)
+    return v[:3], v[3:]
 
 
 def _tf(position, rotvec) -> np.ndarray:
@@ -81,5 +91,5 @@ def test_half_given_frame_is_refused() -> None:
     with pytest.raises(FrameError):
         shift_goal_pose(np.zeros(7) + [0, 0, 0, 0, 0, 0, 1], torso_from_object_demo=np.eye(4),
                         torso_from_object_now=None)
-    with pytest.raises(FrameError):
+    with pytest.raises(TransformError):
         pose_to_matrix(np.zeros(3), np.zeros(4))

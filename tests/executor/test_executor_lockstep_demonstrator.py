@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from robot.kinematics import Pr2Kinematics
 from schemas import messages as m
 from schemas import topics as T
-from schemas.conversions import pose_from_matrix
-from services.executor.__main__ import ExecutorCore
+from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig, TeleopTrackingConfig
 from services.executor.skill_config import SkillConfig
 from services.simulator.core import SimulatorCore
-from sim.kinematics import Pr2Kinematics
 from sim.world import World
 
 PERIOD_NS = 10_000_000

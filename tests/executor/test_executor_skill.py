@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from robot.kinematics import TOP_DOWN_SEED, Pr2Kinematics
+from robot.model import ARM_JOINTS
 from schemas import messages as m
 from schemas.conversions import matrix_from_pose, pose_from_matrix
 from schemas.geometry import Pose
-from services.executor.__main__ import ExecutorCore
+from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig
 from services.executor.dmp import shift_goal_pose
 from services.executor.skill import SkillRefused, SkillRunner, check_plan_excursion, plan_skill
 from services.executor.skill_config import SkillConfig, SkillSafetyConfig
-from sim.kinematics import TOP_DOWN_SEED, Pr2Kinematics
-from sim.robot_model import ARM_JOINTS
 
 PERIOD_NS = 10_000_000
 

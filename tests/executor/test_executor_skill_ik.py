@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from robot.kinematics import TOP_DOWN_SEED, Pr2Kinematics
+from robot.model import ARM_JOINTS
 from schemas import messages as m
 from schemas.conversions import pose_from_matrix
 from services.executor.skill import SkillRefused, check_joint_steps, fill_ik_gaps, plan_skill, unwrap_path
 from services.executor.skill_config import SkillConfig, SkillSafetyConfig
-from sim.kinematics import TOP_DOWN_SEED, Pr2Kinematics
-from sim.robot_model import ARM_JOINTS
 
 
 @pytest.fixture(scope="module")

@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from robot.kinematics import TOP_DOWN_SEED, Pr2Kinematics
+from robot.model import ARM_JOINTS
 from schemas import messages as m
 from schemas import topics
 from schemas.conversions import pose_from_matrix
 from services.bus.config import BusConfig
 from services.bus.node import Node
-from sim.kinematics import TOP_DOWN_SEED, Pr2Kinematics
-from sim.robot_model import ARM_JOINTS
 from tests.conftest import interrupt
 
 REPO_ROOT = Path(__file__).resolve().parents[2]

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
+from robot.kinematics import TOP_DOWN_SEED, Pr2Kinematics
+from robot.model import ARM_JOINTS
 from schemas import messages as m
 from schemas.geometry import Pose
 from services.executor.teleop import TeleopTracker
-from sim.kinematics import TOP_DOWN_SEED, Pr2Kinematics
-from sim.robot_model import ARM_JOINTS
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,5 @@
 """Two Zenoh sessions in one process, through a private router on loopback."""
 
-import threading
 
 import pytest
 

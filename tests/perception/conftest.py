@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from robot.transforms import make_transform
 from services.perception.config import PerceptionConfig, parse_marker_map
-from services.perception.geometry import make_transform
 from services.perception.pipeline import PerceptionPipeline
 
 #: "box" carries marker 3 at its origin and marker 4 offset 9 cm along its x axis; "cup" marker 7.

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from robot.transforms import invert_transform, rotation_angle_rad
+from schemas.conversions import matrix_from_pose
 from services.perception import synthetic as syn
 from services.perception.config import DepthConfig, PerceptionConfig, parse_marker_map
-from services.perception.geometry import invert, matrix_from_pose, rotation_angle_rad
 from services.perception.pipeline import PerceptionPipeline
 
 SIDES_M = {3: 0.05, 4: 0.05, 7: 0.04}
@@ -113,7 +114,7 @@ def test_perception_marker_map_offsets_are_inverted_correctly(scene) -> None:
         image = syn.render([syn.Patch(camera_from_patch=camera_from_marker, marker_id=5, side_m=0.05)],
                            settings=syn.RenderSettings(), rng=rng, stamp_ns=k, torso_from_camera=scene.torso_from_camera)
         result = pipeline.process(image)
-    truth = scene.torso_from_camera @ camera_from_marker @ invert(object_from_marker)
+    truth = scene.torso_from_camera @ camera_from_marker @ invert_transform(object_from_marker)
     estimate = matrix_from_pose(result.objects[0].torso_from_object)
     assert np.linalg.norm(estimate[:3, 3] - truth[:3, 3]) < 0.003
     assert np.degrees(rotation_angle_rad(estimate, truth)) < 1.5

@@ -3,23 +3,20 @@
 from __future__ import annotations
 
 import json
-import sys
-import types
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from robot.transforms import make_transform, rotation_angle_rad
 from services.perception.config import (
     FusionConfig,
     PerceptionConfig,
     load_config,
-    marker_map_for_task,
     parse_marker_map,
 )
-from services.perception.errors import MarkerMapUnavailableError, PerceptionConfigError
+from services.perception.errors import PerceptionConfigError
 from services.perception.fuse import _Vote, fuse_votes
-from services.perception.geometry import make_transform, rotation_angle_rad
 
 
 def _pose(position, yaw_deg=0.0):
@@ -74,79 +71,27 @@ def test_perception_load_config_reads_files_and_reports_errors(tmp_path) -> None
         load_config(tmp_path / "broken.json")
 
 
-class _Fiducial:
-    def __init__(self, marker_id, size_m, object_from_marker):
-        self.marker_id, self.size_m, self.object_from_marker = marker_id, size_m, object_from_marker
-
-
-class _Spec:
-    def __init__(self, name, fiducials):
-        self.name, self.fiducials = name, fiducials
-
-
-class _Task:
-    def __init__(self, specs):
-        self._specs = specs
-
-    def configuration(self, name):
-        return name
-
-    def objects(self, config):
-        return self._specs
-
-
-def _fake_tasks(monkeypatch, tasks):
-    module = types.ModuleType("sim.tasks")
-
-    def make_task(name):
-        if name not in tasks:
-            raise KeyError(f"unknown task {name}")
-        return tasks[name]
-
-    module.make_task = make_task
-    module.task_names = lambda: tuple(sorted(tasks))
-    monkeypatch.setitem(sys.modules, "sim.tasks", module)
-
-
-def test_perception_marker_map_from_the_task_registry(monkeypatch) -> None:
-    top = make_transform(np.eye(3), np.array([0.0, 0.0, 0.02]))
-    _fake_tasks(monkeypatch, {
-        "stack": _Task([_Spec("table", ()), _Spec("red", (_Fiducial(0, 0.03, top), _Fiducial(1, 0.03, np.eye(4))))]),
-        "board": _Task([_Spec("box", (_Fiducial(2, 0.05, np.eye(4)),))]),
-        "clash": _Task([_Spec("blue", (_Fiducial(0, 0.03, np.eye(4)),))]),
-    })
-    stack = marker_map_for_task("stack")
-    assert list(stack) == ["red"] and [m.id for m in stack["red"]] == [0, 1]
-    assert stack["red"][0].side_m == 0.03 and stack["red"][0].object_from_marker.position.z == pytest.approx(0.02)
-    with pytest.raises(MarkerMapUnavailableError, match="unknown task"):
-        marker_map_for_task("nope")
-    with pytest.raises(MarkerMapUnavailableError, match="choose one task"):
-        marker_map_for_task(None)  # marker 0 is "red" in one task and "blue" in another
-
-
-def test_perception_marker_map_unavailable_without_a_registry(monkeypatch) -> None:
-    monkeypatch.setitem(sys.modules, "sim.tasks", None)  # import fails
-    with pytest.raises(MarkerMapUnavailableError, match="no task registry"):
-        marker_map_for_task("pick-place")
-
-
-def test_perception_service_flags_choose_the_marker_map(monkeypatch, tmp_path) -> None:
+def test_perception_service_takes_the_marker_map_from_its_flag_or_config(tmp_path, caplog) -> None:
     import argparse
     import importlib
 
     main_module = importlib.import_module("services.perception.__main__")
-    _fake_tasks(monkeypatch, {"stack": _Task([_Spec("red", (_Fiducial(0, 0.03, np.eye(4)),))]),
-                              "board": _Task([_Spec("box", (_Fiducial(2, 0.05, np.eye(4)),))])})
     marker_file = tmp_path / "markers.json"
     marker_file.write_text(json.dumps({"cup": [{"id": 7, "side_m": 0.04}]}))
+    config_file = tmp_path / "perception.json"
+    config_file.write_text(json.dumps({"marker_map": {"box": [{"id": 2, "side_m": 0.05}]}}))
 
     def args(**kw):
-        base = {"config": None, "task": None, "marker_map": None, "connect": ["tcp/127.0.0.1:7999"], "session": None}
+        base = {"config": None, "marker_map": None, "connect": ["tcp/127.0.0.1:7999"], "session": None}
         return argparse.Namespace(**{**base, **kw})
 
     assert list(main_module.config_from_args(args(marker_map=marker_file)).marker_map) == ["cup"]
-    assert list(main_module.config_from_args(args(task="stack")).marker_map) == ["red"]
-    union = main_module.config_from_args(args())
-    assert sorted(union.marker_map) == ["box", "red"] and union.bus.connect == ["tcp/127.0.0.1:7999"]
-    with pytest.raises(MarkerMapUnavailableError):
-        main_module.config_from_args(args(task="nope"))
+    assert list(main_module.config_from_args(args(config=config_file)).marker_map) == ["box"]
+    assert list(main_module.config_from_args(args(config=config_file, marker_map=marker_file)).marker_map) == ["cup"]
+    with caplog.at_level("WARNING"):
+        bare = main_module.config_from_args(args())
+    assert bare.marker_map == {} and bare.bus.connect == ["tcp/127.0.0.1:7999"]
+    assert "no marker map" in caplog.text
+    (tmp_path / "broken.json").write_text("[1, 2]")
+    with pytest.raises(PerceptionConfigError, match="must map object names"):
+        main_module.config_from_args(args(marker_map=tmp_path / "broken.json"))

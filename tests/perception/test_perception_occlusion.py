@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from schemas.conversions import matrix_from_pose
 from services.perception import synthetic as syn
-from services.perception.geometry import matrix_from_pose
 from services.perception.pipeline import PerceptionPipeline
 
 

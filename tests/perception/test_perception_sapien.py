@@ -6,10 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from robot.transforms import invert_transform, rotation_angle_rad
+from schemas.conversions import matrix_from_pose, pose_from_matrix
 from schemas.messages import CameraImage, CameraIntrinsics
-from services.perception.config import PerceptionConfig, marker_map_for_task
-from services.perception.geometry import invert, matrix_from_pose, pose_from_matrix, rotation_angle_rad
+from services.perception.config import PerceptionConfig, parse_marker_map
 from services.perception.pipeline import PerceptionPipeline
+from sim.marker_map import marker_map_document
 
 world_module = pytest.importorskip("sim.world", reason="the simulator is not importable")
 camera_module = pytest.importorskip("sim.camera", reason="the simulator has no camera module")
@@ -20,7 +22,7 @@ def test_perception_sapien_pick_place_markers_and_objects() -> None:
     try:
         world.reset("pick-place", config="demo-2")
         world.step(ticks=20)
-        pipeline = PerceptionPipeline(PerceptionConfig(marker_map=marker_map_for_task("pick-place")))
+        pipeline = PerceptionPipeline(PerceptionConfig(marker_map=parse_marker_map(marker_map_document("pick-place"))))
         torso_from_camera = world.torso_from_camera()
         cam = world.camera_config
         result = None
@@ -40,7 +42,7 @@ def test_perception_sapien_pick_place_markers_and_objects() -> None:
         assert sorted(found) == [0, 1, 10, 11]
         for name, fiducials in world.fiducials().items():
             for fid in fiducials:
-                truth = invert(torso_from_camera) @ world.object_pose(name) @ fid.object_from_marker
+                truth = invert_transform(torso_from_camera) @ world.object_pose(name) @ fid.object_from_marker
                 estimate = found[fid.marker_id].camera_from_marker
                 assert np.linalg.norm(estimate[:3, 3] - truth[:3, 3]) < 0.005
                 assert np.degrees(rotation_angle_rad(estimate, truth)) < 2.0

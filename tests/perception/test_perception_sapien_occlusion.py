@@ -3,10 +3,11 @@ flagged not visible, with a decaying confidence; the other object stays tracked.
 
 import numpy as np
 
-from services.perception.config import PerceptionConfig, marker_map_for_task
+from robot.kinematics import TOP_DOWN_SEED, Pr2Kinematics
+from services.perception.config import PerceptionConfig, parse_marker_map
 from services.perception.pipeline import PerceptionPipeline
 from services.simulator.core import SimulatorCore
-from sim.kinematics import TOP_DOWN_SEED, Pr2Kinematics
+from sim.marker_map import marker_map_document
 from sim.world import JointTargets, World
 
 
@@ -15,7 +16,7 @@ def test_arm_over_the_block_occludes_it():
     try:
         core = SimulatorCore(world)
         core.reset("pick-place", config="demo-1")
-        pipeline = PerceptionPipeline(PerceptionConfig(marker_map=marker_map_for_task("pick-place")))
+        pipeline = PerceptionPipeline(PerceptionConfig(marker_map=parse_marker_map(marker_map_document("pick-place"))))
         for _ in range(2):  # a first sighting is confirmed by the next frame
             seen = {o.name: o for o in pipeline.process(core.camera_message()).objects}
             world.step(ticks=5)

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from robot.transforms import make_transform, rotation_angle_rad
+from schemas.conversions import matrix_from_pose
 from services.perception.config import TrackerConfig
 from services.perception.fuse import ObjectObservation
-from services.perception.geometry import make_transform, matrix_from_pose, rotation_angle_rad
 from services.perception.track import Tracker
 
 PERIOD_NS = 200_000_000  # 5 Hz

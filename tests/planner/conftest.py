@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from robot.kinematics import TOP_DOWN_SEED, Pr2Kinematics
 from schemas import messages as m
 from schemas.conversions import pose_from_matrix
-from sim.kinematics import TOP_DOWN_SEED, Pr2Kinematics
 
 SEGMENT_SAMPLES = 12
 #: tool goal relative to each block (object frame), m
@@ -106,9 +106,11 @@ def demo_segmentation(demo_id: str, frames=("red_block", "green_block", "torso")
     return m.DemoSegmentation(demo_id=demo_id, arm="left", labels=labels, segments=segments)
 
 
-def segmentation(*entries: m.DemoSegmentation) -> m.Segmentation:
+def segmentation(*entries: m.DemoSegmentation, demos=()) -> m.Segmentation:
+    """A segmentation of ``entries``, carrying the start poses of ``demos`` as the segmenter does."""
     return m.Segmentation(
-        stamp_ns=0, request_id="seg", demos=list(entries), seed=0, chains=1, iterations=1, log_probability=0.0, chain_log_probabilities=[0.0]
+        stamp_ns=0, request_id="seg", demos=list(entries), seed=0, chains=1, iterations=1, log_probability=0.0,
+        chain_log_probabilities=[0.0], object_poses_at_start={d.demo_id: d.first_seen_object_poses() for d in demos},
     )
 
 
@@ -148,7 +150,7 @@ class LagRobot:
     PERIOD_NS = 10_000_000
 
     def __init__(self, kin: Pr2Kinematics, stamp_ns: int = 0) -> None:
-        from sim.robot_model import ARM_JOINTS
+        from robot.model import ARM_JOINTS
 
         self.kin, self.joints = kin, ARM_JOINTS
         self.q = {a: TOP_DOWN_SEED[a].copy() for a in m.ARMS}

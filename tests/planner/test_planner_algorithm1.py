@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from schemas import messages as m
-from schemas.conversions import matrix_from_pose, matrix_from_pose_list
+from robot.transforms import xyz_quat_to_matrix
+from schemas.conversions import matrix_from_pose
 from services.executor.skill import skill_goal
 from services.executor.skill_config import SkillSafetyConfig
 from services.planner.algorithm1 import plan_replay, sequence_fsa, with_current_frame
@@ -29,6 +30,7 @@ def scene(synth):
         s.demo_segmentation("far"),
         s.demo_segmentation("near-unframed", frames=("red_block", None, "torso")),
         s.demo_segmentation("middle"),
+        demos=demos,
     )
     objects = s.object_poses(5_000_000_000, red_block=now_red, green_block=now_green)
     return demos, seg, objects, now_red, now_green
@@ -71,9 +73,9 @@ def test_goals_shift_with_the_frame_objects(scene, synth):
     plan = plan_replay(demos, seg, objects)
     safety = SkillSafetyConfig()
     red_goal = skill_goal(plan.requests[0], np.asarray(plan.requests[0].trajectory[-1]), safety)
-    np.testing.assert_allclose(matrix_from_pose_list(red_goal[:7]), synth.tool_goal(now_red, synth.above_red), atol=1e-9)
+    np.testing.assert_allclose(xyz_quat_to_matrix(red_goal[:7]), synth.tool_goal(now_red, synth.above_red), atol=1e-9)
     green_goal = skill_goal(plan.requests[1], np.asarray(plan.requests[1].trajectory[-1]), safety)
-    np.testing.assert_allclose(matrix_from_pose_list(green_goal[:7]), synth.tool_goal(now_green, synth.above_green), atol=1e-9)
+    np.testing.assert_allclose(xyz_quat_to_matrix(green_goal[:7]), synth.tool_goal(now_green, synth.above_green), atol=1e-9)
     home_goal = skill_goal(plan.requests[2], np.asarray(plan.requests[2].trajectory[-1]), safety)
     np.testing.assert_allclose(home_goal, plan.requests[2].trajectory[-1])
 
@@ -107,7 +109,7 @@ def test_clear_errors_without_segmentation_objects_or_eligible_demos(scene, synt
         plan_replay(demos, None, objects)
     with pytest.raises(ReplayError, match="no object poses"):
         plan_replay(demos, seg, None)
-    only_unframed = synth.segmentation(synth.demo_segmentation("near-unframed", frames=("red_block", None, "torso")))
+    only_unframed = synth.segmentation(synth.demo_segmentation("near-unframed", frames=("red_block", None, "torso")), demos=demos)
     with pytest.raises(ReplayError, match="near-unframed: segment left/1 .* has no frame"):
         plan_replay(demos, only_unframed, objects)
     with pytest.raises(ReplayError, match="not received"):
@@ -122,7 +124,7 @@ def test_corrections_are_not_candidates_and_short_segments_are_dropped(synth):
     tiny = m.Segment(start=full.segments[2].end - 2, end=full.segments[2].end, label=7, skill="left/7", frame=None)
     full.segments[2] = full.segments[2].model_copy(update={"end": full.segments[2].end - 2})
     full.segments.append(tiny)
-    seg = s.segmentation(s.demo_segmentation("fix"), full)
+    seg = s.segmentation(s.demo_segmentation("fix"), full, demos=demos)
     plan = plan_replay(demos, seg, s.object_poses(0, red_block=red, green_block=green))
     assert plan.demo_id == "full" and plan.dropped_segments == 1 and len(plan.requests) == 3
     with pytest.raises(ReplayError, match="has no frame"):
@@ -137,3 +139,10 @@ def test_sequence_fsa_chains_the_chosen_skills(scene):
     assert [n.node_id for n in fsa.nodes] == ["start", "s0", "s1", "s2", "end"]
     assert [(e.source, e.target) for e in fsa.edges] == [("start", "s0"), ("s0", "s1"), ("s1", "s2"), ("s2", "end")]
     assert [n.frame for n in fsa.nodes[1:-1]] == ["red_block", "green_block", "torso"]
+
+
+def test_a_segmentation_without_start_poses_is_refused_with_the_reason(scene, synth):
+    demos, seg, objects, *_ = scene
+    old = seg.model_copy(update={"object_poses_at_start": {}})  # made before schema 1.1
+    with pytest.raises(ReplayError, match="segment the demonstrations again"):
+        plan_replay(demos, old, objects)

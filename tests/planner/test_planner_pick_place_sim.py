@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 from schemas import messages as m
 from schemas import topics as T
 from schemas.conversions import matrix_from_pose, pose_from_matrix
-from services.executor.__main__ import ExecutorCore
+from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig
 from services.executor.skill_config import SkillConfig
 from services.planner.replay import PlannerCore
@@ -81,6 +81,7 @@ def build_demonstration(home: np.ndarray, red: np.ndarray, green: np.ndarray) ->
     seg = m.Segmentation(
         stamp_ns=0, request_id="s", demos=[m.DemoSegmentation(demo_id="d1", arm="left", labels=[0] * n, segments=segments)],
         seed=0, chains=1, iterations=1, log_probability=0.0, chain_log_probabilities=[0.0],
+        object_poses_at_start={"d1": demo.first_seen_object_poses()},
     )  # fmt: skip
     return demo, seg
 

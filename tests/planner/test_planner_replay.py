@@ -8,7 +8,7 @@ import pytest
 from schemas import messages as m
 from schemas import topics as T
 from schemas.conversions import matrix_from_pose
-from services.executor.__main__ import ExecutorCore
+from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig
 from services.executor.skill_config import SkillConfig
 from services.planner.config import ReplayConfig
@@ -22,7 +22,7 @@ def inputs(synth):
         s.make_demo("d1", s.block(-0.04, -0.08), s.block(-0.10, 0.08)),
         s.make_demo("d2", s.block(0.0, 0.10), s.block(-0.15, -0.10)),
     ]
-    seg = s.segmentation(s.demo_segmentation("d1"), s.demo_segmentation("d2"))
+    seg = s.segmentation(s.demo_segmentation("d1"), s.demo_segmentation("d2"), demos=demos)
     now_red, now_green = s.block(-0.06, -0.12, 0.25), s.block(-0.12, 0.04, -0.2)
     return demos, seg, now_red, now_green
 

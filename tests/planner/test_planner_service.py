@@ -21,7 +21,7 @@ def test_planner_service_end_to_end(router_endpoint: str, synth, tmp_path: Path)
     s = synth
     red, green = s.block(-0.05, -0.10), s.block(-0.10, 0.06)
     demo = s.make_demo("d1", red, green)
-    seg = s.segmentation(s.demo_segmentation("d1"))
+    seg = s.segmentation(s.demo_segmentation("d1"), demos=[demo])
     objects = s.object_poses(1, red_block=red, green_block=green)
     received: queue.Queue = queue.Queue()
 

@@ -86,8 +86,9 @@ def test_metrics():
 
 
 def test_cli_bad_file_exits_cleanly(tmp_path, capsys):
-    from tools import segment_cmd
     import argparse
+
+    from tools import segment_cmd
 
     parser = argparse.ArgumentParser()
     segment_cmd.register(parser)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from services.segmenter.errors import InputDataError
-from services.segmenter.frames import FrameSettings, assign_frames, points_in_frames
+from services.segmenter.config import FrameConfig
+from services.segmenter.frames import assign_frames, points_in_frames
 
 
 def _pose(t, yaw=0.0):
@@ -36,7 +37,7 @@ def test_assign_frames_constructed():
     ep[6:9, 0] = [0.5, 0.5, 0.5]
     ep[6:8, 1] = [0.3, 0.3, 0.3]
     ep += rng.normal(0, 0.005, size=ep.shape) * (np.abs(ep) < 0.6)
-    a = assign_frames(labels, ep, names, FrameSettings(threshold_m=0.05))
+    a = assign_frames(labels, ep, names, FrameConfig(threshold_m=0.05))
     assert a.frames[:3] == ("cup",) * 3
     assert a.frames[3:5] == ("box", "box") and a.frames[5] == "none"
     assert a.frames[6:9] == ("torso",) * 3

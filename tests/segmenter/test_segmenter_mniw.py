@@ -1,6 +1,5 @@
 """Conjugate MNIW math against brute-force computations."""
 
-import math
 
 import numpy as np
 import pytest

@@ -3,11 +3,17 @@
 import numpy as np
 import pytest
 
+from robot.transforms import quaternion_angles_rad
 from services.segmenter.errors import InputDataError
+from services.segmenter.config import PreprocessConfig
 from services.segmenter.preprocess import (
-    PreprocessSettings, fit_normaliser, idle_mask, preprocess_demonstrations, quaternion_continuity,
-    resample_stream, split_arm_streams)
-from sim.transforms import quaternion_angles_rad
+    fit_normaliser,
+    idle_mask,
+    preprocess_demonstrations,
+    quaternion_continuity,
+    resample_stream,
+    split_arm_streams,
+)
 
 
 def _stream(T, rng, moving=True):
@@ -41,7 +47,7 @@ def test_idle_removal():
     v = np.vstack([_stream(20, rng), _stream(15, rng, moving=False) + 0.0, _stream(20, rng)])
     v[20:35, :3] = v[19, :3]
     v[35:, :3] += v[19, :3] - v[35, :3]
-    keep = idle_mask(v, PreprocessSettings(idle_min_s=0.5))
+    keep = idle_mask(v, PreprocessConfig(idle_min_s=0.5))
     assert not keep[21:35].any() and keep[:20].all() and keep[36:].all()
 
 
@@ -54,14 +60,14 @@ def test_a_wrist_turning_in_place_is_not_idle():
     half = 0.5 * 0.2 * np.arange(30)  # 0.2 rad per 0.1 s step, about z
     v[20:50, 3:7] = np.column_stack([np.zeros(30), np.zeros(30), np.sin(half), np.cos(half)])
     v[50:, 3:7] = v[49, 3:7]
-    assert idle_mask(v, PreprocessSettings(idle_min_s=0.5)).all()
+    assert idle_mask(v, PreprocessConfig(idle_min_s=0.5)).all()
     # the same stretch without the turn is a pause, and is dropped
     v[20:50, 3:7] = v[19, 3:7]
-    keep = idle_mask(v, PreprocessSettings(idle_min_s=0.5))
+    keep = idle_mask(v, PreprocessConfig(idle_min_s=0.5))
     assert not keep[21:50].any() and keep[:20].all() and keep[51:].all()
     # and with the angular threshold raised above the turn rate, the turn counts as idle again
     v[20:50, 3:7] = np.column_stack([np.zeros(30), np.zeros(30), np.sin(half), np.cos(half)])
-    assert not idle_mask(v, PreprocessSettings(idle_min_s=0.5, idle_angular_rad_s=3.0))[21:50].any()
+    assert not idle_mask(v, PreprocessConfig(idle_min_s=0.5, idle_angular_rad_s=3.0))[21:50].any()
 
 
 def test_rotation_angles_ignore_sign_and_norm():

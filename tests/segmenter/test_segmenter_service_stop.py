@@ -18,8 +18,8 @@ from schemas import topics
 from schemas.geometry import Pose
 from services.bus.config import BusConfig
 from services.bus.node import Node
-from tests.segmenter.test_segmenter_pipeline import _demo
 from tests.process_tree import all_gone, kill_alive, wait_for_chain_workers
+from tests.segmenter.test_segmenter_pipeline import _demo
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PERIOD_NS = 100_000_000

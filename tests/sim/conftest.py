@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from sim.kinematics import Pr2Kinematics
+from robot.kinematics import Pr2Kinematics
 from sim.world import World
 
 

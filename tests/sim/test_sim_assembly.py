@@ -7,11 +7,12 @@ import cv2
 import numpy as np
 import pytest
 
+from robot.model import ARM_JOINTS
+from robot.transforms import rot_z
 from schemas.messages import EndEffectorTarget, TeleopEvent
 from sim.errors import TeacherError
 from sim.fiducials import aruco_dictionary, detector_parameters
 from sim.objects import check_unique_marker_ids
-from sim.robot_model import ARM_JOINTS
 from sim.tasks import make_task, task_names
 from sim.tasks.assembly import (
     FAMILIES,
@@ -24,7 +25,6 @@ from sim.tasks.assembly import (
 from sim.teachers import make_teacher
 from sim.teachers.assembly import INSERT_TIP_DEPTH_M, AssemblyTeacher
 from sim.teachers.runner import run_teacher
-from sim.transforms import rot_z
 from sim.world import JointTargets
 
 

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 import sapien
 
-from sim.errors import KinematicsError
-from sim.kinematics import TOP_DOWN_SEED, IkOptions
-from sim.robot_model import ARM_JOINTS, ARMS, TOOL_FRAMES, TORSO_LINK, prepared_urdf_path
-from sim.robot_sim import pose_to_matrix
+from robot.errors import KinematicsError
+from robot.kinematics import TOP_DOWN_SEED, IkOptions
+from robot.model import ARM_JOINTS, ARMS, TOOL_FRAMES, TORSO_LINK, prepared_urdf_path
+from sim.robot_sim import matrix_from_sapien_pose
 
 
 @pytest.fixture(scope="module")
@@ -30,10 +30,10 @@ def test_fk_matches_sapien_at_20_random_configurations(kinematics, bare_robot):
     for _ in range(20):
         q = rng.uniform(lower, upper)
         robot.set_qpos(q)
-        torso_from_world = np.linalg.inv(pose_to_matrix(links[TORSO_LINK].entity_pose))
+        torso_from_world = np.linalg.inv(matrix_from_sapien_pose(links[TORSO_LINK].entity_pose))
         for arm in ARMS:
             arm_q = np.array([q[names.index(n)] for n in ARM_JOINTS[arm]])
-            expected = torso_from_world @ pose_to_matrix(links[TOOL_FRAMES[arm]].entity_pose)
+            expected = torso_from_world @ matrix_from_sapien_pose(links[TOOL_FRAMES[arm]].entity_pose)
             got = kinematics.torso_from_tool(arm, arm_q)
             worst = max(worst, float(np.linalg.norm(got[:3, 3] - expected[:3, 3])))
             assert np.allclose(got[:3, :3], expected[:3, :3], atol=1e-4)

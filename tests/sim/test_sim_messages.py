@@ -1,6 +1,8 @@
 import numpy as np
 import pytest
 
+from robot.model import ARM_JOINTS
+from robot.transforms import xyz_quat_to_matrix
 from schemas.messages import CameraImage, GroundTruthPoses, JointCommand, RobotState
 from sim.camera import decode_color, decode_depth_png16
 from sim.errors import WorldError
@@ -10,8 +12,6 @@ from sim.messages import (
     joint_targets_from_command,
     robot_state_message,
 )
-from sim.robot_model import ARM_JOINTS
-from sim.transforms import xyz_quat_to_matrix
 from sim.world import HOME_ARM_RAD
 
 

@@ -3,12 +3,11 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from sim.errors import RobotModelError
-from sim.robot_model import (
+from robot.errors import RobotModelError
+from robot.model import (
     ARM_JOINTS,
     ARMS,
     GRIPPER_JOINTS,
-    build_joint_map,
     finger_angle_from_opening,
     load_pinocchio_model,
     opening_from_finger_angle,
@@ -16,6 +15,7 @@ from sim.robot_model import (
     prepared_urdf_path,
     source_urdf_path,
 )
+from tests.sim.joint_map import build_joint_map
 
 
 def test_source_urdf_is_found_in_the_installed_wheel():

@@ -23,15 +23,15 @@ from pathlib import Path
 
 import pytest
 
+from robot.model import ARM_JOINTS
 from schemas import messages as m
 from schemas import topics as T
 from services.bus.config import BusConfig
 from services.bus.node import Node, decode, live_processes
-from services.executor.__main__ import ExecutorCore
+from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig
 from services.executor.skill_config import SkillConfig
 from services.simulator.core import SimulatorCore
-from sim.robot_model import ARM_JOINTS
 from sim.world import HOME_ARM_RAD, World
 from tests.conftest import interrupt
 

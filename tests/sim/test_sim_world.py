@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
+from robot.model import ARM_JOINTS
 from sim.errors import SimError, TaskError, WorldError
-from sim.robot_model import ARM_JOINTS
 from sim.world import HOME_ARM_RAD, JointTargets, World
 
 

@@ -13,10 +13,17 @@ Every user-facing failure raises a `DmpError` subclass (see `errors`).
 
 from .config import DmpConfig, PlanConfig, PoseDmpConfig, RegressionConfig
 from .discrete import DmpModel, DmpPlan, fit_dmp
-from .errors import (DemonstrationError, DmpError, DmpFileError, FrameError, GoalError,
-                     NonFiniteInputError, TimeStampError, TooFewSamplesError)
-from .frames import (goal_from_object_frame, goal_in_object_frame, invert_transform,
-                     matrix_to_pose, pose_to_matrix, shift_goal_pose)
+from .errors import (
+                     DemonstrationError,
+                     DmpError,
+                     DmpFileError,
+                     FrameError,
+                     GoalError,
+                     NonFiniteInputError,
+                     TimeStampError,
+                     TooFewSamplesError,
+)
+from .frames import goal_from_object_frame, goal_in_object_frame, shift_goal_pose
 from .pose import PoseDmpModel, PosePlan, fit_pose_dmp
 from .quaternion import QuaternionDmpModel, QuaternionPlan, fit_quaternion_dmp
 
@@ -25,6 +32,5 @@ __all__ = [
     "FrameError", "GoalError", "NonFiniteInputError", "PlanConfig", "PoseDmpConfig",
     "PoseDmpModel", "PosePlan", "QuaternionDmpModel", "QuaternionPlan", "RegressionConfig",
     "TimeStampError", "TooFewSamplesError", "fit_dmp", "fit_pose_dmp", "fit_quaternion_dmp",
-    "goal_from_object_frame", "goal_in_object_frame", "invert_transform", "matrix_to_pose",
-    "pose_to_matrix", "shift_goal_pose",
+    "goal_from_object_frame", "goal_in_object_frame", "shift_goal_pose",
 ]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import GoalError, NonFiniteInputError, TimeStampError, TooFewSamplesError, DemonstrationError
+from .errors import DemonstrationError, GoalError, NonFiniteInputError, TimeStampError, TooFewSamplesError
 
 
 def check_times(times_s: np.ndarray, *, min_samples: int) -> np.ndarray:

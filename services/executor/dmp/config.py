@@ -1,4 +1,4 @@
-"""Typed settings of the discrete DMPs (ALGORITHMS.md section 4, paper section 2.3).
+"""Typed settings of the discrete DMPs (docs/algorithms.md section 5, paper section 2.3).
 
 Time inside the transformation system is scaled by tau (seconds), so the gains K, D and
 the canonical constant alpha are dimensionless. The defaults are the reference client's

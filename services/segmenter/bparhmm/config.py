@@ -1,4 +1,4 @@
-"""Typed settings of the BP-AR-HMM sampler (ALGORITHMS.md section 2).
+"""Typed settings of the BP-AR-HMM sampler (docs/algorithms.md section 3).
 
 Every prior setting and every move of the sampler can be changed here; the defaults are
 the reference settings of Hughes, Fox and Sudderth (2012) unless a field says otherwise.

@@ -92,7 +92,7 @@ def build_ar_data(sequences: list[np.ndarray], order: int, intercept: bool = Fal
 
 
 def build_prior(config: SamplerConfig, data: ARData) -> mniw.MNIW:
-    """The MNIW emission prior of ALGORITHMS.md section 2 from the pooled diff covariance."""
+    """The MNIW emission prior of docs/algorithms.md section 3 from the pooled diff covariance."""
     D = data.Y.shape[1]
     P = data.X.shape[1]
     C = 0.5 * (data.diff_cov + data.diff_cov.T)

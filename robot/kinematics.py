@@ -2,7 +2,7 @@
 
 Every pose here is ``torso_from_<frame>``: a (4, 4) homogeneous transform from the frame to
 ``torso_lift_link``, metres. Arm configurations are (7,) joint angles in radians, in the
-kinematic order of :data:`sim.robot_model.ARM_JOINTS` (shoulder pan ... wrist roll); the two
+kinematic order of :data:`robot.model.ARM_JOINTS` (shoulder pan ... wrist roll); the two
 continuous rolls (forearm, wrist) are plain angles here, not pinocchio's cos/sin pairs.
 
 IK is damped least squares on the 7 joints of one arm, with joint limits enforced by
@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.errors import KinematicsError
-from sim.robot_model import ARM_JOINTS, ARMS, TOOL_FRAMES, TORSO_LINK, Arm, load_pinocchio_model
-from sim.transforms import wrap_near
+from robot.errors import KinematicsError
+from robot.model import ARM_JOINTS, ARMS, TOOL_FRAMES, TORSO_LINK, Arm, load_pinocchio_model
+from robot.transforms import wrap_near
 
 logger = logging.getLogger(__name__)
 
