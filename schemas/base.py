@@ -7,9 +7,29 @@ from typing import ClassVar
 from pydantic import BaseModel, ConfigDict, Field
 
 #: Version of the wire contract. The major number is part of every topic key (``lfd/v1/...``);
-#: a minor bump adds optional fields (1.1: ``Segmentation.object_poses_at_start``).
+#: a minor bump adds optional fields, each marked ``json_schema_extra={"since": "1.<n>"}``
+#: (1.1: ``Segmentation.object_poses_at_start``).
 SCHEMA_VERSION = "1.1"
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
+
+
+def version_tuple(version: str) -> tuple[int, int]:
+    """``"1.1"`` -> ``(1, 1)``; ValueError on anything else."""
+    major, minor = version.split(".")[:2]
+    return int(major), int(minor)
+
+
+def fields_since(model: type["Message"], version: str) -> tuple[str, ...]:
+    """Top-level fields of ``model`` added to the wire contract after ``version`` (their
+    ``since`` mark is newer): a message recorded at ``version`` cannot have them."""
+    recorded = version_tuple(version)
+    out = []
+    for name, info in model.model_fields.items():
+        extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+        since = extra.get("since")
+        if isinstance(since, str) and version_tuple(since) > recorded:
+            out.append(name)
+    return tuple(out)
 
 
 class Message(BaseModel):

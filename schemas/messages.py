@@ -246,8 +246,9 @@ class Segmentation(Message):
         default_factory=dict,
         description=(
             "demo_id -> object name -> torso_from_object at the first sample where it was seen "
-            "(Demonstration.first_seen_object_poses): the frames of the segmentation and of every goal shift (schema 1.1)"
+            "(Demonstration.first_seen_object_poses): the frames of the segmentation and of every goal shift"
         ),
+        json_schema_extra={"since": "1.1"},
     )
 
 

@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from schemas.base import fields_since
 from schemas.topics import BY_KEY, TOPICS, Topic, consumed_by, topic
 from services.recorder.mcap_io import RecordedMessage
 
@@ -167,13 +168,24 @@ def _show(value: Any) -> str:
     return text if len(text) <= 120 else text[:117] + "..."
 
 
-def comparable(t: Topic, payload: bytes) -> Any:
-    """The JSON of ``payload`` without the model's wall-clock fields."""
+def comparable(t: Topic, payload: bytes, skip: Iterable[str] = ()) -> Any:
+    """The JSON of ``payload`` without the model's wall-clock fields (and the fields ``skip``)."""
     doc = json.loads(payload)
     if isinstance(doc, dict):
-        for name in t.model.WALL_CLOCK_FIELDS:
+        for name in (*t.model.WALL_CLOCK_FIELDS, *skip):
             doc.pop(name, None)
     return doc
+
+
+def not_recorded_fields(topics: Sequence[Topic], recorded_version: str | None) -> dict[str, tuple[str, ...]]:
+    """Topic key -> fields its model gained after ``recorded_version`` (the recording's wire
+    contract): a recording made before them cannot hold them, so they are not compared."""
+    if recorded_version is None:
+        return {}
+    try:
+        return {t.key: f for t in topics if (f := fields_since(t.model, recorded_version))}
+    except ValueError:
+        return {}
 
 
 def diff_values(recorded: Any, replayed: Any, path: str = "") -> Iterator[tuple[str, Any, Any]]:
@@ -190,21 +202,27 @@ def diff_values(recorded: Any, replayed: Any, path: str = "") -> Iterator[tuple[
 
 
 def compare_outputs(
-    recorded: Mapping[str, Sequence[bytes]], replayed: Mapping[str, Sequence[bytes]], topics: Sequence[Topic]
+    recorded: Mapping[str, Sequence[bytes]],
+    replayed: Mapping[str, Sequence[bytes]],
+    topics: Sequence[Topic],
+    *,
+    skip: Mapping[str, Sequence[str]] | None = None,
 ) -> list[Difference]:
-    """Every difference, topic by topic and message by message (wall-clock fields excluded).
+    """Every difference, topic by topic and message by message (wall-clock fields excluded, and
+    ``skip[key]``: fields newer than the recording, :func:`not_recorded_fields`).
 
     A message present on one side only is one difference with path ``""``.
     """
     out: list[Difference] = []
     for t in topics:
         a, b = list(recorded.get(t.key, ())), list(replayed.get(t.key, ()))
+        fields = tuple((skip or {}).get(t.key, ()))
         for index in range(max(len(a), len(b))):
             if index >= len(a) or index >= len(b):
-                rec = comparable(t, a[index]) if index < len(a) else _MISSING
-                rep = comparable(t, b[index]) if index < len(b) else _MISSING
+                rec = comparable(t, a[index], fields) if index < len(a) else _MISSING
+                rep = comparable(t, b[index], fields) if index < len(b) else _MISSING
                 out.append(Difference(t.key, index, "", rec, rep))
                 continue
-            for path, x, y in diff_values(comparable(t, a[index]), comparable(t, b[index])):
+            for path, x, y in diff_values(comparable(t, a[index], fields), comparable(t, b[index], fields)):
                 out.append(Difference(t.key, index, path, x, y))
     return out

@@ -38,9 +38,9 @@ from services.bus.errors import BusError
 from services.bus.node import Node, TypedPublisher, live_processes, query_stats
 from services.bus.signals import stop_on_signals
 from services.recorder.errors import McapReadError
-from services.recorder.mcap_io import Recording, read_recording
+from services.recorder.mcap_io import SESSION_METADATA, Recording, read_recording
 from tools.local_bus import REPO_ROOT, PrivateRouter
-from tools.replay import Replayer, ReplayError, ReplayItem, build_items, compare_outputs, select_topics
+from tools.replay import Replayer, ReplayError, ReplayItem, build_items, compare_outputs, not_recorded_fields, select_topics
 
 log = logging.getLogger("replay")
 
@@ -191,7 +191,11 @@ def compare(recording: Recording, service: str, args: argparse.Namespace, *, rat
     else:
         with PrivateRouter() as router:
             replayed = _run_fresh_instance(service, router.endpoint, inputs, compared, args, rate=rate)
-    diffs = compare_outputs(recorded, replayed, compared)
+    version = next((v for r in recording.reports if (v := r.metadata.get(SESSION_METADATA, {}).get("schema_version"))), None)
+    newer = not_recorded_fields(compared, version)
+    for key, fields in newer.items():
+        print(f"lfd replay: not compared (added after the recording's wire contract v{version}): {key} {', '.join(fields)}", file=sys.stderr)
+    diffs = compare_outputs(recorded, replayed, compared, skip=newer)
     counts = ", ".join(f"{t.key} {len(recorded[t.key])}/{len(replayed[t.key])}" for t in compared)
     if not diffs:
         print(f"identical: {len(inputs)} inputs replayed into {service}; outputs recorded/replayed: {counts}")

@@ -143,3 +143,25 @@ def test_diff_values_walks_nested_lists_and_dicts():
     a = {"x": [1, {"y": 2}], "z": 1}
     b = {"x": [1, {"y": 3}], "z": 1.0, "w": None}
     assert list(diff_values(a, b)) == [("x[1].y", 2, 3), ("z", 1, 1.0), ("w", "(absent)", None)]
+
+
+def test_fields_newer_than_the_recording_are_not_compared() -> None:
+    """A session recorded at wire contract 1.0 has no Segmentation.object_poses_at_start (1.1):
+    compare skips that field, and only it; a recording of 1.1 compares it."""
+    import json as _json
+
+    from schemas import messages as _m
+    from schemas import topics as _T
+    from tools.replay import compare_outputs, not_recorded_fields
+
+    base = {"stamp_ns": 1, "seq": 0, "request_id": "r", "demos": [], "seed": 0, "chains": 1, "iterations": 1,
+            "log_probability": -1.0, "chain_log_probabilities": [-1.0]}
+    old = _json.dumps(base).encode()
+    new = _m.Segmentation(**base, object_poses_at_start={"d": {}}).model_dump_json().encode()
+    assert not_recorded_fields([_T.SEGMENTATION], "1.0") == {_T.SEGMENTATION.key: ("object_poses_at_start",)}
+    assert not_recorded_fields([_T.SEGMENTATION], "1.1") == {}
+    skip = not_recorded_fields([_T.SEGMENTATION], "1.0")
+    assert compare_outputs({_T.SEGMENTATION.key: [old]}, {_T.SEGMENTATION.key: [new]}, [_T.SEGMENTATION], skip=skip) == []
+    assert compare_outputs({_T.SEGMENTATION.key: [old]}, {_T.SEGMENTATION.key: [new]}, [_T.SEGMENTATION])
+    changed = _json.dumps({**base, "seed": 5}).encode()
+    assert compare_outputs({_T.SEGMENTATION.key: [changed]}, {_T.SEGMENTATION.key: [new]}, [_T.SEGMENTATION], skip=skip)

@@ -1,0 +1,258 @@
+"""What every experiment shares: a private stack, the experimenter's view of the bus, the
+result document, and the teacher's demonstrations.
+
+:func:`run_experiment` starts a private stack (router, recorder, simulator, perception,
+executor, segmenter, planner) as local processes with the simulator in lockstep
+(``LFD_SIM_MODE`` overrides it), so a loaded machine slows an experiment down but does not
+change what happens in it; runs the experiment's body against it through one
+:class:`Harness`; takes the stack down (also on Ctrl-C / SIGTERM, and when the body fails)
+and writes ``<out>/result.json`` with whatever the body had filled in. Everything goes
+through the bus and is recorded; the result names the MCAP file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from schemas import messages as m
+from schemas import topics as T
+from services.bus.config import BusConfig
+from services.bus.errors import BusError
+from services.bus.node import Inbox
+from services.teleop.client import TeleopClient, TeleopError
+from tools.launcher import REPO_ROOT
+from tools.local_bus import free_loopback_port
+from tools.skill_recognition import Phase, phases_from_steps, phases_to_json
+
+log = logging.getLogger("experiment")
+
+#: the services every experiment runs
+STACK = ["recorder", "simulator", "perception", "executor", "segmenter", "planner"]
+
+Body = Callable[["Harness", argparse.Namespace, dict], None]
+
+
+class ExperimentError(RuntimeError):
+    """An experiment cannot go on; the message says why (it goes into result.json)."""
+
+
+def add_common_args(parser: argparse.ArgumentParser, *, trials: int, chains: int = 10, iters: int = 1000) -> None:
+    """The arguments every experiment takes."""
+    parser.add_argument("--trials", type=int, default=trials, help="novel configurations to replay in")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the novel configurations and of the segmentation")
+    parser.add_argument("--chains", type=int, default=chains, help="BP-AR-HMM chains (the paper's protocol: 10)")
+    parser.add_argument("--iters", type=int, default=iters, help="BP-AR-HMM sweeps per chain (the paper's protocol: 1000)")
+    parser.add_argument("--out", type=Path, help="output folder (default logs/experiments/<experiment>-seed<S>)")
+    parser.add_argument("--json", type=Path, help="also write the result JSON here")
+    parser.add_argument("--perception-settle", type=float, default=1.5, help="sim seconds perception gets after a reset")
+    parser.add_argument("--trial-timeout", type=float, default=150.0, help="sim seconds a replay may take")
+
+
+def novel_configurations(seed: int, trials: int) -> list[str]:
+    """Names (``seed-<n>``) of ``trials`` novel configurations drawn from ``seed``."""
+    draws = np.random.SeedSequence([int(seed), 1]).generate_state(trials)
+    return [f"seed-{int(d) % 1_000_000 + 10_000}" for d in draws]
+
+
+def trial_record(config: str, success: bool | None, detail: str, **extra) -> dict:
+    """One entry of ``trial_results``: ``config``, ``success``, ``detail``, and ``reason`` when it failed."""
+    record = {"config": config, "success": bool(success), "detail": detail, **extra}
+    if not success:
+        record["reason"] = detail or "the task's success predicate is false"
+    return record
+
+
+class Harness:
+    """The experimenter's view of the bus: one teleop client and ordered inboxes."""
+
+    def __init__(self, client: TeleopClient) -> None:
+        self.client = client
+        self.world = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH, T.OBJECT_POSES])
+        self.results = client.node.inbox([T.SEGMENTATION, T.SEGMENTER_PROGRESS, T.PLANNER_STATUS, T.ROBOT_STATE, T.GROUND_TRUTH])
+        self.demonstrations = client.node.inbox([T.DEMONSTRATION])
+        self.stop = threading.Event()
+        self.assembled: dict[str, m.Demonstration] = {}
+
+    @staticmethod
+    def _drain(inbox: Inbox) -> None:
+        while inbox.get(0) is not None:
+            inbox.done()
+
+    def segment(self, *, chains: int, iters: int, seed: int, timeout_s: float) -> m.Segmentation:
+        """Ask the segmenter to segment every demonstration so far; its progress goes to stderr."""
+        self._drain(self.results)
+        request = self.client.segment(chains=chains, iterations=iters, seed=seed)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            item = self.results.get(1.0)
+            if item is None:
+                continue
+            self.results.done()
+            msg = item[1]
+            if isinstance(msg, m.SegmenterProgress) and msg.request_id == request.request_id:
+                print(f"  segmenter: {msg.phase} {msg.iteration}/{msg.total_iterations} {msg.detail}", file=sys.stderr)
+                if msg.phase == "failed":
+                    raise ExperimentError(f"segmentation failed: {msg.detail}")
+            elif isinstance(msg, m.Segmentation) and msg.request_id == request.request_id:
+                return msg
+        raise ExperimentError(f"no segmentation after {timeout_s:.0f} s")
+
+    def assembled_demonstrations(self) -> dict[str, m.Demonstration]:
+        """Every demonstration the segmenter has published so far, by demo_id."""
+        while (item := self.demonstrations.get(0)) is not None:
+            self.demonstrations.done()
+            if isinstance(item[1], m.Demonstration):
+                self.assembled[item[1].demo_id] = item[1]
+        return dict(self.assembled)
+
+    def reset_and_settle(self, task: str, config: str, settle_s: float) -> int:
+        """Reset to ``config``; returns the sim time once perception has published the poses of
+        an image taken ``settle_s`` after the reset (it may lag the simulator)."""
+        from tools.teach_cmd import ResetWatch
+
+        self._drain(self.world)
+        self.client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=task, config=config))
+        watch = ResetWatch(task=task, config=config, settle_s=settle_s)
+        for _topic, msg in self.world.messages(self.stop, poll_s=10.0, drain_on_stop=False):
+            watch.feed(msg)
+            if watch.perceived_ns is not None:
+                return watch.perceived_ns
+        raise ExperimentError("the simulator went quiet after a reset")
+
+    def replay(self, task: str, *, timeout_s: float, settle_s: float = 1.0) -> tuple[bool | None, str]:
+        """Ask the planner to perform the task; the predicate ``settle_s`` after it ends."""
+        self._drain(self.results)
+        event = self.client.event("replay_task", task=task)
+        end_ns = None
+        detail = ""
+        for _topic, msg in self.results.messages(self.stop, poll_s=10.0, drain_on_stop=False):
+            if isinstance(msg, m.PlannerStatus) and msg.stamp_ns >= event.stamp_ns:
+                if msg.state in ("done", "failed", "stopped"):
+                    end_ns, detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
+            elif isinstance(msg, m.RobotState) and end_ns is None and (msg.stamp_ns - event.stamp_ns) * 1e-9 > timeout_s:
+                return False, f"timed out after {timeout_s:.0f} s"
+            elif isinstance(msg, m.GroundTruthPoses) and end_ns is not None and msg.stamp_ns >= end_ns + int(settle_s * 1e9):
+                return msg.success, detail
+        raise ExperimentError("the simulator went quiet during a replay")
+
+    def demonstrate(self, task_name: str, config_names: list[str], *, teacher_seed: int, result: dict) -> dict[str, list[Phase]]:
+        """The task's teacher demonstrates it in each configuration, through the bus; returns the
+        teacher's phases by demo_id and fills ``result["demonstrations"]`` / ``result["phases"]``."""
+        from sim.tasks import make_task
+        from sim.teachers import make_teacher
+        from tools.teach_cmd import teach_once
+
+        task = make_task(task_name)
+        demos: list[dict] = result.setdefault("demonstrations", [])
+        phases: dict[str, list[Phase]] = {}
+        for i, name in enumerate(config_names):
+            config = task.configuration(name)
+            teacher = make_teacher(task_name, config, seed=teacher_seed + i)
+            print(f"demonstration {i + 1}/{len(config_names)}: {name} (speed x{teacher.speed:.2f})", file=sys.stderr)
+            outcome = teach_once(self.client, self.world, teacher, config, wait_for_perception=True)
+            demos.append({"config": name, "demo_id": teacher.demo_id, "success": outcome.success, "duration_s": round(outcome.duration_s, 2)})
+            if not outcome.success:
+                raise ExperimentError(f"the teacher failed its demonstration in {name}")
+            steps = teacher.segments
+            phases[teacher.demo_id] = phases_from_steps(
+                [(stamp, steps[k].skill if k < len(steps) else "") for stamp, k in outcome.step_starts], outcome.end_ns or 0
+            )
+            result["phases"] = {**result.get("phases", {}), **phases_to_json({teacher.demo_id: phases[teacher.demo_id]})}
+        return phases
+
+
+def segmentation_json(seg: m.Segmentation) -> list[dict]:
+    """The segments of every demonstration and arm, as result.json keeps them."""
+    return [
+        {
+            "demo_id": d.demo_id,
+            "arm": d.arm,
+            "segments": [{"start": s.start, "end": s.end, "label": s.label, "skill": s.skill, "frame": s.frame} for s in d.segments],
+        }
+        for d in seg.demos
+    ]
+
+
+def run_experiment(name: str, args: argparse.Namespace, body: Body, *, stack: list[str] = STACK) -> int:
+    """Start the stack, run ``body``, stop the stack, write result.json (see the module docstring).
+    Exit 0 when every trial succeeded."""
+    from sim.errors import SimError
+    from tools import launcher_cmd
+
+    if args.trials < 0:
+        print("lfd experiment: the number of trials cannot be negative", file=sys.stderr)
+        return 2
+    out_dir = (args.out or REPO_ROOT / "logs" / "experiments" / f"{name}-seed{args.seed}").resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    session = f"{name}-seed{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    os.environ.setdefault("LFD_SIM_MODE", "lockstep")
+    up = argparse.Namespace(services=stack, router=endpoint, session=session, timeout=180.0, logs=out_dir)
+    if launcher_cmd.up(up) != 0:
+        return 1
+    result: dict = {"experiment": name, "seed": args.seed, "session": session}
+    interrupted: KeyboardInterrupt | None = None
+    try:
+        with TeleopClient(BusConfig(connect=[endpoint], session_id=session)) as client:
+            body(Harness(client), args, result)
+    except (BusError, TeleopError, ExperimentError, SimError) as exc:
+        print(f"lfd experiment: {exc}", file=sys.stderr)
+        result["error"] = str(exc)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: keep what was done so far
+        result["error"] = "interrupted"
+        interrupted = exc
+    finally:
+        launcher_cmd.down(argparse.Namespace(services=[], logs=out_dir))
+    if "trial_results" in result:  # the trials done, also when the run stopped early
+        result["trials"] = len(result["trial_results"])
+        result["successes"] = sum(t["success"] for t in result["trial_results"])
+    result["mcap"] = str(out_dir / f"{session}.mcap")
+    if "segmentation" in result:
+        result["figure"] = str(plot_segmentation(result["segmentation"], out_dir / "segmentation.png"))
+    text = json.dumps(result, indent=1)
+    (out_dir / "result.json").write_text(text)
+    if args.json:
+        args.json.write_text(text)
+    summary = ("experiment", "seed", "successes", "trials", "all_segments_framed", "mcap", "figure", "error")
+    print(json.dumps({k: result.get(k) for k in summary}, indent=1))
+    if interrupted is not None:
+        raise interrupted
+    return 0 if result.get("trials") and result.get("successes") == result.get("trials") else 1
+
+
+def plot_segmentation(segmentation: list[dict], path: Path) -> Path:
+    """One row per demonstration and arm, one coloured bar per segment (the paper's Figure 5)."""
+    import cv2
+
+    rows = [d for d in segmentation if d["segments"]]
+    length = max((d["segments"][-1]["end"] for d in rows), default=1)
+    scale, left, row_h, top = 4, 260, 34, 40
+    width = left + length * scale + 20
+    height = top + row_h * len(rows) + 20
+    img = np.full((height, width, 3), 255, np.uint8)
+    labels = sorted({s["label"] for d in rows for s in d["segments"]})
+    palette = [
+        tuple(int(c) for c in cv2.cvtColor(np.uint8([[[int(180 * i / max(1, len(labels))), 200, 230]]]), cv2.COLOR_HSV2BGR)[0, 0])
+        for i in range(len(labels))
+    ]
+    colour = dict(zip(labels, palette))
+    cv2.putText(img, "time (tenths of a second)", (left, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    for r, d in enumerate(rows):
+        y = top + r * row_h
+        cv2.putText(img, f"{d['demo_id'].split('/', 1)[-1][-30:]} {d['arm']}", (6, y + 20), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        for s in d["segments"]:
+            x0, x1 = left + s["start"] * scale, left + s["end"] * scale
+            cv2.rectangle(img, (x0, y + 4), (x1, y + row_h - 6), colour[s["label"]], -1)
+            cv2.putText(img, str(s["label"]), (x0 + 2, y + 21), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.imwrite(str(path), img)
+    return path

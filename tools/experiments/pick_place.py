@@ -1,0 +1,67 @@
+"""`lfd experiment pick-place`: the paper's experiment 1 (section 3.3.1) on the real stack.
+
+The scripted teacher demonstrates the task in the task's demonstration configurations (the
+paper's Figure 4), the BP-AR-HMM segments the demonstrations and frames are detected, then
+the task is replayed (Algorithm 1) in novel configurations drawn from the seed; each trial is
+judged by the simulator's success predicate (red block resting on green).
+
+    lfd experiment pick-place [--demos 5] [--trials 20] [--seed S] [--json OUT]
+
+Writes ``<out>/result.json`` and ``<out>/segmentation.png`` (one coloured bar per skill per
+demonstration, like the paper's Figure 5). Exit 0 when every trial succeeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from tools.experiments.harness import (
+    ExperimentError,
+    Harness,
+    add_common_args,
+    novel_configurations,
+    segmentation_json,
+    trial_record,
+)
+from tools.skill_recognition import PAPER_SKILL_FRAMES, score_segmentation
+
+TASK = "pick-place"
+DESCRIPTION = "the paper's experiment 1: pick-and-place learned from 5 demonstrations, replayed in novel configurations"
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    add_common_args(parser, trials=20)
+    parser.add_argument("--demos", type=int, default=5, help="demonstrations, in the task's demonstration configurations")
+
+
+def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
+    """Demonstrate, segment, replay; ``result`` is filled as each step finishes."""
+    from sim.tasks import make_task
+
+    if args.demos < 1:
+        raise ExperimentError("needs at least one demonstration")
+    demo_names = list(make_task(TASK).configuration_sets()["demo"][: args.demos])
+    result["task"] = TASK
+    phases = h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result)
+    print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
+    seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=1800.0)
+    segmentation = segmentation_json(seg)
+    times = {demo_id: np.asarray(d.times_ns) for demo_id, d in h.assembled_demonstrations().items()}
+    skills = score_segmentation(segmentation, phases, times, PAPER_SKILL_FRAMES.get(TASK, {}))
+    print(f"paper skills recognised: {skills['recognised']}/{skills['phases']} phases", file=sys.stderr)
+    result.update({
+        "segmentation": segmentation,
+        "segmentation_log_probability": seg.log_probability,
+        "all_segments_framed": all(s.frame is not None for d in seg.demos for s in d.segments),
+        "paper_skills": skills,
+    })
+    trials: list[dict] = []
+    result["trial_results"] = trials
+    for k, name in enumerate(novel_configurations(args.seed, args.trials)):
+        h.reset_and_settle(TASK, name, args.perception_settle)
+        success, detail = h.replay(TASK, timeout_s=args.trial_timeout)
+        trials.append(trial_record(name, success, detail))
+        print(f"trial {k + 1}/{args.trials} {name}: {'success' if success else 'FAILED'} ({detail})", file=sys.stderr)
