@@ -191,6 +191,16 @@ class Demonstration(Message):
     object_poses: dict[str, list[list[float] | None]] = Field(
         default_factory=dict, description="name -> (T, 7) torso_from_object, None where never seen"
     )
+    correction_start_ns: int | None = Field(
+        default=None,
+        description="a correction: where the person took over (the stop); the samples before it are the robot's replay",
+        json_schema_extra={"since": "1.2"},
+    )
+    correction_node: str | None = Field(
+        default=None,
+        description="a correction: the FSA node the planner was running when the stop came",
+        json_schema_extra={"since": "1.2"},
+    )
 
     def first_seen_object_poses(self) -> dict[str, Pose]:
         """Object name -> its pose at the first sample where it was seen (objects never seen are

@@ -86,8 +86,8 @@ SEGMENTATION = Topic(
     _k("segmenter", "segmentation"), m.Segmentation, ("segmenter",), ("planner",), "skills, segments and frames"
 )
 TASK_FSA = Topic(_k("planner", "fsa"), m.TaskFSA, ("planner",), (), "the learned task automaton")
-SKILL_REQUEST = Topic(_k("planner", "skill_request"), m.SkillRequest, ("planner",), ("executor",), "run this skill")
-PLANNER_STATUS = Topic(_k("planner", "status"), m.PlannerStatus, ("planner",), (), "planner state")
+SKILL_REQUEST = Topic(_k("planner", "skill_request"), m.SkillRequest, ("planner",), ("executor", "segmenter"), "run this skill")
+PLANNER_STATUS = Topic(_k("planner", "status"), m.PlannerStatus, ("planner",), ("segmenter",), "planner state")
 DMP_PLAN = Topic(_k("executor", "plan"), m.DmpPlan, ("executor",), (), "the DMP plan being executed")
 EXECUTOR_STATUS = Topic(_k("executor", "status"), m.ExecutorStatus, ("executor",), ("planner",), "executor state")
 LOG = Topic(

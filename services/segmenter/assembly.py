@@ -6,6 +6,20 @@ and ends at ``demo_end``. Its samples are the robot states on a 10 Hz grid from 
 published for that instant; ``arm_switch`` events change the demonstrated arm from their
 stamp on.
 
+Corrections follow the paper's rule (section 4.2.4, docs/algorithms.md section 1): the robot
+records from the start of every replay, so a correction holds the replay up to the stop plus
+the person's demonstration of the rest of the task.
+
+- A ``replay_task`` event opens a *tentative* recording; while it is open, each skill request
+  sets the active arm to the skill's arm from its stamp on (the robot's own demonstration).
+- A ``stop`` notes where the person takes over and which node the planner was running
+  (its last ``running`` status); a ``demo_start`` flagged ``is_correction`` then turns the open
+  recording into the correction demonstration (``correction_start_ns``, ``correction_node``),
+  which goes on until ``demo_end``. The same holds when a correction starts inside a
+  demonstration (a person who stops a demonstration to correct it): what preceded is kept.
+- A tentative recording nobody corrects is dropped: when the planner reports the replay done
+  or failed, or a new replay or demonstration starts.
+
 Everything is decided by sim-time stamps, not by the order in which the three streams
 (simulator, perception, teleop) happen to interleave on arrival, so replaying a recording
 gives the same demonstrations even if the recorder saw a different interleaving:
@@ -23,7 +37,7 @@ import bisect
 import collections
 from dataclasses import dataclass, field
 
-from schemas.messages import Arm, ArmState, Demonstration, ObjectPoses, RobotState, TeleopEvent
+from schemas.messages import Arm, ArmState, Demonstration, ObjectPoses, PlannerStatus, RobotState, SkillRequest, TeleopEvent
 
 SAMPLE_PERIOD_NS = 100_000_000  # 10 Hz
 
@@ -45,6 +59,13 @@ class _Demo:
     end_event_stamp_ns: int = 0
     states: list[RobotState] = field(default_factory=list)
     switches: list[tuple[int, Arm | None]] = field(default_factory=list)
+    #: a replay's recording that no correction has claimed yet (dropped unless one does)
+    tentative: bool = False
+    #: it began with a replay (the robot's own skills first)
+    from_replay: bool = False
+    #: the first stop while recording (sim time): where a correction takes over
+    stop_ns: int | None = None
+    correction_start_ns: int | None = None
 
     def take(self, state: RobotState, period_ns: int) -> None:
         if state.stamp_ns < self.next_sample_ns or (self.end_ns is not None and state.stamp_ns > self.end_ns):
@@ -73,6 +94,9 @@ class DemoAssembler:
     _object_stamps: list[int] = field(default_factory=list)
     _object_msgs: list[ObjectPoses] = field(default_factory=list)
     _latest_state_ns: int = -1
+    #: (stamp, node) of every ``running`` planner status with a node: a correction's node is the
+    #: last one stamped at or before its stop, whatever order the streams arrived in
+    _running_nodes: list[tuple[int, str]] = field(default_factory=list)
 
     @property
     def recording(self) -> bool:
@@ -100,31 +124,74 @@ class DemoAssembler:
             demo.take(msg, self.sample_period_ns)
         return self._finish_ready()
 
+    def on_skill_request(self, request: SkillRequest) -> list[Demonstration]:
+        """During a replay's recording the robot demonstrates: the active arm follows its skills."""
+        if self._open is not None and (self._open.tentative or self._open.correction_start_ns is not None):
+            self._open.switches.append((request.stamp_ns, request.arm))
+        return self._finish_ready()
+
+    def on_planner_status(self, status: PlannerStatus) -> list[Demonstration]:
+        """Track the running node; a replay that ends without a stop drops its recording."""
+        if status.state == "running" and status.node_id is not None:
+            bisect.insort(self._running_nodes, (status.stamp_ns, status.node_id))
+        elif status.state in ("done", "failed") and self._open is not None and self._open.tentative and self._open.stop_ns is None:
+            self._open = None
+        return self._finish_ready()
+
     def on_event(self, event: TeleopEvent) -> list[Demonstration]:
-        if event.kind == "demo_start":
-            if self._open is not None:
+        if event.kind == "replay_task":
+            if self._open is not None and not self._open.tentative:
+                self.rejected.append(f"{self._open.demo_id}: a replay started before demo_end; discarded")
+            self._start(event, tentative=True)
+        elif event.kind == "stop" and self._open is not None:
+            if self._open.stop_ns is None:
+                self._open.stop_ns = event.stamp_ns
+        elif event.kind == "demo_start" and event.is_correction and self._open is not None:
+            self._claim_as_correction(self._open, event)
+        elif event.kind == "demo_start":
+            if self._open is not None and not self._open.tentative:
                 self.rejected.append(f"{self._open.demo_id}: a new demo_start arrived before demo_end; discarded")
-            self.count += 1
-            demo = _Demo(
-                demo_id=event.demo_id or f"demo-{self.count:03d}",
-                task=event.task,
-                is_correction=event.is_correction,
-                start_ns=event.stamp_ns,
-                arm=event.arm or self.default_arm,
-                next_sample_ns=event.stamp_ns,
-            )
-            for state in self._recent:  # states that arrived before the event
-                demo.take(state, self.sample_period_ns)
-            self._open = demo
+            self._start(event, tentative=False)
         elif event.kind == "arm_switch" and self._open is not None:
             self._open.switches.append((event.stamp_ns, event.arm))
         elif event.kind == "demo_end" and self._open is not None:
             demo, self._open = self._open, None
+            if demo.tentative:
+                return self._finish_ready()  # a replay nobody corrected is not a demonstration
             demo.end_ns = event.stamp_ns
             demo.end_event_stamp_ns = event.stamp_ns
             demo.states = [s for s in demo.states if s.stamp_ns <= event.stamp_ns]
             self._closing.append(demo)
         return self._finish_ready()
+
+    def _start(self, event: TeleopEvent, *, tentative: bool) -> None:
+        self.count += 1
+        demo = _Demo(
+            demo_id=event.demo_id or (f"replay-{self.count:03d}" if tentative else f"demo-{self.count:03d}"),
+            task=event.task,
+            is_correction=event.is_correction and not tentative,
+            start_ns=event.stamp_ns,
+            arm=event.arm or self.default_arm,
+            next_sample_ns=event.stamp_ns,
+            tentative=tentative,
+            from_replay=tentative,
+        )
+        for state in self._recent:  # states that arrived before the event
+            demo.take(state, self.sample_period_ns)
+        self._open = demo
+
+    @staticmethod
+    def _claim_as_correction(demo: _Demo, event: TeleopEvent) -> None:
+        """The open recording becomes a correction: what was recorded so far (the replay, or the
+        demonstration the person stopped) plus what the person demonstrates from here on."""
+        if demo.correction_start_ns is None:
+            demo.correction_start_ns = demo.stop_ns if demo.stop_ns is not None else event.stamp_ns
+        demo.is_correction, demo.tentative = True, False
+        if event.demo_id:
+            demo.demo_id = event.demo_id
+        demo.task = event.task or demo.task
+        if event.arm is not None:
+            demo.switches.append((event.stamp_ns, event.arm))
 
     def flush(self) -> list[Demonstration]:
         """Finish every ended demonstration now (the input is over: nothing more will come)."""
@@ -198,4 +265,15 @@ class DemoAssembler:
             right=[arm_sample(s.right) for s in demo.states],
             active_arm=active,
             object_poses=objects,
+            correction_start_ns=demo.correction_start_ns if demo.is_correction else None,
+            correction_node=self._node_at(demo) if demo.is_correction else None,
         )
+
+    def _node_at(self, demo: _Demo) -> str | None:
+        """The node the planner last reported running in ``demo``'s replay at or before its stop."""
+        if not demo.from_replay or demo.correction_start_ns is None:
+            return None
+        i = bisect.bisect_right(self._running_nodes, (demo.correction_start_ns, "\uffff")) - 1
+        if i < 0 or self._running_nodes[i][0] < demo.start_ns:
+            return None
+        return self._running_nodes[i][1]

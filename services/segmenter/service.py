@@ -52,6 +52,10 @@ class SegmenterCore:
             finished = self.assembler.on_event(msg)
             for reason in self.assembler.rejected[before:]:
                 log.warning(reason)
+        elif isinstance(msg, m.SkillRequest):
+            finished = self.assembler.on_skill_request(msg)
+        elif isinstance(msg, m.PlannerStatus):
+            finished = self.assembler.on_planner_status(msg)
         elif isinstance(msg, m.SegmentRequest):
             self.deferred.append(msg)
         for demo in finished:
