@@ -17,8 +17,8 @@ the person's demonstration of the rest of the task.
   recording into the correction demonstration (``correction_start_ns``, ``correction_node``),
   which goes on until ``demo_end``. The same holds when a correction starts inside a
   demonstration (a person who stops a demonstration to correct it): what preceded is kept.
-- A tentative recording nobody corrects is dropped: when the planner reports the replay done
-  or failed, or a new replay or demonstration starts.
+- A tentative recording nobody corrects is dropped: when the planner reports the replay done,
+  or a new replay or demonstration starts (a failed replay can still be corrected).
 
 Everything is decided by sim-time stamps, not by the order in which the three streams
 (simulator, perception, teleop) happen to interleave on arrival, so replaying a recording
@@ -131,10 +131,11 @@ class DemoAssembler:
         return self._finish_ready()
 
     def on_planner_status(self, status: PlannerStatus) -> list[Demonstration]:
-        """Track the running node; a replay that ends without a stop drops its recording."""
+        """Track the running node; a replay done without a stop drops its recording (a failed one
+        keeps it: the person may correct it from where it stopped)."""
         if status.state == "running" and status.node_id is not None:
             bisect.insort(self._running_nodes, (status.stamp_ns, status.node_id))
-        elif status.state in ("done", "failed") and self._open is not None and self._open.tentative and self._open.stop_ns is None:
+        elif status.state == "done" and self._open is not None and self._open.tentative and self._open.stop_ns is None:
             self._open = None
         return self._finish_ready()
 
