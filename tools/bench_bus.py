@@ -35,7 +35,7 @@ from schemas import topics as T
 from schemas.messages import Clock
 from services.bus.config import BusConfig
 from services.bus.node import Node, query_stats
-from services.recorder.mcap_io import read_recording
+from services.recording import read_recording
 from tools.local_bus import REPO_ROOT, PrivateRouter
 from tools.replay import Replayer, build_items, select_topics
 

@@ -14,8 +14,7 @@ from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from services.recorder.errors import McapReadError
-from services.recorder.mcap_io import Recording, read_recording
+from services.recording import McapReadError, Recording, read_recording
 
 
 @dataclass(frozen=True)

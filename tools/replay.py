@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from schemas.topics import BY_KEY, TOPICS, Topic, consumed_by, topic
-from services.recorder.mcap_io import RecordedMessage
+from services.recording import RecordedMessage
 
 
 class ReplayError(RuntimeError):
@@ -61,7 +61,7 @@ def build_items(messages: Sequence[RecordedMessage], selected: Sequence[Topic], 
     """The messages of ``selected`` topics in log order, from ``start_s`` seconds of sim time
     after the earliest selected stamp on.
 
-    ``messages`` must be in log order (as :func:`~services.recorder.mcap_io.read_recording`
+    ``messages`` must be in log order (as :func:`~services.recording.reader.read_recording`
     returns them). With ``start_s > 0`` replay begins at the first message (in log order)
     whose stamp reaches the start time; everything after it is replayed, so the order is kept.
     """

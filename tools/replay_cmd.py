@@ -37,8 +37,7 @@ from services.bus.config import BusConfig
 from services.bus.errors import BusError
 from services.bus.node import Node, TypedPublisher, live_processes, query_stats
 from services.bus.signals import stop_on_signals
-from services.recorder.errors import McapReadError
-from services.recorder.mcap_io import Recording, read_recording
+from services.recording import McapReadError, Recording, read_recording
 from tools.local_bus import REPO_ROOT, PrivateRouter
 from tools.replay import Replayer, ReplayError, ReplayItem, build_items, compare_outputs, select_topics
 

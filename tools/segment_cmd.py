@@ -42,14 +42,13 @@ def load_demonstrations(path: str | Path) -> list:
     """Demonstrations of a recorded session: the recorded ones, else assembled from its inputs."""
     from schemas import messages as m
     from schemas import topics as T
-    from services.recorder.errors import RecorderError
-    from services.recorder.mcap_io import read_recording
+    from services.recording import RecordingError, read_recording
     from services.segmenter.assembly import DemoAssembler
     from services.segmenter.errors import InputDataError
 
     try:
         recording = read_recording(Path(path))
-    except (RecorderError, OSError) as exc:
+    except (RecordingError, OSError) as exc:
         raise InputDataError(f"{path}: {exc}") from None
     wanted = {T.DEMONSTRATION.key} | {t.key for t in T.consumed_by("segmenter")}
     decoded = []

@@ -15,9 +15,9 @@ from pydantic import BaseModel
 
 from schemas import foxglove
 from schemas.base import Message
-from schemas.topics import OBJECT_POSES, ROBOT_STATE, TOPICS, Topic
+from schemas.topics import OBJECT_POSES, ROBOT_STATE, Topic
 from services.bus.node import ValidationCounter, decode
-from services.recorder.mcap_io import ChannelSpec
+from services.recording.layout import channel_specs
 
 
 @dataclass(frozen=True)
@@ -28,17 +28,6 @@ class OutRecord:
     data: bytes
     publish_time_ns: int
     sequence: int
-
-
-def channel_specs(*, with_foxglove: bool) -> list[ChannelSpec]:
-    """Every channel a recording file declares: the topic table, then the Foxglove extras."""
-    specs = [ChannelSpec(t.key, t.schema_name, t.model.model_json_schema()) for t in TOPICS]
-    if with_foxglove:
-        specs.extend(
-            ChannelSpec(channel, schema_name, foxglove.SCHEMAS[schema_name].model_json_schema())
-            for channel, schema_name in foxglove.FOXGLOVE_CHANNELS.items()
-        )
-    return specs
 
 
 Deriver = Callable[[Message], list[tuple[str, BaseModel]]]

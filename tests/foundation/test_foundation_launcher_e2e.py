@@ -8,7 +8,7 @@ import sys
 from schemas import topics as T
 from schemas.messages import TeleopEvent
 from services.bus import BusConfig, Node, live_processes
-from services.recorder.mcap_io import read_recording
+from services.recording import read_recording
 from tools.launcher import REPO_ROOT
 from tools.local_bus import free_loopback_port
 

@@ -14,8 +14,7 @@ from schemas import topics
 from services.perception import synthetic as syn
 from services.perception.config import PerceptionConfig, parse_marker_map
 from services.perception.pipeline import PerceptionPipeline
-from services.recorder.mcap_io import SessionWriter
-from services.recorder.pipeline import channel_specs
+from services.recording import SessionWriter, channel_specs
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PERIOD_NS = 200_000_000

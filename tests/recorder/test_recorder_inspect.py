@@ -10,8 +10,7 @@ from mcap.reader import make_reader
 
 from schemas import topics as T
 from schemas.messages import Clock
-from services.recorder.mcap_io import LogTimeAssigner, SessionWriter, read_recording
-from services.recorder.pipeline import channel_specs
+from services.recording import LogTimeAssigner, SessionWriter, channel_specs, read_recording
 from tools.cli import main as lfd
 from tools.inspect_cmd import summarise
 

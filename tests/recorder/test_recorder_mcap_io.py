@@ -1,4 +1,5 @@
-"""The MCAP writer (rotation, flush, log times) and the salvaging reader, without a bus."""
+"""services.recording (the MCAP writer: rotation, flush, log times; the salvaging reader; version
+checks) and the recorder's pipeline, without a bus."""
 
 from __future__ import annotations
 
@@ -15,16 +16,19 @@ from schemas import topics as T
 from schemas.geometry import Pose
 from schemas.messages import ArmState, Clock, ObjectPose, ObjectPoses, RobotState, TeleopEvent
 from services.bus.node import ValidationCounter
-from services.recorder.errors import McapReadError, McapWriteError, SchemaVersionError
-from services.recorder.mcap_io import (
+from services.recorder.pipeline import RecordPipeline
+from services.recording import (
     CHANNELS_METADATA,
     SESSION_METADATA,
     LogTimeAssigner,
+    McapReadError,
+    McapWriteError,
+    SchemaVersionError,
     SessionWriter,
+    channel_specs,
     read_file,
     read_recording,
 )
-from services.recorder.pipeline import RecordPipeline, channel_specs
 
 
 def _clock(i: int) -> bytes:

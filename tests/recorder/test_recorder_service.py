@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from schemas import topics as T
 from schemas.messages import Clock, TeleopEvent
 from services.bus import BusConfig, Node, query_stats
-from services.recorder.mcap_io import read_file, read_recording
+from services.recording import read_file, read_recording
 from tools.local_bus import REPO_ROOT, PrivateRouter
 
 

@@ -17,8 +17,7 @@ from mcap.reader import make_reader
 from schemas import topics as T
 from schemas.messages import Clock, ExecutorStatus, TeleopEvent
 from services.bus import BusConfig, Node, query_stats
-from services.recorder.mcap_io import LogTimeAssigner, SessionWriter, read_recording
-from services.recorder.pipeline import channel_specs
+from services.recording import LogTimeAssigner, SessionWriter, channel_specs, read_recording
 from tools.cli import main as lfd
 from tools.local_bus import REPO_ROOT, PrivateRouter
 from tools.replay import build_items, select_topics

@@ -9,7 +9,7 @@ import pytest
 from schemas import topics as T
 from schemas.messages import Clock, ExecutorStatus
 from schemas.topics import UnknownTopicError
-from services.recorder.mcap_io import RecordedMessage
+from services.recording import RecordedMessage
 from tools.replay import (
     Replayer,
     ReplayError,

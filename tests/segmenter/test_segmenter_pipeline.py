@@ -105,8 +105,7 @@ def test_lfd_segment_reads_a_recorded_session(tmp_path):
 
 
 def test_lfd_segment_refuses_a_session_without_demonstrations(tmp_path, capsys):
-    from services.recorder.mcap_io import SessionWriter
-    from services.recorder.pipeline import channel_specs
+    from services.recording import SessionWriter, channel_specs
     from tools.cli import main
 
     with SessionWriter(directory=tmp_path, session_id="e", channels=channel_specs(with_foxglove=False), rotate_size_bytes=1 << 30):
@@ -141,8 +140,7 @@ def _write_session(tmp_path, *, session_id: str, n_demos: int, seed: int):
     from schemas import topics as T
     from schemas.geometry import Pose
     from services.bus.node import encode
-    from services.recorder.mcap_io import SessionWriter
-    from services.recorder.pipeline import channel_specs
+    from services.recording import SessionWriter, channel_specs
 
     rng = np.random.default_rng(seed)
     msgs, t = [], 0

@@ -1,37 +1,16 @@
-"""MCAP files of a recording session: a rotating writer and a salvaging reader.
+"""Reading recording sessions back: finished, unfinished (killed writer) and damaged MCAP files.
 
-Writing
--------
-Schema encoding ``jsonschema`` (from each model's ``model_json_schema()``), message encoding
-``json`` (the payload bytes exactly as they travelled on the bus), one channel per topic key,
-chunks compressed with zstd. Every channel of the topic table is registered when a file is
-opened, and a ``lfd.channels`` metadata record (written outside any chunk) maps channel ids to
-topics, so a reader can still attribute messages if the chunk that carried the channel records
-is lost.
-
-Times:
-
-* ``publish_time`` is the message's own ``stamp_ns`` (sim time).
-* ``log_time`` is the recorder's wall-clock receive time in ns since the Unix epoch, forced to be
-  strictly increasing (:class:`LogTimeAssigner`). It is therefore unique and follows the order in
-  which the recorder received the messages, whatever their sim time: replay sorts by it, so
-  messages with equal stamps keep their recorded order, and tools that display log time
-  (Foxglove) show a sensible timeline.
-
-Flushing: mcap 1.6.0's ``Writer.flush()`` finishes the open chunk (writes it, with its message
-indexes) and flushes the stream. The recorder calls :meth:`SessionWriter.flush` at least every
-``flush_period_s``; the bytes are then in the OS page cache, which survives a SIGKILL of the
-process. A killed writer leaves a data section of complete chunks (and possibly one partial
-record at the end), but no summary and no footer.
-
-Reading
--------
-:func:`read_recording` walks the file record by record from the start, without seeking to a
+:func:`read_recording` walks each file record by record from the start, without seeking to a
 summary (a killed or truncated file has none). It returns every message it can decode and a
-:class:`ReadReport` of what was lost: a partial last record, chunks whose CRC or compression is
-broken (their messages are counted from the message indexes that follow them), garbage between
-records (it resynchronises on the next chunk whose CRC checks out), messages whose channel is
-unknown.
+:class:`ReadReport` per file of what was lost: a partial last record, chunks whose CRC or
+compression is broken (their messages are counted from the message indexes that follow them),
+garbage between records (it resynchronises on the next chunk whose CRC checks out), messages
+whose channel is unknown (channels come from the channel records, else from the
+``lfd.channels`` metadata, see :mod:`services.recording.layout`).
+
+Versions: a file whose ``lfd.session`` metadata names another major version of the wire
+contract is refused (:class:`~services.recording.errors.SchemaVersionError`); another minor
+version is read, with a warning.
 """
 
 from __future__ import annotations
@@ -41,10 +20,10 @@ import json
 import logging
 import mmap
 import struct
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO, Callable
+from typing import BinaryIO
 
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -52,25 +31,13 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Header, MessageIndex, Metadata, Schema, Statistics
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import breakup_chunk
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from schemas.base import SCHEMA_MAJOR, SCHEMA_VERSION
-from services.recorder.errors import McapReadError, McapWriteError, SchemaVersionError
+from services.recording.errors import McapReadError, SchemaVersionError
+from services.recording.layout import CHANNELS_METADATA, MAGIC, MESSAGE_ENCODING, SESSION_METADATA
 
 log = logging.getLogger(__name__)
 
-MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
-SCHEMA_ENCODING = "jsonschema"
-MESSAGE_ENCODING = "json"
-#: Metadata record mapping channel id -> {"topic", "schema"}: lets a reader attribute messages
-#: whose channel records were lost with a damaged chunk.
-CHANNELS_METADATA = "lfd.channels"
-#: Metadata record describing the recording: session id, wire-contract version, file index.
-SESSION_METADATA = "lfd.session"
-LIBRARY = f"lfd-recorder (schema {SCHEMA_VERSION}); {LIBRARY_IDENTIFIER}"
-
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
-_UINT32 = 0xFFFFFFFF
 _RECORD_HEADER = struct.Struct("<BQ")  # opcode, length
 _CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
@@ -92,215 +59,6 @@ _NO_MESSAGES_INSIDE = frozenset(
         Opcode.ATTACHMENT_INDEX,
     )
 )
-
-
-# --------------------------------------------------------------------------- writing
-
-
-class LogTimeAssigner:
-    """Assigns MCAP ``log_time``: ``max(clock_ns(), previous + 1)``.
-
-    Strictly increasing, so sorting by log time reproduces the order of :meth:`assign` calls
-    even when the clock stalls, steps back, or two messages arrive within one clock tick.
-    """
-
-    def __init__(self, clock_ns: Callable[[], int]) -> None:
-        self._clock_ns = clock_ns
-        self._last = -1
-
-    def assign(self, received_ns: int | None = None) -> int:
-        """The log time of the next message; ``received_ns`` overrides reading the clock."""
-        now = self._clock_ns() if received_ns is None else received_ns
-        self._last = max(now, self._last + 1)
-        return self._last
-
-    @property
-    def last_ns(self) -> int:
-        return self._last
-
-
-@dataclass(frozen=True)
-class ChannelSpec:
-    """A channel to register in every file: topic name and its JSON Schema."""
-
-    topic: str
-    schema_name: str
-    schema: dict
-    message_encoding: str = MESSAGE_ENCODING
-
-
-def session_file_path(directory: Path, session_id: str, index: int) -> Path:
-    """``<dir>/<session>.mcap`` for index 0, then ``<dir>/<session>.001.mcap``, ..."""
-    if index == 0:
-        return directory / f"{session_id}.mcap"
-    return directory / f"{session_id}.{index:03d}.mcap"
-
-
-class SessionWriter:
-    """Writes one session into ``<dir>/<session>.mcap``, rotating by size to ``<session>.001.mcap``...
-
-    Existing files are never overwritten: a session id that was used before continues with the
-    next free index. Not thread-safe: one writer thread owns it. Use as a context manager.
-    """
-
-    #: check the file size every this many messages (tell() is a syscall)
-    _SIZE_CHECK_EVERY = 512
-
-    def __init__(
-        self,
-        *,
-        directory: Path,
-        session_id: str,
-        channels: Sequence[ChannelSpec],
-        rotate_size_bytes: int,
-        chunk_size_bytes: int = 1024 * 1024,
-        compression: str = "zstd",
-    ) -> None:
-        if compression not in _COMPRESSION:
-            raise McapWriteError(f"unknown compression {compression!r}; choose one of {', '.join(_COMPRESSION)}")
-        if rotate_size_bytes <= 0:
-            raise McapWriteError(f"rotate size must be positive, got {rotate_size_bytes} bytes")
-        self.directory = Path(directory)
-        self.session_id = session_id
-        self._specs = list(channels)
-        topics = [c.topic for c in self._specs]
-        if len(set(topics)) != len(topics):
-            raise McapWriteError("channel topics must be unique")
-        self._rotate_size_bytes = rotate_size_bytes
-        self._chunk_size_bytes = chunk_size_bytes
-        self._compression = compression
-        self._index = 0
-        self._file: BinaryIO | None = None
-        self._writer: Writer | None = None
-        self._channel_ids: dict[str, int] = {}
-        self._since_size_check = 0
-        #: every file this writer created, in order
-        self.paths: list[Path] = []
-        self.messages_written = 0
-        self.payload_bytes_written = 0
-
-    # ---------------------------------------------------------------- lifecycle
-    def open(self) -> None:
-        try:
-            self.directory.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise McapWriteError(f"cannot create the recording folder {self.directory}: {exc.strerror}") from None
-        self._open_next()
-
-    def _open_next(self) -> None:
-        while session_file_path(self.directory, self.session_id, self._index).exists():
-            log.warning(
-                "%s exists; not overwriting it, continuing with the next index",
-                session_file_path(self.directory, self.session_id, self._index),
-            )
-            self._index += 1
-        path = session_file_path(self.directory, self.session_id, self._index)
-        try:
-            self._file = open(path, "xb")  # noqa: SIM115 - closed in _finish_current
-        except OSError as exc:
-            raise McapWriteError(f"cannot create {path}: {exc.strerror}") from None
-        writer = Writer(
-            self._file,
-            chunk_size=self._chunk_size_bytes,
-            compression=_COMPRESSION[self._compression],
-        )
-        writer.start(profile="", library=LIBRARY)
-        writer.add_metadata(
-            SESSION_METADATA,
-            {"session_id": self.session_id, "schema_version": SCHEMA_VERSION, "file_index": str(self._index)},
-        )
-        channel_ids: dict[str, int] = {}
-        schema_ids: dict[str, int] = {}
-        for spec in self._specs:
-            if spec.schema_name not in schema_ids:
-                schema_ids[spec.schema_name] = writer.register_schema(
-                    spec.schema_name, SCHEMA_ENCODING, json.dumps(spec.schema, separators=(",", ":")).encode()
-                )
-            channel_ids[spec.topic] = writer.register_channel(
-                spec.topic, spec.message_encoding, schema_ids[spec.schema_name]
-            )
-        writer.add_metadata(
-            CHANNELS_METADATA,
-            {
-                str(cid): json.dumps({"topic": spec.topic, "schema": spec.schema_name})
-                for spec, cid in zip(self._specs, channel_ids.values(), strict=True)
-            },
-        )
-        self._writer = writer
-        self._channel_ids = channel_ids
-        self._since_size_check = 0
-        self.paths.append(path)
-        log.info("recording to %s", path)
-
-    def _finish_current(self) -> None:
-        if self._writer is None or self._file is None:
-            return
-        try:
-            self._writer.finish()
-            self._file.flush()
-        except OSError as exc:
-            raise McapWriteError(f"finishing {self.paths[-1]} failed: {exc.strerror or exc}") from None
-        finally:
-            self._file.close()
-            self._writer = None
-            self._file = None
-
-    def close(self) -> None:
-        """Finish the current file (summary, footer) and close it."""
-        self._finish_current()
-
-    def __enter__(self) -> "SessionWriter":
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    # ---------------------------------------------------------------- writing
-    @property
-    def current_path(self) -> Path | None:
-        return self.paths[-1] if self._writer is not None else None
-
-    def write(self, topic: str, data: bytes, *, log_time_ns: int, publish_time_ns: int, sequence: int) -> None:
-        """Append one message to ``topic``'s channel. ``sequence`` is stored modulo 2**32."""
-        if self._writer is None:
-            raise McapWriteError("the session writer is not open")
-        try:
-            channel_id = self._channel_ids[topic]
-        except KeyError:
-            raise McapWriteError(f"no channel registered for {topic!r}") from None
-        try:
-            self._writer.add_message(
-                channel_id, log_time=log_time_ns, data=data, publish_time=publish_time_ns, sequence=sequence & _UINT32
-            )
-        except OSError as exc:
-            raise McapWriteError(f"writing {self.paths[-1]} failed: {exc.strerror or exc}") from None
-        self.messages_written += 1
-        self.payload_bytes_written += len(data)
-        self._since_size_check += 1
-        if self._since_size_check >= self._SIZE_CHECK_EVERY:
-            self._since_size_check = 0
-            self._maybe_rotate()
-
-    def flush(self) -> None:
-        """Write the open chunk (if any) and hand every byte to the OS."""
-        if self._writer is None or self._file is None:
-            return
-        try:
-            self._writer.flush()
-        except OSError as exc:
-            raise McapWriteError(f"writing {self.paths[-1]} failed: {exc.strerror or exc}") from None
-        self._maybe_rotate()
-
-    def _maybe_rotate(self) -> None:
-        assert self._file is not None
-        if self._file.tell() >= self._rotate_size_bytes:
-            self._finish_current()
-            self._index += 1
-            self._open_next()
-
-
-# --------------------------------------------------------------------------- reading
 
 
 @dataclass(frozen=True)
@@ -657,4 +415,3 @@ def _stream(body: bytes) -> ReadDataStream:
 def _short(exc: BaseException) -> str:
     text = str(exc) or type(exc).__name__
     return text.splitlines()[0][:160]
-
