@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
 from services.bus.signals import stop_on_signals
-from services.recorder.config import RecorderConfig
+from services.recorder.config import FLUSH_PERIOD_MAX_S, RecorderConfig
 from services.recorder.errors import RecorderError
 from services.recorder.service import run
 from services.recording.errors import RecordingError
@@ -33,7 +33,7 @@ def add_recorder_args(parser: argparse.ArgumentParser) -> None:
     """The recorder's flags (shared with ``lfd record``)."""
     parser.add_argument("--out", type=Path, metavar="DIR", help="output folder (default $LFD_LOG_DIR or ./logs)")
     parser.add_argument("--rotate-mb", type=float, metavar="MB", help="rotate files above this size (default 512)")
-    parser.add_argument("--flush-s", type=float, metavar="S", help="flush period, at most 1 s (default 0.5)")
+    parser.add_argument("--flush-s", type=float, metavar="S", help=f"flush period, at most {FLUSH_PERIOD_MAX_S:g} s (default 0.5)")
     parser.add_argument("--no-foxglove", action="store_true", help="do not write the Foxglove pose channels")
     add_bus_args(parser)
 

@@ -13,6 +13,10 @@ from services.bus.config import BusConfig
 
 _SAFE_SESSION = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
+#: the longest flush period allowed, s: the recorder's promise that a SIGKILL loses at most
+#: about the last second of what was published
+FLUSH_PERIOD_MAX_S = 1.0
+
 
 class RecorderConfig(BaseModel):
     """Where and how the recorder writes MCAP files.
@@ -34,7 +38,7 @@ class RecorderConfig(BaseModel):
     flush_period_s: float = Field(
         default=0.5,
         gt=0,
-        le=1.0,
+        le=FLUSH_PERIOD_MAX_S,
         description="close the open chunk and hand it to the OS at least this often, so a SIGKILL loses at most ~1 s",
     )
     compression: Literal["zstd", "lz4", "none"] = Field(default="zstd", description="chunk compression")

@@ -4,6 +4,7 @@ checks) and the recorder's pipeline, without a bus."""
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from mcap.writer import Writer
 
 from schemas import foxglove
 from schemas import topics as T
+from schemas.base import SCHEMA_MAJOR, SCHEMA_VERSION
 from schemas.geometry import Pose
 from schemas.messages import ArmState, Clock, ObjectPose, ObjectPoses, RobotState, TeleopEvent
 from services.bus.node import ValidationCounter
@@ -225,6 +227,26 @@ def test_major_version_mismatch_is_refused(tmp_path):
         w.finish()
     with pytest.raises(SchemaVersionError, match="major"):
         read_file(path)
+
+
+def test_minor_version_mismatch_is_read_with_a_warning(tmp_path, caplog):
+    path = tmp_path / "newer.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        w.add_metadata(SESSION_METADATA, {"schema_version": f"{SCHEMA_MAJOR}.99", "session_id": "x", "file_index": "0"})
+        w.finish()
+    with caplog.at_level(logging.WARNING, logger="services.recording"):
+        msgs, _, report = read_file(path)
+    assert msgs == [] and report.finished
+    assert [r.levelno for r in caplog.records] == [logging.WARNING]
+    assert f"v{SCHEMA_MAJOR}.99" in caplog.text and f"v{SCHEMA_VERSION}" in caplog.text
+    caplog.clear()
+    with _writer(tmp_path / "own") as own:  # this build's own files: no warning
+        _write_clocks(own, 3)
+    with caplog.at_level(logging.WARNING, logger="services.recording"):
+        read_file(own.paths[0])
+    assert caplog.records == []
 
 
 # --------------------------------------------------------------------------- pipeline
