@@ -37,8 +37,8 @@ from services.bus.config import BusConfig
 from services.bus.errors import BusError
 from services.bus.node import Node, TypedPublisher, live_processes, query_stats
 from services.bus.signals import stop_on_signals
-from services.recorder.errors import McapReadError
-from services.recorder.mcap_io import SESSION_METADATA, Recording, read_recording
+from services.recording import McapReadError, Recording, read_recording
+from services.recording.layout import SESSION_METADATA
 from tools.local_bus import REPO_ROOT, PrivateRouter
 from tools.replay import Replayer, ReplayError, ReplayItem, build_items, compare_outputs, not_recorded_fields, select_topics
 
