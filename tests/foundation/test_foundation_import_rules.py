@@ -4,7 +4,7 @@
 - ``schemas`` imports only ``schemas`` and ``robot``;
 - a service package imports ``schemas``, ``robot``, the shared libraries under ``services``
   (``bus``, ``recording``) and itself, never ``sim`` (the simulator service excepted), another
-  service, or ``tools``;
+  service, or ``tools``; a shared library imports only ``schemas``, ``robot`` and itself;
 - ``sim`` imports ``sim``, ``robot`` and ``schemas``.
 
 Dynamic imports (``importlib.import_module("...")``, ``__import__("...")``) with a literal
@@ -67,6 +67,8 @@ def allowed(source: tuple[str, ...], target: str) -> bool:
             return service == "simulator"
         if top == "services":
             parts = target.split(".")
+            if service in SHARED_LIBRARIES:  # a shared library imports only schemas, robot and itself
+                return len(parts) > 1 and parts[1] == service
             return len(parts) == 1 or parts[1] in SHARED_LIBRARIES or parts[1] == service
         return False
     return True  # tools and tests may import anything
@@ -95,6 +97,8 @@ def test_every_package_imports_only_what_the_architecture_allows():
         (("services", "planner", "core.py"), "services.segmenter.pipeline", False),
         (("services", "planner", "core.py"), "services.bus.node", True),
         (("services", "simulator", "runner.py"), "sim.world", True),
+        (("services", "recording", "reader.py"), "services.bus.node", False),
+        (("services", "recorder", "service.py"), "services.recording.writer", True),
         (("robot", "kinematics.py"), "schemas.messages", False),
         (("schemas", "messages.py"), "robot.model", True),
         (("sim", "world.py"), "services.bus", False),
