@@ -17,12 +17,15 @@ def _reach(a, b, steps):
 
 
 def _demo(k, rng):
+    """Reach the block (gripper open; 30 + k samples, the last at the block), grasp, carry it
+    home (gripper closed; 28 + k samples). The block's position differs by up to 16 cm between
+    demonstrations, so the reach's end points agree in the block's frame, not the torso's."""
     target = np.array([0.6, 0.0, -0.1]) + rng.uniform(-0.08, 0.08, 3) * [1, 1, 0]
     path = np.vstack([_reach(HOME, target, 30 + k), _reach(target, HOME, 28 + k)])
     path += rng.normal(0, 2e-4, path.shape)
     T = path.shape[0]
     quat = np.tile([0, 0.7071, 0, 0.7071], (T, 1))
-    grip = np.full((T, 1), 0.04)
+    grip = np.concatenate([np.full(30 + k, 0.08), np.full(28 + k, 0.02)])[:, None]
     arm = np.hstack([path, quat, grip]).tolist()
     other = np.tile([0.3, -0.4, 0.1, 0, 0, 0, 1, 0.0], (T, 1)).tolist()
     obj = [*target, 0, 0, 0, 1]
@@ -40,12 +43,15 @@ def _demo(k, rng):
 
 
 def test_segments_map_to_samples_and_get_frames():
+    from services.segmenter.config import SegmenterConfig
+
     rng = np.random.default_rng(3)
     demos = [_demo(k, rng) for k in range(4)]
     calls = []
     seg = segment_demonstrations(
         demos,
-        sampler=SamplerConfig(chains=2, iterations=60, workers=1),
+        # the service's sampler settings for robot demonstrations, a short run
+        sampler=SegmenterConfig().sampler.model_copy(update={"chains": 2, "iterations": 60, "workers": 1}),
         seed=5,
         request_id="r1",
         progress=lambda arm, c, done, total: calls.append((arm, c, done, total)),
@@ -59,12 +65,13 @@ def test_segments_map_to_samples_and_get_frames():
         assert all(s.skill.startswith("left/") for s in ds.segments)
     # The segment that ends at the block is grounded in the block's frame in every demo;
     # the one that ends at home in the torso frame.
-    for demo, ds in zip(demos, seg.demos):
-        reach_end = len(demo.times_ns) // 2
-        containing = [s for s in ds.segments if s.start < reach_end <= s.end]
-        assert containing
-    frames = {s.frame for ds in seg.demos for s in ds.segments}
-    assert "torso" in frames
+    for k, ds in enumerate(seg.demos):
+        at_block = 29 + k  # the reach's last sample
+        containing = [s for s in ds.segments if s.start <= at_block < s.end]
+        assert len(containing) == 1, ds.segments
+        assert containing[0].frame == "block", f"{ds.demo_id}: the segment ending at the block: {containing[0]}"
+        assert containing[0].skill.endswith("@block")
+        assert ds.segments[-1].frame == m.TORSO_FRAME, f"{ds.demo_id}: the segment ending at home: {ds.segments[-1]}"
     assert seg.chains == 2 and len(seg.chain_log_probabilities) == 2
 
 
