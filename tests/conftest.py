@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 
 import pytest
 
@@ -35,3 +35,47 @@ def interrupt(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
     except subprocess.TimeoutExpired:
         proc.kill()
         raise
+
+
+def wait_until_taking_everything(node, services: Iterable[str], timeout_s: float = 60.0) -> int:
+    """Block until every one of ``services`` (the recorder, the viewer: processes that
+    subscribe to every topic with one wildcard subscription) has received a probe LogLine
+    published by ``node``, so later messages on any topic reach them. A liveliness token or
+    one matching subscriber says nothing about the others; this waits on the receipt itself.
+    Returns how many probes were published (each is recorded like any message)."""
+    import time
+
+    from schemas import topics
+    from schemas.messages import LogLine
+    from services.bus.node import query_stats
+
+    wanted = set(services)
+    pub = node.publisher(topics.LOG)
+    deadline = time.monotonic() + timeout_s
+    sent = 0
+    waiting = wanted
+    while time.monotonic() < deadline:
+        pub.publish(LogLine(stamp_ns=0, service="test", level="INFO", logger="probe", message="probe"))
+        sent += 1
+        received = {s: sum(e["received"] for e in query_stats(node.session, s, timeout_s=1.0)) for s in wanted}
+        waiting = {s for s, n in received.items() if n == 0}
+        if not waiting:
+            return sent
+    raise AssertionError(f"{sorted(waiting)} received none of {sent} probes in {timeout_s} s")
+
+
+def wait_processed(node, service: str, count: int, timeout_s: float = 60.0) -> None:
+    """Block until ``service`` reports (its stats queryable) at least ``count`` messages
+    handled: what it was sent has arrived and been dealt with, whatever the machine's load."""
+    import time
+
+    from services.bus.node import query_stats
+
+    deadline = time.monotonic() + timeout_s
+    processed = None
+    while time.monotonic() < deadline:
+        stats = query_stats(node.session, service, timeout_s=1.0)
+        processed = sum(e["processed"] for e in stats) if stats else None
+        if processed is not None and processed >= count:
+            return
+    raise AssertionError(f"{service} processed {processed} of {count} messages in {timeout_s} s")

@@ -1,5 +1,6 @@
 """`lfd up router recorder viewer` as local processes, messages through the stack, `lfd down`:
-every service exits cleanly and the recording is a finished MCAP holding what was sent."""
+every service exits cleanly, the recording is a finished MCAP holding what was sent and the
+viewer's .rrd draws every one of those messages."""
 
 import json
 import subprocess
@@ -8,7 +9,9 @@ import sys
 from schemas import topics as T
 from schemas.messages import TeleopEvent
 from services.bus import BusConfig, Node, live_processes
-from services.recorder.mcap_io import read_recording
+from services.recorder.mcap_io import SESSION_METADATA, read_recording
+from tests.conftest import wait_processed, wait_until_taking_everything
+from tests.rrd import read_rrd
 from tools.launcher import REPO_ROOT
 from tools.local_bus import free_loopback_port
 
@@ -29,10 +32,13 @@ def test_up_record_down(tmp_path):
         assert set(manifest) == {"router", "recorder", "viewer"}
         with Node("teleop", BusConfig(connect=[endpoint])) as node:
             assert {"recorder", "viewer"} <= {s for s, _ in live_processes(node.session)}
+            probes = wait_until_taking_everything(node, ["recorder", "viewer"])
             pub = node.publisher(T.TELEOP_EVENT)
             assert pub.wait_for_subscribers(10)
             for i in range(300):
                 pub.publish(TeleopEvent(stamp_ns=i * 1000, kind="stop", note=f"n{i}"))
+            for service in ("recorder", "viewer"):  # everything arrived before `lfd down`
+                wait_processed(node, service, probes + 300)
     finally:
         down = _lfd("down", "--logs", str(tmp_path), env=env)
     assert down.returncode == 0, down.stderr
@@ -41,7 +47,16 @@ def test_up_record_down(tmp_path):
     assert all(r.finished and r.intact for r in rec.reports)
     notes = [json.loads(msg.data)["note"] for msg in rec.messages if msg.topic == T.TELEOP_EVENT.key]
     assert notes == [f"n{i}" for i in range(300)]
-    assert (tmp_path / "e2e.rrd").stat().st_size > 0
+    assert {msg.topic for msg in rec.messages} == {T.TELEOP_EVENT.key, T.LOG.key}
+    assert sum(msg.topic == T.LOG.key and json.loads(msg.data)["logger"] == "probe" for msg in rec.messages) == probes
+    assert [r.metadata[SESSION_METADATA]["session_id"] for r in rec.reports] == ["e2e"]
+    # the viewer drew every event, in order, on the sim-time timeline
+    view = read_rrd(tmp_path / "e2e.rrd")
+    assert view.recording_id == "e2e"
+    events = view.entities["events/teleop"]
+    assert [t[0] for t in events.values("TextLog:text")] == [f"stop arm=None correction=False n{i}" for i in range(300)]
+    assert events.sim_time_ns == [i * 1000 for i in range(300)]
+    assert len(view.entities["logs/test"].values("TextLog:text")) == probes
     assert json.loads((tmp_path / "run" / "stack.json").read_text()) == {}
 
 

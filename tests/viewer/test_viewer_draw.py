@@ -1,6 +1,5 @@
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -10,9 +9,9 @@ from schemas import messages as m
 from schemas import topics as T
 from schemas.geometry import Pose
 from services.bus.config import BusConfig
-from services.bus.node import Node, query_stats
+from services.bus.node import Node
 from services.viewer.draw import draw
-from tests.conftest import interrupt
+from tests.conftest import interrupt, wait_processed
 from tests.rrd import read_rrd
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -56,17 +55,6 @@ def _messages():
     ]
 
 
-def _wait_processed(node: Node, count: int, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    processed = None
-    while time.monotonic() < deadline:
-        stats = query_stats(node.session, "viewer", timeout_s=1.0)
-        processed = stats[0]["processed"] if stats else None
-        if processed is not None and processed >= count:
-            return
-    raise AssertionError(f"the viewer processed {processed} of {count} messages in {timeout_s} s")
-
-
 def test_viewer_service_records_what_it_draws(router_endpoint, tmp_path):
     """The viewer service on a real router writes an .rrd whose entities are those it draws,
     on the sim-time timeline, with the values it was sent (read back with Rerun's reader)."""
@@ -82,7 +70,7 @@ def test_viewer_service_records_what_it_draws(router_endpoint, tmp_path):
                 assert pub.wait_for_subscribers(60.0), f"the viewer never subscribed to {topic.key}"
             for topic, msg in messages:
                 publishers[topic].publish(msg)
-            _wait_processed(node, len(messages), 60.0)
+            wait_processed(node, "viewer", len(messages))
         finally:
             code = interrupt(proc)
     log = stderr_path.read_text()
