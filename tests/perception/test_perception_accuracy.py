@@ -15,38 +15,52 @@ SIDES_M = {3: 0.05, 4: 0.05, 7: 0.04}
 
 
 def _marker_errors(pipeline: PerceptionPipeline, *, seed: int, frames: int, settings: syn.RenderSettings):
-    """Position (m) and angle (deg) errors of every detected marker, and the number placed."""
+    """Position (m) and angle (deg) errors of every detected marker, the markers placed per
+    frame ``{frame: {ids}}``, and per detection ``(frame, marker_id, depth_status)``. A marker
+    reported twice in one frame, or one that was not placed, fails here."""
     rng = np.random.default_rng(seed)
-    errors, placed = [], 0
+    errors, placed, detections = [], {}, []
     for k in range(frames):
         truth = {mid: syn.random_marker_pose(rng, distance_m=(0.6, 1.2), max_tilt_deg=50.0) for mid in SIDES_M}
         patches = [syn.Patch(camera_from_patch=pose, marker_id=mid, side_m=SIDES_M[mid]) for mid, pose in truth.items()]
         image = syn.render(patches, settings=settings, rng=rng, stamp_ns=k)
-        placed += len(truth)
-        for pose in pipeline.marker_poses(image):
+        placed[k] = set(truth)
+        poses = pipeline.marker_poses(image)
+        ids = [pose.marker_id for pose in poses]
+        assert len(ids) == len(set(ids)) and set(ids) <= placed[k], f"frame {k}: detected {ids} of {sorted(placed[k])}"
+        for pose in poses:
             gt = truth[pose.marker_id]
+            detections.append((k, pose.marker_id, pose.depth_status))
             errors.append(
                 (
                     float(np.linalg.norm(pose.camera_from_marker[:3, 3] - gt[:3, 3])),
                     float(np.degrees(rotation_angle_rad(pose.camera_from_marker, gt))),
                 )
             )
-    return np.array(errors), placed
+    return np.array(errors), placed, detections
+
+
+def _missed(placed: dict[int, set[int]], detections) -> list[tuple[int, int]]:
+    found = {(k, mid) for k, mid, _ in detections}
+    return sorted((k, mid) for k, ids in placed.items() for mid in ids if (k, mid) not in found)
 
 
 def test_perception_marker_poses_with_depth_meet_the_targets(pipeline: PerceptionPipeline) -> None:
-    errors, placed = _marker_errors(pipeline, seed=11, frames=6, settings=syn.RenderSettings())
-    assert len(errors) >= 0.85 * placed
+    # near (0.6-1.2 m), tilted at most 50 degrees, no occluder: every marker of every frame is found
+    errors, placed, detections = _marker_errors(pipeline, seed=11, frames=6, settings=syn.RenderSettings())
+    assert not _missed(placed, detections), f"missed (frame, marker): {_missed(placed, detections)}"
     position_mm, angle_deg = errors[:, 0] * 1000, errors[:, 1]
     assert np.median(position_mm) < 2.0 and position_mm.max() < 15.0
     assert np.median(angle_deg) < 1.0 and angle_deg.max() < 5.0
-    assert all(p.depth_used for p in pipeline.last_marker_poses) or not pipeline.last_marker_poses
+    not_refined = [d for d in detections if d[2] != "used"]
+    assert not not_refined, f"depth refinement not used for (frame, marker, status): {not_refined}"
 
 
 def test_perception_marker_poses_without_depth_use_pnp_only(perception_config: PerceptionConfig) -> None:
     pipeline = PerceptionPipeline(perception_config)
-    errors, placed = _marker_errors(pipeline, seed=12, frames=5, settings=syn.RenderSettings(with_depth=False))
-    assert len(errors) >= 0.85 * placed
+    errors, placed, detections = _marker_errors(pipeline, seed=12, frames=5, settings=syn.RenderSettings(with_depth=False))
+    assert not _missed(placed, detections), f"missed (frame, marker): {_missed(placed, detections)}"
+    assert {status for *_, status in detections} == {"no_depth"}
     assert np.median(errors[:, 0]) < 0.005
     assert np.median(errors[:, 1]) < 2.0
 
@@ -65,7 +79,8 @@ def test_perception_depth_refinement_beats_pnp_on_small_oblique_markers(percepti
         for store, pipe in ((depth_err, with_depth), (pnp_err, pnp_only)):
             for pose in pipe.marker_poses(image):
                 store.append(np.linalg.norm(pose.camera_from_marker[:3, 3] - truth[pose.marker_id][:3, 3]))
-    assert depth_err and pnp_err
+    # both find the same markers (the detector is shared), at least 12 of the 15 placed at this range
+    assert len(depth_err) == len(pnp_err) >= 12, (len(depth_err), len(pnp_err))
     assert np.median(depth_err) < np.median(pnp_err)
     assert np.percentile(depth_err, 95) < 0.005
 
@@ -97,8 +112,10 @@ def test_perception_object_pose_from_two_offset_markers_in_torso_frame(pipeline:
 
 
 def test_perception_jpeg_frames_are_accurate_too(pipeline: PerceptionPipeline) -> None:
-    errors, placed = _marker_errors(pipeline, seed=13, frames=3, settings=syn.RenderSettings(color_encoding="jpeg"))
-    assert len(errors) >= 0.8 * placed
+    errors, placed, detections = _marker_errors(pipeline, seed=13, frames=3, settings=syn.RenderSettings(color_encoding="jpeg"))
+    missed = _missed(placed, detections)
+    assert len(missed) <= 0.2 * sum(len(ids) for ids in placed.values()), f"missed (frame, marker): {missed}"
+    assert all(any(k == frame for k, *_ in detections) for frame in placed), "a frame without any detection"
     assert np.median(errors[:, 0]) < 0.003 and np.median(errors[:, 1]) < 1.5
 
 
