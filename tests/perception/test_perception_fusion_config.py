@@ -37,6 +37,35 @@ def test_perception_fusion_rejects_the_disagreeing_marker() -> None:
     assert 0.0 < fused.quality <= 1.0
 
 
+def test_perception_fusion_weights_the_inliers_by_quality() -> None:
+    """Two agreeing markers (within the gates) of very different quality: the fused pose lies
+    near the good one (weighted mean 1.5 mm, 0.8 deg from it), not half way (plain mean 7.5 mm, 4 deg)."""
+    good = _Vote(1, _pose([0.500, 0.1, 0.0], 0.0), 0.9)
+    poor = _Vote(2, _pose([0.515, 0.1, 0.0], 8.0), 0.1)
+    fused = fuse_votes("board", [good, poor], FusionConfig())
+    assert fused.marker_ids == (1, 2) and fused.rejected_ids == ()
+    np.testing.assert_allclose(fused.torso_from_object[:3, 3], [0.9 * 0.500 + 0.1 * 0.515, 0.1, 0.0], atol=1e-4)
+    yaw_deg = np.degrees(Rotation.from_matrix(fused.torso_from_object[:3, :3]).as_euler("xyz")[2])
+    assert abs(yaw_deg - 0.8) < 0.1, yaw_deg
+    # the same votes, equally good: half way
+    equal = fuse_votes("board", [_Vote(1, good.torso_from_object, 0.5), _Vote(2, poor.torso_from_object, 0.5)], FusionConfig())
+    np.testing.assert_allclose(equal.torso_from_object[:3, 3], [0.5075, 0.1, 0.0], atol=1e-4)
+
+
+def test_perception_fusion_medoid_is_quality_weighted() -> None:
+    """One good marker against two poor ones that agree with each other 3 cm away: the
+    quality-weighted medoid is the good marker, so the poor pair is rejected (an unweighted
+    medoid would pick the pair and reject the good one)."""
+    votes = [
+        _Vote(1, _pose([0.50, 0.1, 0.0]), 0.95),
+        _Vote(2, _pose([0.53, 0.1, 0.0]), 0.1),
+        _Vote(3, _pose([0.53, 0.1, 0.0]), 0.1),
+    ]
+    fused = fuse_votes("board", votes, FusionConfig())
+    assert fused.marker_ids == (1,) and fused.rejected_ids == (2, 3)
+    np.testing.assert_allclose(fused.torso_from_object[:3, 3], [0.50, 0.1, 0.0], atol=1e-9)
+
+
 def test_perception_fusion_of_one_marker_is_that_marker() -> None:
     vote = _Vote(5, _pose([0.4, 0.0, 0.1], 30.0), 0.6)
     fused = fuse_votes("cup", [vote], FusionConfig())
