@@ -8,7 +8,6 @@ import queue
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +30,21 @@ def _state(stamp_ns: int, row) -> m.RobotState:
     return m.RobotState(stamp_ns=stamp_ns, joint_names=[], joint_positions_rad=[], joint_velocities_rad_s=[], left=arm, right=other)
 
 
+def _next(q: queue.Queue, what: str, timeout_s: float = 60.0):
+    try:
+        return q.get(timeout=timeout_s)
+    except queue.Empty:
+        raise AssertionError(f"no {what} within {timeout_s:.0f} s") from None
+
+
 def test_sigterm_cancels_a_running_segmentation(router_endpoint: str, tmp_path: Path) -> None:
     rng = np.random.default_rng(4)
     progress: queue.Queue = queue.Queue()
+    demonstrations: queue.Queue = queue.Queue()
     stderr_path = tmp_path / "segmenter.stderr"
     with Node("test-segmenter-stop", BusConfig(connect=[router_endpoint])) as node:
         node.subscribe(topics.SEGMENTER_PROGRESS, lambda _topic, msg: progress.put(msg))
+        node.subscribe(topics.DEMONSTRATION, lambda _topic, msg: demonstrations.put(msg))
         with stderr_path.open("wb") as stderr:
             proc = subprocess.Popen([sys.executable, "-m", "services.segmenter", "--connect", router_endpoint],
                                     cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=stderr)
@@ -46,31 +54,36 @@ def test_sigterm_cancels_a_running_segmentation(router_endpoint: str, tmp_path: 
                 for pub in pubs.values():
                     assert pub.wait_for_subscribers(60.0), f"the segmenter never subscribed to {pub.topic.key}"
                 t = 0
+                # The segmenter assembles by sim-time stamps, whatever the interleaving of topics
+                # (services/segmenter/assembly.py); each demonstration is waited for as it comes out.
                 for k in range(2):
                     demo = _demo(k, rng)
                     pubs[topics.TELEOP_EVENT].publish(m.TeleopEvent(stamp_ns=t, kind="demo_start", arm="left"))
-                    time.sleep(0.2)
                     for row in demo.left:
                         pubs[topics.ROBOT_STATE].publish(_state(t, row))
                         t += PERIOD_NS
-                    time.sleep(0.2)
                     pubs[topics.TELEOP_EVENT].publish(m.TeleopEvent(stamp_ns=t, kind="demo_end"))
-                    time.sleep(0.2)
-                for _ in range(60):  # sim time runs on past perception's wait: the demonstrations finish
-                    pubs[topics.ROBOT_STATE].publish(_state(t, demo.left[-1]))
-                    t += PERIOD_NS
-                time.sleep(0.5)
-                pubs[topics.SEGMENT_REQUEST].publish(m.SegmentRequest(stamp_ns=t, request_id="long", chains=2, iterations=10_000_000))
-                msg = progress.get(timeout=60.0)
-                assert msg.phase == "preprocessing", msg
-                workers = wait_for_chain_workers(proc.pid, 2, timeout_s=120.0)
-                assert len(workers) == 2, "the chain workers never started"
-                time.sleep(3.0)  # past their warm-up: the chains are sampling
-                assert progress.empty(), progress.get()  # still running (10 million sweeps)
+                    for _ in range(60):  # sim time runs on past perception's wait: the demonstration finishes
+                        pubs[topics.ROBOT_STATE].publish(_state(t, demo.left[-1]))
+                        t += PERIOD_NS
+                    done = _next(demonstrations, f"Demonstration {k + 1}")
+                    assert len(done.times_ns) == len(demo.times_ns), (len(done.times_ns), len(demo.times_ns))
+                # The first sampling report is the gate's 10 % (3000 sweeps of both chains, about a
+                # second on one free core): the chains are sampling, and 9 times that is left to run.
+                iterations = 30_000
+                pubs[topics.SEGMENT_REQUEST].publish(m.SegmentRequest(stamp_ns=t, request_id="long", chains=2, iterations=iterations))
+                msg = _next(progress, "progress")
+                assert msg.phase == "preprocessing" and msg.request_id == "long", msg
+                assert msg.detail.startswith("2 demonstrations"), msg
+                msg = _next(progress, "sampling progress", timeout_s=300.0)  # both chains are sampling
+                assert (msg.phase, msg.iteration, msg.total_iterations) == ("sampling", iterations // 10, iterations), msg
+                workers = wait_for_chain_workers(proc.pid, 2, timeout_s=10.0)
+                assert len(workers) == 2, f"the chains report progress but the chain workers are {workers}"
                 proc.send_signal(signal.SIGTERM)
                 code = proc.wait(timeout=15.0)
-                while True:
-                    msg = progress.get(timeout=10.0)
+                while True:  # any sampling reports already sent, then the cancellation
+                    msg = _next(progress, "the failed report", timeout_s=10.0)
+                    assert msg.phase in ("sampling", "failed"), msg
                     if msg.phase == "failed":
                         break
                 assert "cancelled" in msg.detail
