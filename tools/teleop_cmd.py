@@ -121,6 +121,9 @@ def _keys(client: TeleopClient, args: argparse.Namespace) -> int:
         print("lfd teleop keys: needs a terminal", file=sys.stderr)
         return 2
     arm = args.arm
+    # Zenoh drops puts sent before a subscriber matches: a key pressed at once must not be lost
+    client.wait_for_consumers(3.0)
+    client.wait_for_target_consumers(3.0)
     print(KEY_HELP)
     print(f"arm: {arm}")
     fd = sys.stdin.fileno()
