@@ -204,7 +204,8 @@ def test_every_marker_is_detected_in_a_render(camera_world, config):
 
 
 @pytest.fixture(scope="module")
-def straight_run(physics_world, kinematics):
+def straight_run(shared_physics_world, kinematics):
+    physics_world = shared_physics_world  # reset here; the fixture keeps only the run's outcome
     config = physics_world.reset("assembly", config="straight-2")
     return run_teacher(physics_world, make_teacher("assembly", config, seed=3), kinematics)
 

@@ -9,7 +9,8 @@ from sim.teachers.runner import run_teacher
 
 
 @pytest.fixture(scope="module")
-def demo_run(physics_world, kinematics):
+def demo_run(shared_physics_world, kinematics):
+    physics_world = shared_physics_world  # reset here; the fixture keeps only the run's outcome
     config = physics_world.reset("pick-place", config="demo-2")
     teacher = make_teacher("pick-place", config, seed=11)
     return run_teacher(physics_world, teacher, kinematics)
