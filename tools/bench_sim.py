@@ -10,6 +10,9 @@ Measures, on this machine:
   rendered and encoded at --camera-hz (default 5 Hz) and IK at every control tick;
 - teacher success per task over --configs seeded novel configurations (`seed-1000`...).
 
+A small run (a smoke test): `--quick --configs 0 --rtf-sim-s 1` (no teacher-success section,
+the real-time factor over the first sim second of the demonstration only).
+
 Prints one JSON document on stdout; progress goes to stderr.
 """
 
@@ -28,9 +31,12 @@ logger = logging.getLogger(__name__)
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="5 configurations per task, shorter timings")
-    parser.add_argument("--configs", type=int, default=20, help="seeded configurations per task (default 20)")
+    parser.add_argument("--configs", type=int, default=None,
+                        help="seeded configurations per task (default 20, 5 with --quick; 0 skips teacher success)")
     parser.add_argument("--camera-hz", type=float, default=5.0, help="camera rate for the real-time factor (Hz)")
     parser.add_argument("--tasks", nargs="*", default=None, help="tasks to evaluate (default: every task with a teacher)")
+    parser.add_argument("--rtf-sim-s", type=float, default=None,
+                        help="measure the real-time factor over at most this much sim time (default: the whole demonstration)")
 
 
 def _progress(message: str) -> None:
@@ -77,7 +83,7 @@ def _render_timings(world, frames: int) -> dict[str, float]:
     }
 
 
-def _real_time_factor(world, kinematics, camera_hz: float) -> dict[str, float]:
+def _real_time_factor(world, kinematics, camera_hz: float, max_sim_s: float | None = None) -> dict[str, object]:
     from sim.camera import encode_color, encode_depth_png16
     from sim.teachers import make_teacher
     from sim.teachers.runner import run_teacher
@@ -96,7 +102,8 @@ def _real_time_factor(world, kinematics, camera_hz: float) -> dict[str, float]:
 
     start_ns = world.time_ns
     wall = time.perf_counter()
-    result = run_teacher(world, teacher, kinematics, settle_s=0.5, on_tick=on_tick)
+    limit = {} if max_sim_s is None else {"max_duration_s": max_sim_s}
+    result = run_teacher(world, teacher, kinematics, settle_s=0.5, on_tick=on_tick, **limit)
     wall = time.perf_counter() - wall
     sim_s = (world.time_ns - start_ns) * 1e-9
     return {
@@ -104,7 +111,8 @@ def _real_time_factor(world, kinematics, camera_hz: float) -> dict[str, float]:
         "rtf_sim_s": round(sim_s, 2),
         "rtf_wall_s": round(wall, 2),
         "rtf_frames": frames[0],
-        "rtf_run_success": bool(result.success),
+        # a run cut short by --rtf-sim-s is not judged
+        "rtf_run_success": None if max_sim_s is not None and result.timed_out else bool(result.success),
     }
 
 
@@ -140,9 +148,9 @@ def run(args: argparse.Namespace) -> int:
     from sim.teachers import teacher_names
     from sim.world import World
 
-    n_configs = 5 if args.quick else int(args.configs)
-    if n_configs < 1 or args.camera_hz <= 0:
-        print("lfd bench sim: --configs must be >= 1 and --camera-hz > 0", file=sys.stderr)
+    n_configs = int(args.configs) if args.configs is not None else (5 if args.quick else 20)
+    if n_configs < 0 or args.camera_hz <= 0 or (args.rtf_sim_s is not None and args.rtf_sim_s <= 0):
+        print("lfd bench sim: --configs must be >= 0, --camera-hz and --rtf-sim-s > 0", file=sys.stderr)
         return 2
     tasks = list(args.tasks) if args.tasks else list(teacher_names())
     unknown = sorted(set(tasks) - set(teacher_names()))
@@ -163,9 +171,9 @@ def run(args: argparse.Namespace) -> int:
     _progress("render timing ...")
     report.update(_render_timings(camera_world, 5 if args.quick else 20))
     _progress("real-time factor (teacher + IK + camera) ...")
-    report.update(_real_time_factor(camera_world, kinematics, args.camera_hz))
+    report.update(_real_time_factor(camera_world, kinematics, args.camera_hz, args.rtf_sim_s))
     report["teachers"] = {}
-    for task in tasks:
+    for task in tasks if n_configs else []:
         _progress(f"teacher success: {task} over {n_configs} configurations ...")
         report["teachers"][task] = _teacher_success(physics_world, kinematics, task, n_configs)  # type: ignore[index]
     print(json.dumps(report, indent=2))
