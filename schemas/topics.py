@@ -20,6 +20,9 @@ ALIVE_PREFIX = f"{PREFIX}/alive"
 #: Per-process control queryables: ``lfd/v1/ctl/<service>/<name>``.
 CONTROL_PREFIX = f"{PREFIX}/ctl"
 
+#: Payloads above this size are refused unread and counted (a topic may allow more), bytes.
+DEFAULT_MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
+
 #: Every process of the stack, in start order.
 SERVICES: tuple[str, ...] = (
     "router",
@@ -45,6 +48,8 @@ class Topic:
     producers: tuple[str, ...]
     consumers: tuple[str, ...]
     description: str
+    #: a larger payload on this key is refused before parsing, and counted
+    max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES
 
     @property
     def schema_name(self) -> str:
@@ -70,7 +75,9 @@ TELEOP_EVENT = Topic(
     ("segmenter", "planner", "executor"),
     "demonstration boundaries, arm switches, stop, corrections",
 )
-HEAD_IMAGE = Topic(_k("camera", "head"), m.CameraImage, ("simulator",), ("perception",), "head RGB-D frames, compressed")
+HEAD_IMAGE = Topic(
+    _k("camera", "head"), m.CameraImage, ("simulator",), ("perception",), "head RGB-D frames, compressed", 32 * 1024 * 1024
+)
 OBJECT_POSES = Topic(
     _k("perception", "objects"), m.ObjectPoses, ("perception",), ("segmenter", "planner"), "object poses from fiducials"
 )

@@ -43,11 +43,14 @@ def encode(msg: Message) -> bytes:
 
 
 class ValidationCounter:
-    """Counts payloads that failed validation, per key, and logs the first of each key once."""
+    """Counts payloads that were refused, per key: invalid ones (failed validation) and
+    oversized ones (above the topic's ``max_payload_bytes``, refused unread). The first of
+    each key and kind is logged once."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self.counts: collections.Counter[str] = collections.Counter()
+        self.oversized: collections.Counter[str] = collections.Counter()
 
     def record(self, key: str, error: Exception) -> None:
         with self._lock:
@@ -57,16 +60,33 @@ class ValidationCounter:
             detail = str(error).splitlines()
             log.warning("dropping invalid payload on %s (further ones counted silently): %s", key, " | ".join(detail[:3]))
 
+    def record_oversized(self, key: str, size_bytes: int, limit_bytes: int) -> None:
+        with self._lock:
+            self.oversized[key] += 1
+            first = self.oversized[key] == 1
+        if first:
+            log.warning(
+                "refusing a %d-byte payload on %s: above its limit of %d bytes (further ones counted silently)",
+                size_bytes,
+                key,
+                limit_bytes,
+            )
+
     def total(self) -> int:
         with self._lock:
-            return sum(self.counts.values())
+            return sum(self.counts.values()) + sum(self.oversized.values())
 
 
 def decode(topic: Topic, payload: bytes, counter: ValidationCounter | None = None) -> Message | None:
-    """Validate ``payload`` against the topic's model; ``None`` (counted, logged once) when invalid."""
+    """Validate ``payload`` against the topic's model; ``None`` (counted, logged once) when it
+    is larger than the topic allows (refused unread) or invalid."""
+    if len(payload) > topic.max_payload_bytes:
+        if counter is not None:
+            counter.record_oversized(topic.key, len(payload), topic.max_payload_bytes)
+        return None
     try:
         return topic.model.model_validate_json(payload)
-    except (ValidationError, ValueError, UnicodeDecodeError) as exc:
+    except (ValidationError, ValueError, UnicodeDecodeError, RecursionError) as exc:
         if counter is not None:
             counter.record(topic.key, exc)
         return None
@@ -85,6 +105,8 @@ class TypedPublisher:
         )
         self._seq = 0
         self._lock = threading.Lock()
+        #: puts made while no subscriber matched (Zenoh drops them: no route, e.g. the router is down)
+        self.unmatched_puts = 0
         self._matched = threading.Event()
         self._listener = self._pub.declare_matching_listener(self._on_matching)
         if self._pub.matching_status.matching:
@@ -103,11 +125,15 @@ class TypedPublisher:
         with self._lock:
             msg.seq = self._seq
             self._seq += 1
+            if not self._matched.is_set():
+                self.unmatched_puts += 1
             self._pub.put(encode(msg))
         return msg
 
     def put_raw(self, payload: bytes) -> None:
         """Send a payload as recorded (replay): no validation, ``seq`` untouched."""
+        if not self._matched.is_set():
+            self.unmatched_puts += 1
         self._pub.put(payload)
 
     @property
@@ -210,7 +236,7 @@ class Node:
         self.service = service
         self.cfg = cfg or BusConfig()
         self.instance = instance or uuid.uuid4().hex[:8]
-        self.session = open_session(self.cfg)
+        self.session = open_session(self.cfg, service=service)
         self.invalid = ValidationCounter()
         self._subscribers: list[Any] = []
         self._publishers: list[TypedPublisher] = []
@@ -218,9 +244,8 @@ class Node:
         self._inboxes: list[Inbox] = []
         self._closed = False
         self._token = self.session.liveliness().declare_token(alive_key(service, self.instance))
-        self._queryables.append(
-            self.session.declare_queryable(control_key(service, f"{self.instance}/stats"), self._answer_stats)
-        )
+        self._stats_key = control_key(service, f"{self.instance}/stats")
+        self._queryables.append(self.session.declare_queryable(self._stats_key, self._answer_stats))
         log.debug("%s/%s joined the bus (zid %s)", service, self.instance, self.session.zid())
 
     # ------------------------------------------------------------------ publishing
@@ -276,15 +301,22 @@ class Node:
         self._inboxes.append(inbox)
 
     # ------------------------------------------------------------------ control
-    def _answer_stats(self, query: zenoh.Query) -> None:
-        stats = {
+    def stats(self) -> dict[str, Any]:
+        """What ``lfd status --stats`` shows for this process."""
+        return {
             "service": self.service,
             "instance": self.instance,
             "received": sum(i.received for i in self._inboxes),
             "processed": sum(i.processed for i in self._inboxes),
             "invalid": dict(self.invalid.counts),
+            "oversized": dict(self.invalid.oversized),
+            "unmatched_puts": {p.topic.key: p.unmatched_puts for p in self._publishers if p.unmatched_puts},
         }
-        query.reply(query.key_expr, json.dumps(stats).encode())
+
+    def _answer_stats(self, query: zenoh.Query) -> None:
+        # On this instance's own key, not the query's (a wildcard): replies on one key are
+        # consolidated into one, so several instances of a service would look like one.
+        query.reply(self._stats_key, json.dumps(self.stats()).encode())
 
     def flush(self, timeout_s: float = 5.0) -> bool:
         """Block until the router has taken every message this session has put so far.
@@ -353,7 +385,8 @@ def live_processes(session: zenoh.Session, timeout_s: float = 1.0) -> list[tuple
 def query_stats(session: zenoh.Session, service: str, timeout_s: float = 1.0) -> list[dict[str, Any]]:
     """Stats (received/processed/invalid) of every live instance of ``service``."""
     out = []
-    for reply in session.get(control_key(service, "*/stats"), timeout=timeout_s):
+    replies = session.get(control_key(service, "*/stats"), timeout=timeout_s, consolidation=zenoh.ConsolidationMode.NONE)
+    for reply in replies:
         if reply.ok is not None:
             out.append(json.loads(reply.ok.payload.to_bytes()))
     return out

@@ -99,3 +99,27 @@ def test_router_port_in_use_is_one_clear_line(router_endpoint):
     assert out.returncode == 1
     assert "address already in use" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_every_instance_of_a_service_answers_stats(cfg):
+    """Replies on one key are consolidated into one: each instance replies on its own key."""
+    with Node("perception", cfg, instance="p1"), Node("perception", cfg, instance="p2"), Node("status", cfg) as probe:
+        stats = query_stats(probe.session, "perception")
+        assert sorted(s["instance"] for s in stats) == ["p1", "p2"]
+        assert all(s["oversized"] == {} and s["unmatched_puts"] == {} for s in stats)
+
+
+def test_oversized_payloads_are_refused_unread_and_counted(cfg):
+    limit = T.TELEOP_EVENT.max_payload_bytes
+    with Node("teleop", cfg) as a, Node("segmenter", cfg) as b:
+        inbox = b.inbox([T.TELEOP_EVENT])
+        pub = a.publisher(T.TELEOP_EVENT)
+        assert pub.wait_for_subscribers(5.0)
+        huge = TeleopEvent(stamp_ns=1, kind="stop", note="x" * (limit + 1))
+        pub.publish(huge)  # valid, but larger than the topic allows
+        pub.publish(TeleopEvent(stamp_ns=2, kind="stop"))
+        item = inbox.get(5.0)
+        assert item is not None and item[1].stamp_ns == 2
+        assert b.invalid.oversized[T.TELEOP_EVENT.key] == 1 and b.invalid.counts[T.TELEOP_EVENT.key] == 0
+        (stats,) = query_stats(a.session, "segmenter")
+        assert stats["oversized"] == {T.TELEOP_EVENT.key: 1}
