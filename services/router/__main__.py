@@ -1,5 +1,12 @@
 """The Zenoh router every other process connects to: a Python session in router mode.
 
+``python -m services.router [--listen ENDPOINT]... [--connect ROUTER]... [--acl topics|FILE]``
+
+One router per host: the host's services connect to it, and it connects to the other hosts'
+routers (``--connect``, retried for ever). With ``$LFD_TLS_DIR`` every ``tls/`` link is mutual
+TLS; ``--acl topics`` (or ``$LFD_ACL``) enforces who may publish the protected topics
+(:mod:`services.bus.security`). deploy/README.md describes a multi-host deployment.
+
 ``python -m services.router --check`` exits 0 when a router answers (the compose health check).
 """
 
@@ -19,11 +26,20 @@ from services.bus.signals import stop_on_signals
 log = logging.getLogger("router")
 
 
-def main(listen: list[str]) -> None:
+def main(listen: list[str], peers: list[str], acl: str | None) -> None:
     stop = stop_on_signals()
-    cfg = BusConfig(mode="router", listen=listen, connect=[])
+    values: dict[str, object] = {"mode": "router", "listen": listen, "connect": peers}
+    if acl is not None:
+        values["acl"] = acl
+    cfg = BusConfig(**values)  # type: ignore[arg-type]
     with Node("router", cfg):
-        log.info("router listening on %s", ", ".join(listen))
+        log.info(
+            "router listening on %s%s%s%s",
+            ", ".join(listen),
+            f"; peers {', '.join(peers)}" if peers else "",
+            "; mutual TLS" if cfg.tls_dir else "",
+            f"; access control {cfg.acl}" if cfg.acl else "",
+        )
         stop.wait()
     log.info("router stopped")
 
@@ -37,11 +53,21 @@ def check(endpoint: str) -> int:
         return 1
 
 
+def _split(values: list[str] | None, env: str) -> list[str]:
+    if values:
+        return list(values)
+    return [v for v in os.environ.get(env, "").split(",") if v]
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(prog="python -m services.router", description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--listen", action="append", metavar="ENDPOINT", help=f"default $LFD_ROUTER_LISTEN or {DEFAULT_ROUTER_ENDPOINT}"
+        "--listen", action="append", metavar="ENDPOINT", help=f"default $LFD_ROUTER_LISTEN (comma-separated) or {DEFAULT_ROUTER_ENDPOINT}"
     )
+    parser.add_argument(
+        "--connect", action="append", metavar="ROUTER", help="another host's router, e.g. tls/host-b:7447 (default $LFD_ROUTER_PEERS, comma-separated)"
+    )
+    parser.add_argument("--acl", metavar="topics|FILE", help="access control: 'topics' (the topic table's producers) or a JSON5 file")
     parser.add_argument(
         "--check",
         metavar="ENDPOINT",
@@ -55,7 +81,7 @@ if __name__ == "__main__":
     if args.check:
         raise SystemExit(check(args.check))
     try:
-        main(args.listen or [os.environ.get("LFD_ROUTER_LISTEN", DEFAULT_ROUTER_ENDPOINT)])
+        main(_split(args.listen, "LFD_ROUTER_LISTEN") or [DEFAULT_ROUTER_ENDPOINT], _split(args.connect, "LFD_ROUTER_PEERS"), args.acl)
     except BusError as exc:
         print(f"router: {exc}", file=sys.stderr)
         raise SystemExit(1) from None
