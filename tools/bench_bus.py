@@ -8,7 +8,9 @@ zero loss.
 
 Phases:
 
-1. round trip: client -> router -> echo client -> router -> client, one message at a time;
+1. round trip: client -> router -> echo client -> router -> client, one message at a time,
+   through the typed bus and as raw Zenoh puts of the same payload, in alternating blocks;
+   the ratio typed / raw at p50 and p99 is the typed layer's cost (target <= 1.2);
 2. recorder at a paced rate (default 20,000 msgs/s): publish rate achieved, how long the
    recorder needs to have written everything, messages in the file (loss = sent - recorded);
 3. sustained publish as fast as possible with the recorder running, and the recorder's rate;
@@ -29,18 +31,30 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
+
+import zenoh
 
 from schemas import topics as T
 from schemas.messages import Clock
 from services.bus.config import BusConfig
-from services.bus.node import Node, query_stats
+from services.bus.node import ENCODING, Node, decode, encode, query_stats
 from services.recording import read_recording
 from tools.local_bus import REPO_ROOT, PrivateRouter
 from tools.replay import Replayer, build_items, select_topics
 
-PING_KEY = T.control_key("bench", "ping")
-PONG_KEY = T.control_key("bench", "pong")
+RAW_PING_KEY = T.control_key("bench", "raw/ping")
+RAW_PONG_KEY = T.control_key("bench", "raw/pong")
+#: the typed bus's round trip runs on keys of its own, with the Clock model
+TYPED_PING = T.Topic(T.control_key("bench", "typed/ping"), Clock, ("bench",), ("bench-echo",), "bench ping")
+TYPED_PONG = T.Topic(T.control_key("bench", "typed/pong"), Clock, ("bench-echo",), ("bench",), "bench pong")
+#: what TypedPublisher declares, so the raw path differs only by the typed layer
+_RAW_QOS = {
+    "encoding": ENCODING,
+    "congestion_control": zenoh.CongestionControl.BLOCK,
+    "reliability": zenoh.Reliability.RELIABLE,
+}
 
 
 def log(text: str) -> None:
@@ -56,6 +70,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=20_000.0, help="paced publish rate of phase 2, msgs/s")
     parser.add_argument("--pings", type=int, default=2000, help="round trips to time")
     parser.add_argument("--timeout-s", type=float, default=120.0, help="upper bound for each wait")
+    parser.add_argument("--round-trip-only", action="store_true", help="only phase 1 (typed bus against raw Zenoh)")
 
 
 # --------------------------------------------------------------------------- helpers (subprocesses)
@@ -72,12 +87,15 @@ def _helper(role: str, endpoint: str, *extra: str) -> subprocess.Popen:
 
 
 def _echo_main(endpoint: str) -> None:
-    """Publish every ping straight back as a pong."""
+    """Send every ping straight back: raw pings as raw Zenoh puts, typed pings through the
+    typed bus (decode, then publish: a new ``seq``, encoded again)."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with Node("bench-echo", BusConfig(connect=[endpoint])) as node:
-        pong = node.session.declare_publisher(PONG_KEY)
-        node.session.declare_subscriber(PING_KEY, lambda sample: pong.put(sample.payload))
+        raw_pong = node.session.declare_publisher(RAW_PONG_KEY, **_RAW_QOS)
+        node.session.declare_subscriber(RAW_PING_KEY, lambda sample: raw_pong.put(sample.payload))
+        typed_pong = node.publisher(TYPED_PONG)
+        node.subscribe(TYPED_PING, lambda _topic, msg: typed_pong.publish(msg))
         stop.wait()
 
 
@@ -122,48 +140,115 @@ def _percentile(sorted_values: list[float], q: float) -> float:
     return sorted_values[index]
 
 
-def bench_round_trip(endpoint: str, pings: int, timeout_s: float) -> dict[str, Any]:
-    echo = _helper("echo", endpoint)
-    try:
-        with Node("bench", BusConfig(connect=[endpoint])) as node:
-            got = threading.Event()
-            node.session.declare_subscriber(PONG_KEY, lambda _sample: got.set())
-            ping = node.session.declare_publisher(PING_KEY)
-            payload = Clock(stamp_ns=0, control_period_ns=1).model_dump_json().encode()
-            deadline = time.monotonic() + timeout_s
-            while True:  # until the echo is wired both ways
-                got.clear()
-                ping.put(payload)
-                if got.wait(0.2):
-                    break
-                if echo.poll() is not None or time.monotonic() > deadline:
-                    raise BenchError(f"the echo helper never answered: {echo.stderr.read() if echo.stderr else ''}")
-            for _ in range(200):  # warm-up
-                got.clear()
-                ping.put(payload)
-                got.wait(1.0)
-            rtts: list[float] = []
-            lost = 0
-            for _ in range(pings):
-                got.clear()
-                t0 = time.perf_counter()
-                ping.put(payload)
-                if not got.wait(1.0):
-                    lost += 1
-                    continue
-                rtts.append((time.perf_counter() - t0) * 1e3)
-    finally:
-        echo.terminate()
-        echo.wait(10)
-    rtts.sort()
+def _time_pings(send: Callable[[], None], got: threading.Event, n: int, out: list[float]) -> int:
+    """``n`` round trips, one at a time; appends each in ms to ``out``; returns the lost ones."""
+    lost = 0
+    for _ in range(n):
+        got.clear()
+        t0 = time.perf_counter()
+        send()
+        if not got.wait(1.0):
+            lost += 1
+            continue
+        out.append((time.perf_counter() - t0) * 1e3)
+    return lost
+
+
+def _summary(rtts: list[float], lost: int, payload_bytes: int) -> dict[str, Any]:
+    rtts = sorted(rtts)
     return {
         "samples": len(rtts),
         "lost": lost,
         "p50_ms": round(_percentile(rtts, 0.50), 4),
         "p99_ms": round(_percentile(rtts, 0.99), 4),
         "mean_ms": round(statistics.fmean(rtts), 4),
-        "payload_bytes": len(payload),
+        "payload_bytes": payload_bytes,
     }
+
+
+def typed_layer_cost_us(repeat: int = 2000) -> dict[str, float]:
+    """CPU time the typed layer adds to one round trip, measured in this process: a Clock
+    encoded and validated at each end (two of each), in microseconds (best of 5 runs)."""
+    msg = Clock(stamp_ns=0, control_period_ns=1)
+    payload = encode(msg)
+
+    def best(fn: Callable[[], object]) -> float:
+        runs = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(repeat):
+                fn()
+            runs.append((time.perf_counter() - t0) / repeat * 1e6)
+        return min(runs)
+
+    enc = best(lambda: encode(msg))
+    dec = best(lambda: decode(TYPED_PONG, payload))
+    cold: list[float] = []
+    for _ in range(repeat // 4):  # as in a round trip: after a wait, with the caches gone cold
+        time.sleep(0.0003)
+        t0 = time.perf_counter()
+        decode(TYPED_PONG, encode(msg))
+        cold.append((time.perf_counter() - t0) * 1e6)
+    return {
+        "encode_us": round(enc, 2),
+        "decode_us": round(dec, 2),
+        "per_round_trip_us": round(2 * (enc + dec), 2),
+        "per_round_trip_after_a_wait_us": round(2 * statistics.median(cold), 2),
+    }
+
+
+def bench_round_trip(endpoint: str, pings: int, timeout_s: float, *, block: int = 10) -> dict[str, dict[str, Any]]:
+    """Round trips client -> router -> echo client -> router -> client, the same Clock JSON
+    both ways: through the typed bus (TypedPublisher, Node.subscribe: encode and validate at
+    each end) and as raw Zenoh puts with the same QoS, alternating blocks of ``block`` pings
+    so that both see the same machine load. Returns ``{"typed": ..., "raw": ..., "ratio": ...}``."""
+    echo = _helper("echo", endpoint)
+    try:
+        with Node("bench", BusConfig(connect=[endpoint])) as node:
+            raw_got, typed_got = threading.Event(), threading.Event()
+            node.session.declare_subscriber(RAW_PONG_KEY, lambda _sample: raw_got.set())
+            node.subscribe(TYPED_PONG, lambda _topic, _msg: typed_got.set())
+            raw_ping = node.session.declare_publisher(RAW_PING_KEY, **_RAW_QOS)
+            typed_ping = node.publisher(TYPED_PING)
+            msg = Clock(stamp_ns=0, control_period_ns=1)
+            payload = encode(msg)
+
+            def send_raw() -> None:
+                raw_ping.put(payload)
+
+            def send_typed() -> None:
+                typed_ping.publish(msg)
+
+            deadline = time.monotonic() + timeout_s
+            for send, got in ((send_raw, raw_got), (send_typed, typed_got)):
+                while True:  # until the echo is wired both ways
+                    got.clear()
+                    send()
+                    if got.wait(0.2):
+                        break
+                    if echo.poll() is not None or time.monotonic() > deadline:
+                        raise BenchError(f"the echo helper never answered: {echo.stderr.read() if echo.stderr else ''}")
+            warm: list[float] = []
+            _time_pings(send_raw, raw_got, 200, warm)
+            _time_pings(send_typed, typed_got, 200, warm)
+            raw: list[float] = []
+            typed: list[float] = []
+            lost = {"raw": 0, "typed": 0}
+            done = 0
+            while done < pings:
+                n = min(block, pings - done)
+                lost["raw"] += _time_pings(send_raw, raw_got, n, raw)
+                lost["typed"] += _time_pings(send_typed, typed_got, n, typed)
+                done += n
+    finally:
+        echo.terminate()
+        echo.wait(10)
+    typed_doc, raw_doc = _summary(typed, lost["typed"], len(payload)), _summary(raw, lost["raw"], len(payload))
+    ratio = {
+        "p50": round(typed_doc["p50_ms"] / raw_doc["p50_ms"], 3),
+        "p99": round(typed_doc["p99_ms"] / raw_doc["p99_ms"], 3),
+    }
+    return {"typed": typed_doc, "raw": raw_doc, "ratio": ratio, "typed_layer_cpu": typed_layer_cost_us()}
 
 
 def _start_recorder(endpoint: str, out: Path, session: str) -> subprocess.Popen:
@@ -277,9 +362,22 @@ def run(args: argparse.Namespace) -> int:
     try:
         with PrivateRouter() as router, tempfile.TemporaryDirectory(prefix="lfd-bench-") as tmp:
             out = Path(tmp)
-            log(f"router on {router.endpoint}; round trip, {args.pings} pings")
-            rtt = bench_round_trip(router.endpoint, args.pings, args.timeout_s)
-            log(f"round trip p50 {rtt['p50_ms']} ms; recorder at {args.rate:.0f} msgs/s, {args.messages} messages")
+            log(f"router on {router.endpoint}; round trip, {args.pings} pings typed and {args.pings} raw")
+            trips = bench_round_trip(router.endpoint, args.pings, args.timeout_s)
+            rtt = trips["typed"]
+            log(f"round trip p50 {rtt['p50_ms']} ms (raw Zenoh {trips['raw']['p50_ms']} ms, x{trips['ratio']['p50']})")
+            if args.round_trip_only:
+                doc = {
+                    "benchmark": "bus",
+                    "round_trip": rtt,
+                    "round_trip_raw_zenoh": trips["raw"],
+                    "round_trip_ratio_to_raw": trips["ratio"],
+        "typed_layer_cpu": trips["typed_layer_cpu"],
+                    "typed_layer_cpu": trips["typed_layer_cpu"],
+                }
+                print(json.dumps(doc, indent=2))
+                return 0
+            log(f"recorder at {args.rate:.0f} msgs/s, {args.messages} messages")
             paced = bench_recorder(router.endpoint, out, "paced", args.messages, args.rate, args.timeout_s)
             log(f"paced: loss {paced['loss']}; sustained publish with the recorder running")
             burst = bench_recorder(router.endpoint, out, "burst", args.messages, None, args.timeout_s)
@@ -293,11 +391,15 @@ def run(args: argparse.Namespace) -> int:
         "benchmark": "bus",
         "message": "lfd.v1.Clock JSON",
         "round_trip": rtt,
+        "round_trip_raw_zenoh": trips["raw"],
+        "round_trip_ratio_to_raw": trips["ratio"],
+        "typed_layer_cpu": trips["typed_layer_cpu"],
         "recorder_paced": {"target_msgs_per_s": args.rate, **paced},
         "publish_sustained_with_recorder": burst,
         "replay_rate_0": replayed,
         "targets": {
             "round_trip_p50_le_0.3_ms": rtt["p50_ms"] <= 0.3,
+            "round_trip_within_1.2x_raw_zenoh_p50_p99": trips["ratio"]["p50"] <= 1.2 and trips["ratio"]["p99"] <= 1.2,
             # kept up: nothing lost, and at most about a flush period behind when publishing stopped
             "recorder_20k_zero_loss": paced["loss"] == 0
             and paced["publish_msgs_per_s"] >= 0.95 * 20_000

@@ -38,8 +38,9 @@ ENCODING = zenoh.Encoding.APPLICATION_JSON
 
 
 def encode(msg: Message) -> bytes:
-    """The wire form of a message: its JSON."""
-    return msg.model_dump_json().encode()
+    """The wire form of a message: its JSON (``model_dump_json``'s bytes, straight from the
+    serializer: no str round trip, about a third cheaper for small messages)."""
+    return type(msg).__pydantic_serializer__.to_json(msg)
 
 
 class ValidationCounter:
@@ -85,7 +86,7 @@ def decode(topic: Topic, payload: bytes, counter: ValidationCounter | None = Non
             counter.record_oversized(topic.key, len(payload), topic.max_payload_bytes)
         return None
     try:
-        return topic.model.model_validate_json(payload)
+        return topic.model.__pydantic_validator__.validate_json(payload)  # model_validate_json without its wrapper
     except (ValidationError, ValueError, UnicodeDecodeError, RecursionError) as exc:
         if counter is not None:
             counter.record(topic.key, exc)
