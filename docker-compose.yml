@@ -19,7 +19,8 @@ x-lfd-base: &lfd-base
     - ./logs:/app/logs
   stop_signal: SIGTERM
   stop_grace_period: 10s
-  restart: "no"
+  # `lfd up` restarts a crashed service as docker does (tools/supervisor.py: backoff 1-30 s)
+  restart: on-failure
 
 x-lfd-service: &lfd-service
   <<: *lfd-base

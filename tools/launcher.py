@@ -1,7 +1,7 @@
 """Run the stack as local processes from docker-compose.yml (the one source of truth).
 
 From each compose service we take its ``command``, ``environment``, ``depends_on``,
-``healthcheck`` and ``stop_grace_period``. Locally every process binds to loopback: the
+``healthcheck``, ``stop_grace_period`` and ``restart`` policy. Locally every process binds to loopback: the
 network variables ``LFD_ROUTER`` and ``LFD_ROUTER_LISTEN`` are set to the local router
 endpoint instead of the container network's, and ``python`` means this interpreter.
 """
@@ -38,6 +38,9 @@ class ServiceSpec:
     stop_grace_s: float = 10.0
     #: label ``lfd.stop-first``: a data source that `lfd down` stops before everything else
     stop_first: bool = False
+    #: compose's ``restart`` policy: ``no``, ``on-failure[:N]``, ``always``, ``unless-stopped``
+    #: (`lfd up`'s supervisor follows it, see tools/supervisor.py)
+    restart: str = "no"
 
     def local_argv(self) -> list[str]:
         """The command with ``python`` replaced by this interpreter."""
@@ -106,6 +109,7 @@ def load_services(path: Path = COMPOSE_FILE) -> dict[str, ServiceSpec]:
             healthcheck=tuple(health) if health else None,
             stop_grace_s=_duration_s(body.get("stop_grace_period"), 10.0),
             stop_first=str(labels.get("lfd.stop-first", "false")).lower() == "true",
+            restart=str(body.get("restart", "no")),
         )
     return services
 

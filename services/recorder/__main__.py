@@ -19,6 +19,9 @@ from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
 from services.bus.signals import stop_on_signals
 from services.recorder.config import FLUSH_PERIOD_MAX_S, RecorderConfig
+
+#: docker-compose.yml's stop_grace_period for the recorder (draining, the MCAP summary), s
+RECORDER_GRACE_S = 30.0
 from services.recorder.errors import RecorderError
 from services.recorder.service import run
 from services.recording.errors import RecordingError
@@ -26,7 +29,7 @@ from services.recording.errors import RecordingError
 
 def main(cfg: RecorderConfig) -> None:
     """Record until SIGINT or SIGTERM."""
-    run(cfg, stop_on_signals())
+    run(cfg, stop_on_signals(default_grace_s=RECORDER_GRACE_S))
 
 
 def add_recorder_args(parser: argparse.ArgumentParser) -> None:

@@ -14,6 +14,7 @@ import time
 from schemas import messages as m
 from schemas import topics as T
 from services.bus.node import Inbox, Node, TypedPublisher
+from services.bus.signals import hard_stop_during
 from services.simulator.config import SimulatorConfig
 from services.simulator.core import Output, SimulatorCore
 from sim.camera import CameraConfig
@@ -58,8 +59,10 @@ class SimulatorRunner:
 
     def __init__(self, cfg: SimulatorConfig, node: Node) -> None:
         self.cfg = cfg
+        with hard_stop_during("building the world"):
+            world = World(camera=CameraConfig() if cfg.camera_rate_hz > 0 else None)
         self.core = SimulatorCore(
-            World(camera=CameraConfig() if cfg.camera_rate_hz > 0 else None),
+            world,
             camera_rate_hz=cfg.camera_rate_hz,
             ground_truth_rate_hz=cfg.ground_truth_rate_hz,
             color_encoding=cfg.color_encoding,
@@ -72,6 +75,7 @@ class SimulatorRunner:
         self.lockstep_wait = _LockstepWait(cfg.lockstep_resend_s, cfg.lockstep_warn_s)
         self._wall_t0: float | None = None
         self._sim_t0 = 0
+        self._rendered = False
 
     # ------------------------------------------------------------------ outputs
     def publish(self, outputs: list[Output]) -> None:
@@ -109,7 +113,7 @@ class SimulatorRunner:
         if msg.command == "reset":
             if not msg.task:
                 raise SimError("reset needs a task")
-            self.publish(self.core.reset(msg.task, config=msg.config, seed=msg.seed))
+            self.publish(self._reset(msg.task, config=msg.config, seed=msg.seed))
             self.pending_steps = 0
             self._restart_pacing()
             log.info("reset to %s (%s) at t=%.2f s", msg.task, msg.config or f"seed {msg.seed}", self.core.now_ns * 1e-9)
@@ -153,15 +157,26 @@ class SimulatorRunner:
             log.warning("lockstep: waiting for the executor's command for t=%.2f s (is the executor running?)", (self.core.now_ns + self.core.period_ns) * 1e-9)
         self.drain(0.01)
 
-    def start(self) -> None:
+    def _reset(self, task: str, *, config: str | None, seed: int | None) -> list[Output]:
+        """A reset builds a new scene and renders its first frame: seconds of C code holding
+        the GIL (the first render compiles the shaders, 10-90 s), with nothing to lose."""
+        first = "; first render: compiling shaders" if not self._rendered else ""
+        with hard_stop_during(f"loading {task}{first}"):
+            out = self.core.reset(task, config=config, seed=seed)
+        self._rendered = self._rendered or any(t is T.HEAD_IMAGE for t, _ in out)
+        return out
+
+    def start(self, stop: threading.Event | None = None) -> None:
         if self.cfg.task:
             # Zenoh drops puts sent before a subscriber matches: give early consumers tick 0.
             self.pubs[T.ROBOT_STATE.key].wait_for_subscribers(self.cfg.first_tick_wait_s)
-            self.publish(self.core.reset(self.cfg.task, config=self.cfg.config, seed=self.cfg.seed))
+            if stop is not None and stop.is_set():
+                return
+            self.publish(self._reset(self.cfg.task, config=self.cfg.config, seed=self.cfg.seed))
         self._restart_pacing()
 
     def run(self, stop: threading.Event) -> None:
-        self.start()
+        self.start(stop)
         while not stop.is_set():
             if not self._may_step():
                 self.drain(0.05)
