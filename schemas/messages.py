@@ -334,3 +334,29 @@ class LogLine(Message):
     logger: str
     message: str
     wall_time_s: float | None = None
+
+
+# --------------------------------------------------------------------------- the bus itself (since 1.2)
+
+
+class Presence(Message):
+    """A process of the stack joined or left the bus: a router saw its liveliness token come
+    or go (a crash, a kill, a lost link). ``stamp_ns`` is 0: a router has no sim time.
+    Several routers (one per host) may each report the same change: it is a state, not an event."""
+
+    service: str
+    instance: str
+    alive: bool
+    router: str = Field(default="", description="instance of the router that saw it")
+
+
+class RecordingGap(Message):
+    """Where a recording may miss messages, written by the recorder into its file: it lost its
+    router (until ``router_back``), or it was started again (a new file part after a crash).
+    ``stamp_ns`` is the latest sim time the recorder had seen."""
+
+    WALL_CLOCK_FIELDS: ClassVar[frozenset[str]] = frozenset({"wall_time_s"})
+
+    kind: Literal["router_lost", "router_back", "recorder_restarted"]
+    detail: str = ""
+    wall_time_s: float = Field(description="when the recorder saw it (Unix time, s)")

@@ -105,6 +105,17 @@ LOG = Topic(
     "warnings and errors of every process",
 )
 
+PRESENCE = Topic(
+    _k("bus", "presence"),
+    m.Presence,
+    ("router",),
+    ("planner", "executor"),
+    "a process joined or left the bus (its liveliness token, as a router saw it)",
+)
+RECORDING_GAP = Topic(
+    _k("recorder", "gap"), m.RecordingGap, ("recorder",), (), "where the recording may miss messages (written by the recorder)"
+)
+
 TOPICS: tuple[Topic, ...] = (
     CLOCK,
     SIM_CONTROL,
@@ -125,6 +136,8 @@ TOPICS: tuple[Topic, ...] = (
     DMP_PLAN,
     EXECUTOR_STATUS,
     LOG,
+    PRESENCE,
+    RECORDING_GAP,
 )
 
 BY_KEY: dict[str, Topic] = {t.key: t for t in TOPICS}

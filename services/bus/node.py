@@ -274,6 +274,11 @@ class Node:
 
         self._subscribers.append(self.session.declare_subscriber(key_expr, on_sample))
 
+    def watch_liveliness(self, key_expr: str, callback: Callable[[zenoh.Sample], None], *, history: bool = True) -> None:
+        """Call ``callback(sample)`` (kind PUT or DELETE) as liveliness tokens under ``key_expr``
+        appear and disappear; with ``history`` the tokens alive now come first, as PUTs."""
+        self._subscribers.append(self.session.liveliness().declare_subscriber(key_expr, callback, history=history))
+
     def inbox(self, topics: Iterable[Topic]) -> Inbox:
         """One ordered queue fed by subscriptions to every topic in ``topics``.
 

@@ -17,17 +17,29 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from schemas.topics import ALL_TOPICS, BY_KEY, Topic
-from services.bus.node import Node
+import zenoh
+
+from schemas import messages as m
+from schemas.topics import ALIVE_PREFIX, ALL_TOPICS, BY_KEY, RECORDING_GAP, Topic
+from services.bus.node import Node, encode
 from services.recorder.config import RecorderConfig
 from services.recorder.errors import RecorderError
 from services.recorder.pipeline import RecordPipeline
+from services.recording.layout import MAGIC, session_file_path
 from services.recording.writer import LogTimeAssigner, SessionWriter
 
 log = logging.getLogger("recorder")
 
 _STOP = object()
 _BATCH = 1024  # samples taken from the queue per wake-up
+
+
+class GapMark:
+    """A :class:`~schemas.messages.RecordingGap` to write, queued in order with the samples;
+    the writer thread stamps it with the latest sim time it has written."""
+
+    def __init__(self, kind: str, detail: str, wall_time_s: float) -> None:
+        self.kind, self.detail, self.wall_time_s = kind, detail, wall_time_s
 
 
 class SampleQueue:
@@ -89,6 +101,9 @@ class WriterThread(threading.Thread):
         self._flush_period_s = flush_period_s
         self._log_times = log_times
         self._on_failure = on_failure
+        #: sim time of the latest message written (what a gap mark is stamped with)
+        self.last_stamp_ns = 0
+        self.gaps_marked = 0
 
     def run(self) -> None:
         try:
@@ -117,11 +132,17 @@ class WriterThread(threading.Thread):
                 self._writer.flush()
                 next_flush = now + self._flush_period_s
 
-    def _write(self, item: tuple[Topic, int, bytes]) -> None:
+    def _write(self, item: tuple[Topic, int, bytes | GapMark]) -> None:
         topic, received_ns, payload = item
+        if isinstance(payload, GapMark):
+            gap = m.RecordingGap(stamp_ns=self.last_stamp_ns, kind=payload.kind, detail=payload.detail, wall_time_s=payload.wall_time_s)  # type: ignore[arg-type]
+            payload = encode(gap)
+            self.gaps_marked += 1
+            log.warning("recording gap: %s %s", gap.kind, gap.detail)
         records = self._pipeline.handle(topic, payload)
         if not records:
             return
+        self.last_stamp_ns = max(self.last_stamp_ns, records[0].publish_time_ns)
         for record in records:  # derived Foxglove records follow their source, 1 ns apart
             self._writer.write(
                 record.channel,
@@ -167,6 +188,11 @@ def run(cfg: RecorderConfig, stop: threading.Event, *, clock_ns: Callable[[], in
             samples.put((topic, time.time_ns(), payload))
 
         with writer:
+            earlier = _earlier_part(writer)
+            if earlier is not None:  # a part before this one: the recorder was started again
+                path, finished = earlier
+                state = "finished" if finished else "unfinished: the recorder was killed or crashed"
+                samples.put((RECORDING_GAP, time.time_ns(), GapMark("recorder_restarted", f"continuing after {path.name} ({state})", time.time())))  # type: ignore[arg-type]
             thread = WriterThread(
                 samples,
                 pipeline,
@@ -178,6 +204,28 @@ def run(cfg: RecorderConfig, stop: threading.Event, *, clock_ns: Callable[[], in
             thread.start()
             accepting.set()
             node.subscribe_raw(ALL_TOPICS, on_sample)
+            routers: set[str] = set()
+            lost: set[str] = set()
+
+            def on_router(sample) -> None:  # noqa: ANN001 - a zenoh.Sample
+                # Liveliness of the routers: when this process's link goes, every token goes
+                # (its router's with it); when it comes back, they come back.
+                name = str(sample.key_expr).rsplit("/", 1)[-1]
+                now = time.time()
+                if sample.kind == zenoh.SampleKind.DELETE:
+                    routers.discard(name)
+                    lost.add(name)
+                    mark = GapMark("router_lost", f"router {name}", now)
+                elif lost:
+                    lost.clear()
+                    routers.add(name)
+                    mark = GapMark("router_back", f"router {name}", now)
+                else:
+                    routers.add(name)
+                    return
+                samples.put((RECORDING_GAP, time.time_ns(), mark))  # type: ignore[arg-type]
+
+            node.watch_liveliness(f"{ALIVE_PREFIX}/router/*", on_router)
             log.info("recorder ready (session %s, flushing every %.2f s)", cfg.session_id, cfg.flush_period_s)
             try:
                 stop.wait()
@@ -195,3 +243,26 @@ def run(cfg: RecorderConfig, stop: threading.Event, *, clock_ns: Callable[[], in
             ", ".join(str(p) for p in paths),
         )
     return paths
+
+
+def _earlier_part(writer: SessionWriter) -> tuple[Path, bool] | None:
+    """The session's part before the one just opened, and whether it was finished (it ends
+    with MCAP's magic); ``None`` for a session's first part."""
+    current = writer.current_path
+    if current is None:
+        return None
+    previous = None
+    index = 0
+    while (path := session_file_path(current.parent, writer.session_id, index)) != current:
+        if path.exists():
+            previous = path
+        index += 1
+    if previous is None:
+        return None
+    try:
+        with open(previous, "rb") as f:
+            f.seek(-len(MAGIC), 2)
+            finished = f.read() == MAGIC
+    except OSError:
+        finished = False
+    return previous, finished

@@ -17,6 +17,11 @@ import logging
 import os
 import sys
 
+import zenoh
+
+from schemas import messages as m
+from schemas import topics as T
+
 from services.bus.cli import setup_logging
 from services.bus.config import DEFAULT_ROUTER_ENDPOINT, BusConfig
 from services.bus.errors import BusError
@@ -32,7 +37,8 @@ def main(listen: list[str], peers: list[str], acl: str | None) -> None:
     if acl is not None:
         values["acl"] = acl
     cfg = BusConfig(**values)  # type: ignore[arg-type]
-    with Node("router", cfg):
+    with Node("router", cfg) as node:
+        report_presence(node)
         log.info(
             "router listening on %s%s%s%s",
             ", ".join(listen),
@@ -42,6 +48,25 @@ def main(listen: list[str], peers: list[str], acl: str | None) -> None:
         )
         stop.wait()
     log.info("router stopped")
+
+
+def report_presence(node: Node) -> None:
+    """Publish a :class:`~schemas.messages.Presence` each time a service of the stack joins or
+    leaves the bus (its liveliness token), so that the rest of the stack hears of a crash as
+    an ordered, recorded input. Stamped 0: a router has no sim time (subscribing to the clock
+    for one would make every clock publisher match the router before its real consumers,
+    and Zenoh drops what is published before a match)."""
+    pub = node.publisher(T.PRESENCE)
+
+    def on_token(sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr)[len(T.ALIVE_PREFIX) + 1 :].split("/")
+        if len(parts) < 2 or parts[0] not in T.SERVICES or (parts[0] == "router" and parts[1] == node.instance):
+            return
+        alive = sample.kind == zenoh.SampleKind.PUT
+        (log.info if alive else log.warning)("%s/%s %s the bus", parts[0], parts[1], "joined" if alive else "left")
+        pub.publish(m.Presence(stamp_ns=0, service=parts[0], instance=parts[1], alive=alive, router=node.instance))
+
+    node.watch_liveliness(f"{T.ALIVE_PREFIX}/**", on_token, history=False)
 
 
 def check(endpoint: str) -> int:
