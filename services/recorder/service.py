@@ -176,9 +176,17 @@ def run(cfg: RecorderConfig, stop: threading.Event, *, clock_ns: Callable[[], in
         accepting = threading.Event()
         ignored: set[str] = set()
 
+        gap_open = threading.Event()  # this recorder lost its router and has heard nothing since
+        gap_lock = threading.Lock()
+
         def on_sample(key: str, payload: bytes) -> None:
             if not accepting.is_set():
                 return
+            if gap_open.is_set():
+                with gap_lock:
+                    if gap_open.is_set():
+                        gap_open.clear()
+                        samples.put((RECORDING_GAP, time.time_ns(), GapMark("router_back", "messages arrive again", time.time())))  # type: ignore[arg-type]
             topic = BY_KEY.get(key)
             if topic is None:  # control replies, benchmark keys, ...: not part of the wire contract
                 if key not in ignored:
@@ -205,25 +213,35 @@ def run(cfg: RecorderConfig, stop: threading.Event, *, clock_ns: Callable[[], in
             accepting.set()
             node.subscribe_raw(ALL_TOPICS, on_sample)
             routers: set[str] = set()
-            lost: set[str] = set()
+            remote_lost: set[str] = set()
 
             def on_router(sample) -> None:  # noqa: ANN001 - a zenoh.Sample
-                # Liveliness of the routers: when this process's link goes, every token goes
-                # (its router's with it); when it comes back, they come back.
+                # Liveliness of the routers. When this process's own link goes, every token
+                # goes (its router's with it) and the gap ends with the first message or token
+                # after it; another host's router going leaves ours, and its gap ends when it
+                # is back.
                 name = str(sample.key_expr).rsplit("/", 1)[-1]
                 now = time.time()
-                if sample.kind == zenoh.SampleKind.DELETE:
-                    routers.discard(name)
-                    lost.add(name)
-                    mark = GapMark("router_lost", f"router {name}", now)
-                elif lost:
-                    lost.clear()
-                    routers.add(name)
-                    mark = GapMark("router_back", f"router {name}", now)
-                else:
-                    routers.add(name)
-                    return
-                samples.put((RECORDING_GAP, time.time_ns(), mark))  # type: ignore[arg-type]
+                with gap_lock:
+                    if sample.kind == zenoh.SampleKind.DELETE:
+                        routers.discard(name)
+                        if routers:
+                            remote_lost.add(name)
+                            mark = GapMark("router_lost", f"router {name} (another host's: its messages are missing)", now)
+                        else:
+                            gap_open.set()
+                            mark = GapMark("router_lost", f"router {name} (this recorder's link)", now)
+                    else:
+                        routers.add(name)
+                        if name in remote_lost:
+                            remote_lost.discard(name)
+                            mark = GapMark("router_back", f"router {name}", now)
+                        elif gap_open.is_set():
+                            gap_open.clear()
+                            mark = GapMark("router_back", f"router {name}", now)
+                        else:
+                            return
+                    samples.put((RECORDING_GAP, time.time_ns(), mark))  # type: ignore[arg-type]
 
             node.watch_liveliness(f"{ALIVE_PREFIX}/router/*", on_router)
             log.info("recorder ready (session %s, flushing every %.2f s)", cfg.session_id, cfg.flush_period_s)
