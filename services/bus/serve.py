@@ -16,14 +16,33 @@ log = logging.getLogger(__name__)
 Handler = Callable[[Message], Iterable[tuple[Topic, Message]]]
 
 
-def serve(service: str, bus: BusConfig, handle: Handler, *, stop: threading.Event) -> None:
+def serve(
+    service: str,
+    bus: BusConfig,
+    handle: Handler,
+    *,
+    stop: threading.Event,
+    on_start: Callable[[], Iterable[tuple[Topic, Message]]] | None = None,
+    after_each: Callable[[], None] | None = None,
+    start_wait_s: float = 5.0,
+) -> None:
     """Feed ``service``'s inputs (from the topic table), in bus order on this thread, to
-    ``handle`` and publish what it returns, until ``stop`` is set."""
+    ``handle`` and publish what it returns, until ``stop`` is set.
+
+    ``on_start`` returns messages to publish once, first (a restarted service's report of what
+    it lost), each after waiting up to ``start_wait_s`` for a subscriber; ``after_each`` runs
+    after every input (journalling)."""
     with Node(service, bus) as node:
         publishers = {t.key: node.publisher(t) for t in produced_by(service)}
         inbox = node.inbox(consumed_by(service))
+        if on_start is not None:
+            for topic, out in on_start():
+                publishers[topic.key].wait_for_subscribers(start_wait_s)
+                publishers[topic.key].publish(out)
         log.info("%s ready", service)
         for _topic, msg in inbox.messages(stop):
             for topic, out in handle(msg):
                 publishers[topic.key].publish(out)
+            if after_each is not None:
+                after_each()
     log.info("%s stopped", service)

@@ -9,9 +9,14 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
+
+from schemas import messages as m
+from schemas import topics as T
 
 from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
+from services.bus.journal import Journal
 from services.bus.serve import serve
 from services.bus.signals import stop_on_signals
 from services.planner.config import PlannerConfig
@@ -20,10 +25,38 @@ from services.planner.replay import PlannerCore
 log = logging.getLogger("planner")
 
 
+def lost_replay(journal: Journal) -> list[tuple[T.Topic, m.Message]]:
+    """A planner restarted mid-replay (its journal names the replay) reports it failed: the
+    executor may have finished the skill, nobody will send the next one."""
+    doc = journal.load()
+    if not doc.get("fsa_id"):
+        return []
+    detail = f"replay {doc['fsa_id']} lost: the planner restarted mid-replay (restart {os.environ.get('LFD_RESTARTS', '?')})"
+    log.warning(detail)
+    journal.save({})
+    return [(T.PLANNER_STATUS, m.PlannerStatus(stamp_ns=int(doc.get("stamp_ns", 0)), state="failed", fsa_id=doc["fsa_id"], detail=detail))]
+
+
 def main(cfg: PlannerConfig) -> None:
     stop = stop_on_signals()
     core = PlannerCore(cfg.replay)
-    serve("planner", cfg.bus, core.handle, stop=stop)
+    journal = Journal("planner")
+    kept: list[str | None] = [None]
+
+    def after_each() -> None:  # the replay in flight, so that a restart can report it lost
+        fsa_id = core.run.fsa_id if core.run is not None else None
+        if fsa_id != kept[0]:
+            journal.save({"fsa_id": fsa_id, "stamp_ns": core.now_ns} if fsa_id else {})
+            kept[0] = fsa_id
+
+    serve(
+        "planner",
+        cfg.bus,
+        core.handle,
+        stop=stop,
+        on_start=lambda: lost_replay(journal),
+        after_each=after_each if journal.enabled else None,
+    )
 
 
 if __name__ == "__main__":

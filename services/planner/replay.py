@@ -8,7 +8,8 @@ of variant 'sequence' and sends the skill requests one at a time: each one only 
 executor reported 'done' for the previous, with ``frame_pose_now`` taken from the latest
 object poses at that moment. A refusal or failure of a skill fails the replay; a stop event
 (or the executor reporting 'stopped') stops it; no answer within ``skill_timeout_s`` of sim
-time fails it. Every transition is reported as a PlannerStatus.
+time fails it, and so does the loss of the executor or the simulator (the router's Presence).
+Every transition is reported as a PlannerStatus.
 """
 
 from __future__ import annotations
@@ -25,6 +26,9 @@ from services.planner.errors import ReplayError
 log = logging.getLogger(__name__)
 
 Output = tuple[T.Topic, m.Message]
+
+#: services whose loss (a Presence with alive False, from the router) fails a running replay
+LOST_FAILS_REPLAY = frozenset({"executor", "simulator"})
 
 
 @dataclass
@@ -48,8 +52,13 @@ class PlannerCore:
     objects: m.ObjectPoses | None = None
     replays: int = 0
     run: _Run | None = None
+    #: latest sim time seen (what a loss reported by the router, stamped 0, is stamped with)
+    now_ns: int = 0
 
     def handle(self, msg: m.Message) -> list[Output]:
+        self.now_ns = max(self.now_ns, msg.stamp_ns)
+        if isinstance(msg, m.Presence):
+            return self._on_presence(msg)
         if isinstance(msg, m.Demonstration):
             self.demos.pop(msg.demo_id, None)
             self.demos[msg.demo_id] = msg
@@ -132,6 +141,13 @@ class PlannerCore:
         if status.state == "stopped":
             return self._end("stopped", f"{skill} stopped: {status.detail}", status.stamp_ns)
         return []
+
+    def _on_presence(self, presence: m.Presence) -> list[Output]:
+        """A replay cannot go on without the executor or the simulator: their loss fails it
+        at once (rather than after ``skill_timeout_s``, or never: sim time stops with the simulator)."""
+        if self.run is None or presence.alive or presence.service not in LOST_FAILS_REPLAY:
+            return []
+        return self._end("failed", f"the {presence.service} left the bus mid-replay ({presence.service}/{presence.instance} lost)", self.now_ns)
 
     def _check_timeout(self, stamp_ns: int) -> list[Output]:
         run = self.run

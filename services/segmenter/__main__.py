@@ -10,9 +10,11 @@ from __future__ import annotations
 import argparse
 import logging
 
+from schemas import messages as m
 from schemas import topics as T
 from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
+from services.bus.journal import Journal
 from services.bus.node import Node
 from services.bus.signals import stop_on_signals
 from services.segmenter.config import SegmenterConfig
@@ -21,14 +23,66 @@ from services.segmenter.service import SegmenterCore
 log = logging.getLogger("segmenter")
 
 
+class Journalled:
+    """Keeps, in the service's journal (``$LFD_STATE_DIR``, set by `lfd up`), the
+    demonstrations assembled so far and the request being segmented, by watching what the core
+    emits; a segmenter restarted mid-session loads them and re-runs that request."""
+
+    def __init__(self, journal: Journal) -> None:
+        self.journal = journal
+        doc = journal.load()
+        self.demos: list[dict] = list(doc.get("demos", []))
+        self.request: dict | None = doc.get("request")
+        self.requests: dict[str, m.SegmentRequest] = {}
+
+    def _save(self) -> None:
+        self.journal.save({"demos": self.demos, "request": self.request})
+
+    def saw(self, msg: m.Message) -> None:
+        if isinstance(msg, m.SegmentRequest):
+            self.requests[msg.request_id] = msg
+
+    def emitted(self, topic: T.Topic, msg: m.Message) -> None:
+        if isinstance(msg, m.Demonstration):
+            self.demos.append(msg.model_dump(mode="json"))
+            self._save()
+        elif isinstance(msg, m.SegmenterProgress):
+            if msg.phase == "preprocessing" and msg.request_id in self.requests:
+                self.request = self.requests.pop(msg.request_id).model_dump(mode="json")
+                self._save()
+            elif msg.phase in ("done", "failed") and self.request and self.request.get("request_id") == msg.request_id:
+                self.request = None
+                self._save()
+
+
 def main(cfg: SegmenterConfig) -> None:
     stop = stop_on_signals()
+    journal = Journal("segmenter")
+    kept = Journalled(journal) if journal.enabled else None
     with Node("segmenter", cfg.bus) as node:
         publishers = {t.key: node.publisher(t) for t in (T.DEMONSTRATION, T.SEGMENTER_PROGRESS, T.SEGMENTATION)}
-        core = SegmenterCore(cfg, emit=lambda topic, msg: publishers[topic.key].publish(msg), stop=stop)
+
+        def emit(topic: T.Topic, msg: m.Message) -> None:
+            publishers[topic.key].publish(msg)
+            if kept is not None:
+                kept.emitted(topic, msg)
+
+        core = SegmenterCore(cfg, emit=emit, stop=stop)
         inbox = node.inbox(T.consumed_by("segmenter"))
+        if kept is not None and (kept.demos or kept.request):
+            core.demos = [m.Demonstration.model_validate(d) for d in kept.demos]
+            log.info("restarted: %d demonstrations from the journal", len(core.demos))
+            if kept.request:
+                request = m.SegmentRequest.model_validate(kept.request)
+                log.warning("restarted mid-segmentation: re-running request %s", request.request_id)
+                for pub in publishers.values():
+                    pub.wait_for_subscribers(5.0)
+                kept.requests[request.request_id] = request
+                core.segment(request)
         log.info("segmenter ready")
         for _topic, msg in inbox.messages(stop):
+            if kept is not None:
+                kept.saw(msg)
             core.handle(msg)
     log.info("segmenter stopped")
 
