@@ -13,6 +13,7 @@ import sys
 #: benchmark name -> module
 BENCHMARKS: dict[str, str] = {
     "bus": "tools.bench_bus",
+    "load": "tools.bench_load",
     "sim": "tools.bench_sim",
     "perception": "tools.bench_perception",
     "segment": "tools.bench_segment",
