@@ -83,7 +83,7 @@ def test_a_killed_segmenter_reruns_the_request_in_flight(tmp_path: Path) -> None
             _until(out, lambda x: isinstance(x, m.SegmenterProgress) and x.phase == "preprocessing", 60, "the segmentation starting")
             workers = wait_for_chain_workers(pid, 2, timeout_s=120.0)
             assert len(workers) == 2, "the chain workers never started"
-            _until(out, lambda x: isinstance(x, m.SegmenterProgress) and x.phase == "sampling", 120, "sampling")
+            _until(out, lambda x: isinstance(x, m.SegmenterProgress) and x.phase == "sampling", 600, "sampling (a cold start compiles the sampler first)")
             os.kill(pid, signal.SIGKILL)
             again = _until(out, lambda x: isinstance(x, m.SegmenterProgress) and x.phase == "preprocessing", 120, "the restarted segmenter re-running r1")
             assert again.request_id == "r1" and "2 demonstrations" in again.detail, again

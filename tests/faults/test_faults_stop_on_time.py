@@ -89,10 +89,11 @@ def test_sigterm_in_the_simulators_first_render(router_endpoint, tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    rendered = "simulator ready" in log_path.read_text(errors="replace")
-    assert took < 2.0 or rendered, f"{took:.2f} s to stop in the first render"
+    # mid-render the signal's default action ends it at once (-SIGTERM); a render that had just
+    # finished leaves a clean stop (0): either way within a moment, not after the render
     assert proc.returncode in (0, -signal.SIGTERM)
-    print(f"simulator: stopped {took:.2f} s after SIGTERM in its first render ({'done' if rendered else 'mid-render'})")
+    assert took < 2.0, f"{took:.2f} s to stop in the first render"
+    print(f"simulator: stopped {took:.2f} s after SIGTERM in its first render (exit {proc.returncode})")
 
 
 def test_a_hung_stop_exits_by_itself_before_the_grace_period_ends_with_tracebacks(tmp_path):
