@@ -240,7 +240,7 @@ def _load_phases(path: str) -> tuple[dict, dict[str, str]]:
 
     try:
         doc = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputDataError(f"{path}: cannot read the experiment result ({exc})") from None
     if not isinstance(doc, dict) or "phases" not in doc:
         raise InputDataError(f"{path}: no 'phases' (written by lfd experiment since the skills were scored offline)")

@@ -137,7 +137,7 @@ def phases_from_json(doc: dict) -> dict[str, list[Phase]]:
         raise ValueError("phases must be an object of demo_id -> list of phases")
     try:
         out = {str(demo): [Phase(str(p["skill"]), int(p["start_ns"]), int(p["end_ns"])) for p in ps] for demo, ps in doc.items()}
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:  # OverflowError: int() of an infinity
         raise ValueError(f"malformed phase: {exc!r}") from None
     for demo, ps in out.items():
         if any(p.end_ns <= p.start_ns for p in ps):
