@@ -15,7 +15,7 @@ from pathlib import Path
 
 from services.bus.config import DEFAULT_ROUTER_ENDPOINT
 from tools.launcher import REPO_ROOT, LauncherError, load_services, start_order, stop_order
-from tools.supervisor import alive, locked_manifest, read_manifest
+from tools.supervisor import alive, kill_group, locked_manifest, read_manifest
 
 DEFAULT_LOG_DIR = Path(os.environ.get("LFD_LOG_DIR", REPO_ROOT / "logs"))
 
@@ -111,6 +111,7 @@ def _stop(logs: Path, names: list[str]) -> None:
                 print(f"{name}: did not stop within {grace_s:g} s, killing", file=sys.stderr)
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGKILL)
+            kill_group(pid)  # what it left behind (each service is a process group of its own)
         with locked_manifest(logs) as entries:
             if entries.get(name, {}).get("pid") == pid:
                 entries.pop(name, None)

@@ -118,6 +118,26 @@ def should_restart(policy: str, returncode: int) -> bool:
     return policy in ("always", "unless-stopped")
 
 
+def kill_group(pgid: int) -> int:
+    """SIGKILL what is left of the process group of a service that exited (each service is
+    started in a session of its own, so its children, e.g. the segmenter's chain workers,
+    are in it; a SIGKILLed service leaves them running). Returns how many were left."""
+    left = 0
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            left += 1
+    if left:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(pgid, signal.SIGKILL)
+    return left
+
+
 def backoff_s(crashes_in_a_row: int) -> float:
     return min(BACKOFF_MAX_S, BACKOFF_FIRST_S * 2 ** max(0, crashes_in_a_row - 1))
 
@@ -263,15 +283,18 @@ class Supervisor:
                 if proc.poll() is None:
                     continue
                 del self.procs[name]
-                self.on_exit(self.services[name], proc.returncode, now)
+                self.on_exit(self.services[name], proc.returncode, now, proc.pid)
             for name, at in list(self.restart_at.items()):
                 if now >= at and not self.stopping.is_set():
                     del self.restart_at[name]
                     self.restart(self.services[name])
             self.stopping.wait(0.2)
 
-    def on_exit(self, spec: ServiceSpec, returncode: int, now: float) -> None:
+    def on_exit(self, spec: ServiceSpec, returncode: int, now: float, pid: int) -> None:
         reason = exit_reason(returncode)
+        left = kill_group(pid)
+        if left:
+            self.say(f"{spec.name}: killed {left} process(es) it left behind (its chain workers, ...)")
         with locked_manifest(self.logs) as entries:
             entry = entries.get(spec.name, {})
             requested = bool(entry.get("stopping"))
@@ -325,6 +348,7 @@ class Supervisor:
                 self.say(f"{name}: did not stop within {spec.stop_grace_s:g} s, killing")
                 proc.kill()
                 proc.wait()
+            kill_group(proc.pid)
         with locked_manifest(self.logs) as entries:
             for name in list(self.procs):
                 if entries.get(name, {}).get("supervisor") == os.getpid():
