@@ -73,15 +73,60 @@ def trial_record(config: str, success: bool | None, detail: str, **extra) -> dic
 
 
 class Harness:
-    """The experimenter's view of the bus: one teleop client and ordered inboxes."""
+    """The experimenter's view of the bus: one teleop client and ordered inboxes.
 
-    def __init__(self, client: TeleopClient) -> None:
+    Nothing waits for ever: a wait on the stack's messages gives up (:class:`ExperimentError`)
+    after ``quiet_s`` without any, and as soon as a service of the stack has been gone from
+    the bus (the router's Presence) for ``recover_s`` without coming back (its supervisor
+    restarts it within seconds)."""
+
+    def __init__(self, client: TeleopClient, *, quiet_s: float = 180.0, recover_s: float = 120.0) -> None:
         self.client = client
         self.world = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH, T.OBJECT_POSES])
         self.results = client.node.inbox([T.SEGMENTATION, T.SEGMENTER_PROGRESS, T.PLANNER_STATUS, T.ROBOT_STATE, T.GROUND_TRUTH])
         self.demonstrations = client.node.inbox([T.DEMONSTRATION])
         self.stop = threading.Event()
         self.assembled: dict[str, m.Demonstration] = {}
+        self.quiet_s, self.recover_s = quiet_s, recover_s
+        #: service -> when (monotonic) it left the bus, while it is gone
+        self.lost: dict[str, float] = {}
+        self._lost_lock = threading.Lock()
+        client.node.subscribe(T.PRESENCE, self._on_presence)
+
+    def _on_presence(self, _topic: T.Topic, presence: m.Presence) -> None:  # type: ignore[override]
+        if presence.service not in T.SERVICES:
+            return
+        with self._lost_lock:
+            if presence.alive:
+                if self.lost.pop(presence.service, None) is not None:
+                    print(f"  {presence.service} is back on the bus", file=sys.stderr)
+            elif presence.service not in self.lost:
+                self.lost[presence.service] = time.monotonic()
+                print(f"  {presence.service} left the bus ({presence.service}/{presence.instance})", file=sys.stderr)
+
+    def check_stack(self) -> None:
+        """Raise when a service of the stack has been gone for longer than ``recover_s``."""
+        now = time.monotonic()
+        with self._lost_lock:
+            gone = [(s, now - t) for s, t in self.lost.items() if now - t > self.recover_s]
+        if gone:
+            raise ExperimentError(", ".join(f"the {s} left the bus {age:.0f} s ago and is not back" for s, age in gone))
+
+    def _messages(self, inbox: Inbox, what: str):  # noqa: ANN202 - a generator of (topic, message)
+        """``inbox``'s messages in order, until the caller stops taking them; ExperimentError
+        after ``quiet_s`` without one, or when a service is gone for good."""
+        heard = time.monotonic()
+        while not self.stop.is_set():
+            item = inbox.get(1.0)
+            self.check_stack()
+            if item is None:
+                if time.monotonic() - heard > self.quiet_s:
+                    raise ExperimentError(f"{what}: nothing from the stack for {self.quiet_s:.0f} s")
+                continue
+            heard = time.monotonic()
+            inbox.done()
+            yield item
+        raise ExperimentError(f"{what}: stopped")
 
     @staticmethod
     def _drain(inbox: Inbox) -> None:
@@ -123,7 +168,7 @@ class Harness:
         self._drain(self.world)
         self.client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=task, config=config))
         watch = ResetWatch(task=task, config=config, settle_s=settle_s)
-        for _topic, msg in self.world.messages(self.stop, poll_s=10.0, drain_on_stop=False):
+        for _topic, msg in self._messages(self.world, "after a reset"):
             watch.feed(msg)
             if watch.perceived_ns is not None:
                 return watch.perceived_ns
@@ -135,7 +180,14 @@ class Harness:
         event = self.client.event("replay_task", task=task)
         end_ns = None
         detail = ""
-        for _topic, msg in self.results.messages(self.stop, poll_s=10.0, drain_on_stop=False):
+        last_ns = event.stamp_ns
+        for _topic, msg in self._messages(self.results, "during a replay"):
+            if isinstance(msg, m.RobotState):
+                if msg.stamp_ns < last_ns:  # sim time went back: a new simulator, the trial's world is gone
+                    return False, f"the simulator restarted mid-trial (sim time went back from {last_ns * 1e-9:.2f} s to {msg.stamp_ns * 1e-9:.2f} s)"
+                last_ns = msg.stamp_ns
+            if isinstance(msg, m.PlannerStatus) and msg.state == "failed" and "left the bus" in msg.detail:
+                return False, f"failed: {msg.detail}"  # the world it left behind says nothing about the skills
             if isinstance(msg, m.PlannerStatus) and msg.stamp_ns >= event.stamp_ns:
                 if msg.state in ("done", "failed", "stopped"):
                     end_ns, detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
