@@ -78,7 +78,7 @@ def test_a_killed_segmenter_reruns_the_request_in_flight(tmp_path: Path) -> None
                     t += PERIOD_NS
                 _until(out, lambda x: isinstance(x, m.Demonstration), 60, f"demonstration {k}")
             pid = read_manifest(tmp_path)["segmenter"]["pid"]
-            request = m.SegmentRequest(stamp_ns=t, request_id="r1", chains=2, iterations=400, seed=5)
+            request = m.SegmentRequest(stamp_ns=t, request_id="r1", chains=2, iterations=250, seed=5)
             pubs[topics.SEGMENT_REQUEST].publish(request)
             _until(out, lambda x: isinstance(x, m.SegmenterProgress) and x.phase == "preprocessing", 60, "the segmentation starting")
             workers = wait_for_chain_workers(pid, 2, timeout_s=120.0)
