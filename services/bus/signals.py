@@ -1,8 +1,8 @@
 """SIGINT and SIGTERM both mean "stop cleanly" (``docker compose stop`` sends SIGTERM), within
 the service's grace period, whatever it is doing.
 
-* The first signal sets the stop event, says so in the log, and arms a deadline a little
-  before the grace period ends (``$LFD_STOP_GRACE_S``, which `lfd up` sets from the compose
+* The first signal sets the stop event, says so in the log, and arms a deadline half a
+  second before the grace period ends (``$LFD_STOP_GRACE_S``, which `lfd up` sets from the compose
   file's ``stop_grace_period``; default 10 s): a service still running then prints the
   traceback of every thread (where it was stuck) and exits with code 1, before the launcher
   or docker has to kill it blind. The deadline is Python's faulthandler watchdog, a C thread
@@ -43,8 +43,10 @@ def grace_period_s(default_s: float = DEFAULT_GRACE_S) -> float:
 
 
 def deadline_s(grace_s: float) -> float:
-    """When a stopping service gives up: 85 % of its grace period, at least 1 s before its end."""
-    return max(0.5, min(grace_s * 0.85, grace_s - 1.0))
+    """When a stopping service gives up: half a second before its grace period ends (a tenth
+    of it for periods under 5 s), time enough to print the tracebacks and exit before the
+    launcher's or docker's SIGKILL."""
+    return grace_s - min(0.5, grace_s * 0.1)
 
 
 def stop_on_signals(grace_s: float | None = None, *, default_grace_s: float = DEFAULT_GRACE_S) -> threading.Event:
