@@ -56,7 +56,8 @@ system_packages() {
   fi
   # shellcheck disable=SC1091
   . /etc/os-release
-  local base=(libvulkan1 ca-certificates)
+  # openssl: deploy/make-certs.sh (mutual TLS between hosts); iproute2: the multi-host test's namespaces
+  local base=(libvulkan1 ca-certificates openssl iproute2)
   local missing=()
   for p in "${base[@]}"; do [ -n "$(pkg_version "$p")" ] || missing+=("$p"); done
   if ! "$PYTHON" -c 'import venv, ensurepip' >/dev/null 2>&1; then
