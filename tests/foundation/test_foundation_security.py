@@ -150,3 +150,22 @@ def test_make_certs_issues_every_identity():
     listed = re.search(r"^IDENTITIES=\((.*)\)$", text, re.M)
     assert listed is not None
     assert set(listed.group(1).split()) | {ROUTER_IDENTITY} == set(identities())
+
+
+def test_the_multihost_compose_override_is_valid_for_compose_v2():
+    from tests.foundation.test_foundation_deploy import compose_binary
+
+    override = REPO_ROOT / "deploy" / "multihost" / "compose.host.yml"
+    out = subprocess.run(
+        [compose_binary(), "-f", str(REPO_ROOT / "docker-compose.yml"), "-f", str(override), "config", "--format", "json"],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, LFD_ROUTER_PEERS="tls/host-a:7447"),
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    router = doc["services"]["router"]
+    assert router["network_mode"] == "host" and "--acl" in router["command"]
+    assert router["environment"]["LFD_ROUTER_PEERS"] == "tls/host-a:7447"
+    assert all(s["environment"]["LFD_TLS_DIR"] == "/etc/lfd/tls" for s in doc["services"].values())
