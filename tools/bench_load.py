@@ -169,6 +169,30 @@ def log(text: str) -> None:
     print(f"bench load: {text}", file=sys.stderr, flush=True)
 
 
+def count_recorded(paths: list[Path]) -> tuple[Counter[str], bool]:
+    """Messages per topic in the files: from a finished file's summary statistics (an hour of
+    camera frames does not fit in memory), else by reading it."""
+    from mcap.reader import make_reader
+
+    counts: Counter[str] = Counter()
+    finished = True
+    for path in paths:
+        summary = None
+        try:
+            with open(path, "rb") as f:
+                summary = make_reader(f).get_summary()
+        except Exception:  # noqa: BLE001 - an unfinished file has no summary: read it instead
+            summary = None
+        if summary is None or summary.statistics is None:
+            finished = False
+            counts.update(msg.topic for msg in read_recording(path).messages)
+            continue
+        by_id = {cid: ch.topic for cid, ch in summary.channels.items()}
+        for cid, n in summary.statistics.channel_message_counts.items():
+            counts[by_id[cid]] += n
+    return counts, finished
+
+
 def _rss_mb(proc: psutil.Process) -> float:
     try:
         return round(proc.memory_info().rss / 1e6, 1)
@@ -264,8 +288,8 @@ def run(args: argparse.Namespace) -> int:
             except subprocess.TimeoutExpired:
                 recorder.kill()
                 recorder.wait()
-        rec = read_recording(sorted(out.glob("load*.mcap")))
-        recorded = Counter(msg.topic for msg in rec.messages if msg.topic in rates)
+        recorded, finished = count_recorded(sorted(out.glob("load*.mcap")))
+        recorded = Counter({k: v for k, v in recorded.items() if k in rates})
         file_mb = sum(p.stat().st_size for p in out.glob("load*.mcap")) / 1e6
     loss = {key: sent[key] - recorded.get(key, 0) for key in sent if sent[key] != recorded.get(key, 0)}
     rss = [s["recorder_rss_mb"] for s in timeline]
@@ -288,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
         "recorder_drain_after_last_publish_s": round(drain_s, 3),
         "recorder_rss_growth_second_half": _growth(rss),
         "file_mb": round(file_mb, 1),
-        "files_finished": all(r.finished for r in rec.reports),
+        "files_finished": finished,
         "timeline": timeline,
     }
     doc["targets"] = {
