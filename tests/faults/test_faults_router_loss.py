@@ -46,6 +46,8 @@ def test_router_killed_and_restarted_everyone_reconnects_and_the_gap_is_marked(t
         assert "recorder" in {s for s, _ in live_processes(node.session)}, "the recorder is not back on the new router"
     finally:
         streamer.stop.set()
+        if streamer.is_alive():
+            streamer.join(10)
         node.close()
         recorder.send_signal(signal.SIGINT)
         code = recorder.wait(60)

@@ -31,6 +31,7 @@ def test_a_killed_recorder_is_restarted_into_a_new_part_and_loses_no_other(tmp_p
     up = lfd("up", "recorder", "--router", endpoint, "--logs", str(tmp_path), env=env)
     assert up.returncode == 0, up.stdout + up.stderr
     node = None
+    streamer = None
     try:
         first_pid = read_manifest(tmp_path)["recorder"]["pid"]
         node, pub = streaming_node(endpoint)
@@ -54,6 +55,9 @@ def test_a_killed_recorder_is_restarted_into_a_new_part_and_loses_no_other(tmp_p
         assert status.returncode == 0, status.stderr
         assert "recorder" in status.stdout and "1 restarts" in status.stdout and "killed by SIGKILL" in status.stdout, status.stdout
     finally:
+        if streamer is not None:
+            streamer.stop.set()
+            streamer.join(10)
         if node is not None:
             node.close()
         down = lfd("down", "--logs", str(tmp_path), env=env)
