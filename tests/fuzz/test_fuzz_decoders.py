@@ -28,7 +28,7 @@ from tools.bench_load import sample_messages
 from tools.dmp_cmd import parse_trajectory
 
 EXAMPLES = int(os.environ.get("LFD_FUZZ_EXAMPLES", "60"))
-FUZZ = settings(derandomize=True, max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = settings(derandomize=True, database=None, max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 #: no single input may take longer than this to be decoded or refused, s
 PER_INPUT_S = 5.0
 
