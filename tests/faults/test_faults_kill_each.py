@@ -1,7 +1,8 @@
 """kill -9 of each service of a running stack, one at a time, under `lfd up`'s supervisor: the
 router reports each loss to the rest of the stack (a Presence message, recorded), the
 supervisor restarts the service with the reason in its log, it comes back on the bus, and
-nothing it started is left behind. (The recorder's, the segmenter's, the planner's and the
+nothing it started is left behind. Last the router is killed: restarted, every service
+reconnects to it by itself. (The recorder's, the segmenter's, the planner's and the
 executor's own pick-up after a kill are in test_faults_supervision.py,
 test_faults_segmenter_restart.py and tests/planner/test_planner_restart.py.)"""
 
@@ -17,7 +18,7 @@ import time
 
 from schemas import messages as m
 from schemas import topics as T
-from services.bus import BusConfig, Node
+from services.bus import BusConfig, Node, live_processes
 from services.recording import read_recording
 from tests.faults.helpers import wait_for
 from tests.process_tree import alive
@@ -77,11 +78,25 @@ def test_kill_9_each_service_one_at_a_time(tmp_path):
                 wait_for(lambda: heard(True), 240, f"the restarted {name} back on the bus")
                 assert not _group(pid), f"the killed {name} left processes behind"
                 print(f"{name}: loss reported {lost_after:.2f} s after kill -9, back after {time.monotonic() - t0:.1f} s")
+
+            # last, the router: restarted by the supervisor, every service finds it again by itself
+            os.kill(read_manifest(tmp_path)["router"]["pid"], signal.SIGKILL)
+            t0 = time.monotonic()
+            wait_for(lambda: read_manifest(tmp_path).get("router", {}).get("restarts", 0) == 1, 60, "the router restarted")
+
+            def everyone_back() -> bool:
+                try:
+                    return set(KILLED) | {"recorder"} <= {s for s, _ in live_processes(node.session, timeout_s=1.0)}
+                except Exception:  # noqa: BLE001 - our own link is coming back too
+                    return False
+
+            wait_for(everyone_back, 60, "every service back on the restarted router")
+            print(f"router: every service reconnected {time.monotonic() - t0:.1f} s after kill -9")
     finally:
         down = _lfd("down", "--logs", str(tmp_path), env=env)
     assert down.returncode == 0 and "did not stop" not in down.stderr, down.stderr
     log = (tmp_path / "supervisor.log").read_text()
-    for name in KILLED:
+    for name in [*KILLED, "router"]:
         assert f"{name} crashed (killed by SIGKILL)" in log and f"{name}: restarted" in log
     rec = read_recording(sorted(tmp_path.glob("kills*.mcap")))
     recorded = [json.loads(msg.data) for msg in rec.messages if msg.topic == T.PRESENCE.key]
