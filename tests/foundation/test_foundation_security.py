@@ -98,7 +98,8 @@ def test_only_the_topic_tables_producers_publish_the_protected_topics(secure_rou
     publishers = ("executor", "teleop", "planner", "simulator")
     with Node("recorder", cfg) as recorder:
         got: list[tuple[str, int]] = []
-        recorder.subscribe_raw(T.ALL_TOPICS, lambda key, payload: got.append((key, json.loads(payload)["stamp_ns"])))
+        protected = {t.key for t in PROTECTED_TOPICS}
+        recorder.subscribe_raw(T.ALL_TOPICS, lambda key, payload: key in protected and got.append((key, json.loads(payload)["stamp_ns"])))
         nodes = {name: Node(name, cfg) for name in publishers}
         try:
             sent: dict[tuple[str, str], int] = {}
