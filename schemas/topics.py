@@ -109,7 +109,7 @@ PRESENCE = Topic(
     _k("bus", "presence"),
     m.Presence,
     ("router",),
-    ("planner", "executor"),
+    ("planner",),
     "a process joined or left the bus (its liveliness token, as a router saw it)",
 )
 RECORDING_GAP = Topic(
