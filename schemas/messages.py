@@ -152,6 +152,12 @@ TeleopEventKind = Literal[
 ]
 
 
+#: How the planner sequences skills (paper 4.3.2): Algorithm 1's fixed order of the nearest
+#: demonstration, the associative skill memory baseline, the FSA before and after node
+#: splitting, and the FSA with interactive corrections.
+SequencingMethod = Literal["sequence", "asm", "fsa-basic", "fsa-split", "fsa-ic"]
+
+
 class TeleopEvent(Message):
     kind: TeleopEventKind
     arm: Arm | None = None
@@ -159,6 +165,11 @@ class TeleopEvent(Message):
     demo_id: str | None = None
     is_correction: bool = False
     note: str = ""
+    method: SequencingMethod | None = Field(
+        default=None,
+        description="replay_task: how to sequence the skills; None: the planner's configured default",
+        json_schema_extra={"since": "1.2"},
+    )
 
 
 # --------------------------------------------------------------------------- sim control
@@ -274,13 +285,53 @@ class FsaEdge(_Part):
     count: int = Field(ge=0)
 
 
+class FsaNodeDetail(_Part):
+    """What a node of a learned FSA is made of (drawing and inspection)."""
+
+    arm: Arm
+    label: int = Field(ge=0, description="the motion category (BP-AR-HMM label of the arm's library)")
+    frames: dict[str, int] = Field(description="frame -> exemplars with it ('none': no frame)")
+    lengths: list[int] = Field(description="(E,) exemplar lengths in 10 Hz samples, in exemplar order")
+    classifier_examples: int = Field(default=0, ge=0, description="training examples of its transition classifier (0: none)")
+
+
+class FsaSplit(_Part):
+    """One node split (paper 4.2.2): ``node`` became ``into[0]`` (parents ``p_in``) and ``into[1]`` (``p_out``)."""
+
+    node: str
+    into: list[str]
+    criteria: list[Literal["frames", "successors", "lengths"]]
+    p_in: list[str]
+    p_out: list[str]
+    frames_in: list[str]
+    frames_out: list[str]
+    successors_in: list[str]
+    successors_out: list[str]
+    ks_statistic: float = Field(description="sup |F_in - F_out| of the segment lengths")
+    ks_z: float = Field(description="ks_statistic * sqrt(n_in n_out / (n_in + n_out))")
+    ks_critical: float = Field(description="K_alpha: the lengths differ when ks_z exceeds it")
+    n_in: int
+    n_out: int
+
+
 class TaskFSA(Message):
     fsa_id: str
-    variant: Literal["asm", "fsa-basic", "fsa-split", "fsa-ic", "sequence"]
+    variant: SequencingMethod
     nodes: list[FsaNode]
     edges: list[FsaEdge]
     start: str
     end: str
+    segmentation_id: str | None = Field(
+        default=None, description="request id of the segmentation it was learned from", json_schema_extra={"since": "1.2"}
+    )
+    alpha: float | None = Field(default=None, description="significance level of the length test of node splitting", json_schema_extra={"since": "1.2"})
+    objects: list[str] = Field(
+        default_factory=list, description="objects of the observation feature space, in order", json_schema_extra={"since": "1.2"}
+    )
+    details: dict[str, FsaNodeDetail] = Field(
+        default_factory=dict, description="node_id -> what the node is made of (learned nodes only)", json_schema_extra={"since": "1.2"}
+    )
+    splits: list[FsaSplit] = Field(default_factory=list, description="every node split, in order", json_schema_extra={"since": "1.2"})
 
 
 class SkillRequest(Message):
@@ -295,6 +346,32 @@ class SkillRequest(Message):
     frame: str | None = None
     frame_pose_at_demo_start: Pose | None = None
     frame_pose_now: Pose | None = None
+
+
+class DecisionCandidate(_Part):
+    node_id: str
+    distance: float | None = Field(
+        default=None, description="feature-space distance of the observation to this choice's nearest training example; None: not classified"
+    )
+
+
+class PlannerDecision(Message):
+    """One sequencing decision of a replay (Algorithm 2, step 5): from ``node_id``, which node
+    next and which of its exemplars; published before the skill request it leads to."""
+
+    fsa_id: str
+    method: SequencingMethod
+    replay_id: str
+    step: int = Field(ge=0, description="decisions of this replay before this one")
+    node_id: str = Field(description="the node decided from ('start' first)")
+    rule: Literal["nearest-neighbour", "single-successor", "fixed-order"]
+    candidates: list[DecisionCandidate]
+    chosen: str = Field(description="the next node ('end': the replay is done)")
+    exemplar: ExemplarRef | None = Field(default=None, description="the exemplar to run (None at the end)")
+    exemplar_distance: float | None = Field(default=None, description="distance of its first observation to the current one")
+    exemplar_candidates: int = Field(default=0, ge=0, description="exemplars of the chosen node that could run now")
+    request_id: str | None = Field(default=None, description="the skill request it leads to")
+    features: list[float] = Field(default_factory=list, description="(D,) the observation's feature vector (TaskFSA.objects layout)")
 
 
 class PlannerStatus(Message):

@@ -45,6 +45,7 @@ class Topic:
     producers: tuple[str, ...]
     consumers: tuple[str, ...]
     description: str
+    since: str = "1.0"  #: the wire contract version that added the topic (a recording made before cannot hold it)
 
     @property
     def schema_name(self) -> str:
@@ -88,6 +89,14 @@ SEGMENTATION = Topic(
 TASK_FSA = Topic(_k("planner", "fsa"), m.TaskFSA, ("planner",), (), "the learned task automaton")
 SKILL_REQUEST = Topic(_k("planner", "skill_request"), m.SkillRequest, ("planner",), ("executor",), "run this skill")
 PLANNER_STATUS = Topic(_k("planner", "status"), m.PlannerStatus, ("planner",), (), "planner state")
+PLANNER_DECISION = Topic(
+    _k("planner", "decision"),
+    m.PlannerDecision,
+    ("planner",),
+    (),
+    "every sequencing decision of a replay: node, candidates, distances, choice",
+    since="1.2",
+)
 DMP_PLAN = Topic(_k("executor", "plan"), m.DmpPlan, ("executor",), (), "the DMP plan being executed")
 EXECUTOR_STATUS = Topic(_k("executor", "status"), m.ExecutorStatus, ("executor",), ("planner",), "executor state")
 LOG = Topic(
@@ -115,6 +124,7 @@ TOPICS: tuple[Topic, ...] = (
     TASK_FSA,
     SKILL_REQUEST,
     PLANNER_STATUS,
+    PLANNER_DECISION,
     DMP_PLAN,
     EXECUTOR_STATUS,
     LOG,

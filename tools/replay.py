@@ -19,7 +19,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from schemas.base import fields_since
+from schemas.base import fields_since, version_tuple
 from schemas.topics import BY_KEY, TOPICS, Topic, consumed_by, topic
 from services.recorder.mcap_io import RecordedMessage
 
@@ -186,6 +186,18 @@ def not_recorded_fields(topics: Sequence[Topic], recorded_version: str | None) -
         return {t.key: f for t in topics if (f := fields_since(t.model, recorded_version))}
     except ValueError:
         return {}
+
+
+def topics_after(topics: Sequence[Topic], recorded_version: str | None) -> list[Topic]:
+    """The topics added to the wire contract after ``recorded_version`` (``Topic.since``): a
+    recording made before them cannot hold them, so they are not compared."""
+    if recorded_version is None:
+        return []
+    try:
+        recorded = version_tuple(recorded_version)
+        return [t for t in topics if version_tuple(t.since) > recorded]
+    except ValueError:
+        return []
 
 
 def diff_values(recorded: Any, replayed: Any, path: str = "") -> Iterator[tuple[str, Any, Any]]:

@@ -40,7 +40,7 @@ from services.bus.signals import stop_on_signals
 from services.recorder.errors import McapReadError
 from services.recorder.mcap_io import SESSION_METADATA, Recording, read_recording
 from tools.local_bus import REPO_ROOT, PrivateRouter
-from tools.replay import Replayer, ReplayError, ReplayItem, build_items, compare_outputs, not_recorded_fields, select_topics
+from tools.replay import Replayer, ReplayError, ReplayItem, build_items, compare_outputs, not_recorded_fields, select_topics, topics_after
 
 log = logging.getLogger("replay")
 
@@ -185,13 +185,18 @@ def compare(recording: Recording, service: str, args: argparse.Namespace, *, rat
         raise ReplayError(f"nothing to compare: {service} is not the only producer of any topic")
     if shared:
         print(f"lfd replay: not compared (several producers): {', '.join(shared)}", file=sys.stderr)
+    version = next((v for r in recording.reports if (v := r.metadata.get(SESSION_METADATA, {}).get("schema_version"))), None)
+    newer_topics = topics_after(compared, version)
+    if newer_topics:
+        print(f"lfd replay: not compared (topics added after the recording's wire contract v{version}): "
+              f"{', '.join(t.key for t in newer_topics)}", file=sys.stderr)
+        compared = [t for t in compared if t not in newer_topics]
     recorded = {t.key: [m.data for m in recording.messages if m.topic == t.key] for t in compared}
     if args.connect:
         replayed = _run_fresh_instance(service, args.connect[0], inputs, compared, args, rate=rate)
     else:
         with PrivateRouter() as router:
             replayed = _run_fresh_instance(service, router.endpoint, inputs, compared, args, rate=rate)
-    version = next((v for r in recording.reports if (v := r.metadata.get(SESSION_METADATA, {}).get("schema_version"))), None)
     newer = not_recorded_fields(compared, version)
     for key, fields in newer.items():
         print(f"lfd replay: not compared (added after the recording's wire contract v{version}): {key} {', '.join(fields)}", file=sys.stderr)

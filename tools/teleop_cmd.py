@@ -2,6 +2,7 @@
 
     lfd teleop event demo_start --arm left --task pick-place
     lfd teleop event stop --correction          # halt the robot and start a correction
+    lfd teleop event replay_task --method fsa-split   # perform the learned task
     lfd teleop jog --arm left --dz 0.02 --gripper 0.08
     lfd teleop sim reset --task pick-place --config demo-1
     lfd teleop segment --chains 4 --iters 300
@@ -16,13 +17,14 @@ import termios
 import tty
 import typing
 
-from schemas.messages import ARMS, SimControl, TeleopEventKind
+from schemas.messages import ARMS, SequencingMethod, SimControl, TeleopEventKind
 from services.bus.cli import add_bus_args, bus_config_from_args
 from services.bus.errors import BusError
 from services.teleop.client import TeleopClient, TeleopError
 from services.teleop.jog import EVENT_KEYS, KEY_HELP, KEYMAP, JogError, jog_pose
 
 EVENT_KINDS = typing.get_args(TeleopEventKind)
+METHODS = typing.get_args(SequencingMethod)
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +38,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     ev.add_argument("--demo-id")
     ev.add_argument("--correction", action="store_true", help="flag the event as starting/being a correction")
     ev.add_argument("--note", default="")
+    ev.add_argument("--method", choices=METHODS, help="replay_task: how the planner sequences the skills (default: its own)")
 
     jog = sub.add_parser("jog", help="move one tool relative to its measured pose")
     jog.add_argument("--arm", choices=ARMS, required=True)
@@ -80,7 +83,8 @@ def _event(client: TeleopClient, args: argparse.Namespace) -> int:
         client.wait_for_clock(2.0)
     except TeleopError:
         print("lfd teleop: no sim clock seen; stamping the event with 0", file=sys.stderr)
-    msg = client.event(args.kind, arm=args.arm, task=args.task, demo_id=args.demo_id, is_correction=args.correction, note=args.note)
+    msg = client.event(args.kind, arm=args.arm, task=args.task, demo_id=args.demo_id, is_correction=args.correction, note=args.note,
+                       method=args.method)
     print(f"sent {msg.kind} at {msg.stamp_ns / 1e9:.3f} s")
     return 0
 

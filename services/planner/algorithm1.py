@@ -136,9 +136,11 @@ def _ineligible_reason(
     return ""
 
 
-def _request(
+def skill_request(
     demo: m.Demonstration, p: PlannedSegment, *, starts: dict[str, Pose], seen_now: dict[str, Pose], request_id: str, stamp_ns: int
 ) -> m.SkillRequest:
+    """The skill request of one segment: its samples as the exemplar (times from 0), its frame,
+    the frame object's pose at the demonstration's start (``starts``) and now (``seen_now``)."""
     seg = p.segment
     times_ns = np.asarray(demo.times_ns[seg.start : seg.end], dtype=np.int64)
     samples = getattr(demo, p.arm)[seg.start : seg.end]
@@ -205,7 +207,7 @@ def plan_replay(
     distance, best = min(scored)
     demo, segments, dropped = eligible[best]
     requests = tuple(
-        _request(demo, p, starts=starts[demo.demo_id], seen_now=seen_now, request_id=f"{request_prefix}-{k}", stamp_ns=stamp_ns)
+        skill_request(demo, p, starts=starts[demo.demo_id], seen_now=seen_now, request_id=f"{request_prefix}-{k}", stamp_ns=stamp_ns)
         for k, p in enumerate(segments)
     )
     candidates = tuple(Candidate(eligible[i][0].demo_id, dist) for dist, i in scored) + tuple(rejected)

@@ -4,14 +4,35 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from schemas.messages import SequencingMethod
 from services.bus.config import BusConfig
+from services.planner.fsa.observation import FeatureConfig
 
 
-class ReplayConfig(BaseModel):
-    """Task replay with Algorithm 1 (paper 3.2.4)."""
+class FsaConfig(BaseModel):
+    """Learning the FSA (paper 4.2.2, docs/algorithms.md section 8)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
+    alpha: float = Field(default=0.05, gt=0, lt=1, description="significance level of the segment-length KS test of node splitting (the paper's 0.05)")
+    max_partitions: int = Field(
+        default=1 << 16, ge=1, description="parent partitions examined per node (all of them up to 17 parents): bounds the cost of one node"
+    )
+    features: FeatureConfig = Field(default_factory=FeatureConfig, description="scales of the observation feature space")
+
+
+class ReplayConfig(BaseModel):
+    """Task replay: Algorithm 1 (paper 3.2.4) and the FSA's Algorithm 2, step 5 (paper 4.2.3)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    default_method: SequencingMethod = Field(
+        default="sequence",
+        description=(
+            "how a replay_task without a method is sequenced; 'sequence' (Algorithm 1) is what such an event meant before "
+            "schema 1.2, so sessions recorded then replay into the planner unchanged"
+        ),
+    )
     min_segment_samples: int = Field(
         default=3,
         ge=0,
@@ -26,6 +47,14 @@ class ReplayConfig(BaseModel):
     skill_timeout_s: float = Field(
         default=120.0, gt=0, description="sim time a skill may take before the replay fails for want of an answer from the executor"
     )
+    max_steps: int = Field(default=40, ge=1, description="skills one replay may run before it stops (FSA loops are allowed up to this)")
+    max_node_repeats: int = Field(
+        default=3,
+        ge=1,
+        description="times one node may run in a row: a policy that keeps choosing the same node makes no progress and is stopped",
+    )
+    max_replay_s: float = Field(default=600.0, gt=0, description="sim time one replay may take before it stops")
+    fsa: FsaConfig = Field(default_factory=FsaConfig)
 
 
 class PlannerConfig(BaseModel):

@@ -10,3 +10,8 @@ class PlannerError(Exception):
 class ReplayError(PlannerError):
     """The learned task cannot be replayed now (no segmentation, no eligible demonstration,
     an object never seen by perception); the message says why."""
+
+
+class FsaError(PlannerError):
+    """An FSA cannot be built or executed from these data (no segments, no observation of a
+    needed object, no executable exemplar at a node); the message says why."""

@@ -1,14 +1,25 @@
-"""The planner's state machine (pure logic, no I/O): task replay with Algorithm 1.
+"""The planner's state machine (pure logic, no I/O): task replay by a registered sequencing policy.
 
 Fed the planner's ordered input stream, :meth:`PlannerCore.handle` returns the messages to
 publish. It keeps the demonstrations (a re-sent id replaces the earlier one), the latest
-segmentation and the latest object poses. A ``replay_task`` event runs Algorithm 1
-(:func:`services.planner.algorithm1.plan_replay`), publishes the chosen chain as a TaskFSA
-of variant 'sequence' and sends the skill requests one at a time: each one only after the
-executor reported 'done' for the previous, with ``frame_pose_now`` taken from the latest
-object poses at that moment. A refusal or failure of a skill fails the replay; a stop event
-(or the executor reporting 'stopped') stops it; no answer within ``skill_timeout_s`` of sim
-time fails it. Every transition is reported as a PlannerStatus.
+segmentation, object poses and robot state. A ``replay_task`` event picks the policy named
+by its ``method`` (or ``ReplayConfig.default_method``) from
+:data:`services.planner.policies.POLICIES`, learns it from the data (once per method until the
+data change), publishes its automaton as a ``TaskFSA`` and runs Algorithm 2, step 5
+(docs/algorithms.md section 8.6): decide at the current node (``start`` first) from the
+current observation, publish the ``PlannerDecision``, send the chosen exemplar's skill
+request, and once the executor reports it done, decide again from the node just run, until
+the policy chooses ``end``. Skill requests go one at a time, each with ``frame_pose_now``
+from the latest object poses at that moment.
+
+The replay ends 'done' at the end node; 'failed' when a skill is refused or fails, no
+decision can be made, a limit is reached (``max_steps`` skills, ``max_node_repeats`` runs of
+one node in a row: a policy repeating a node without progress, ``max_replay_s`` of sim time)
+or the executor does not answer within ``skill_timeout_s``; 'stopped' on a stop event or when
+the executor reports the skill stopped. Loops the automaton allows are run (up to those
+limits). Every transition is reported as a PlannerStatus. A stop is remembered as
+:attr:`PlannerCore.interrupted` (the node that was running, its request, the nodes run
+before): where an interactive correction takes over.
 """
 
 from __future__ import annotations
@@ -18,9 +29,10 @@ from dataclasses import dataclass, field
 
 from schemas import messages as m
 from schemas import topics as T
-from services.planner.algorithm1 import ReplayPlan, plan_replay, sequence_fsa, with_current_frame
 from services.planner.config import ReplayConfig
 from services.planner.errors import ReplayError
+from services.planner.fsa.construction import END, START
+from services.planner.policies import POLICIES, Choice, LearningData, Now, Policy, PolicyRun
 
 log = logging.getLogger(__name__)
 
@@ -31,11 +43,33 @@ Output = tuple[T.Topic, m.Message]
 class _Run:
     """One replay in progress."""
 
-    plan: ReplayPlan
-    fsa_id: str
-    next_index: int = 0
+    replay_id: str
+    method: m.SequencingMethod
+    policy_run: PolicyRun
+    started_ns: int
+    node_id: str = START  #: the node whose skill runs (or last ran)
+    steps: int = 0  #: decisions made
+    repeats: int = 0  #: runs of ``node_id`` in a row
+    history: list[str] = field(default_factory=list)  #: nodes run, in order
     current: m.SkillRequest | None = None
     sent_ns: int = 0
+
+    @property
+    def fsa_id(self) -> str:
+        return self.policy_run.fsa.fsa_id
+
+
+@dataclass(frozen=True)
+class Interruption:
+    """Where a replay was stopped (the seam for interactive corrections, paper 4.2.4)."""
+
+    replay_id: str
+    fsa_id: str
+    method: m.SequencingMethod
+    node_id: str  #: the node whose skill was running ('start' if none had started)
+    request_id: str | None  #: its skill request
+    history: tuple[str, ...]  #: nodes run before it, in order
+    stamp_ns: int
 
 
 @dataclass
@@ -46,22 +80,31 @@ class PlannerCore:
     demos: dict[str, m.Demonstration] = field(default_factory=dict)
     segmentation: m.Segmentation | None = None
     objects: m.ObjectPoses | None = None
+    state: m.RobotState | None = None
     replays: int = 0
     run: _Run | None = None
+    interrupted: Interruption | None = None
+    #: method -> the policy learned from the current data (dropped when the data change)
+    learned: dict[str, Policy] = field(default_factory=dict)
 
     def handle(self, msg: m.Message) -> list[Output]:
         if isinstance(msg, m.Demonstration):
             self.demos.pop(msg.demo_id, None)
             self.demos[msg.demo_id] = msg
+            self.learned.clear()
         elif isinstance(msg, m.Segmentation):
             self.segmentation = msg
+            self.learned.clear()
         elif isinstance(msg, m.ObjectPoses):
             self.objects = msg
         elif isinstance(msg, m.TeleopEvent):
             return self._on_event(msg)
         elif isinstance(msg, m.ExecutorStatus):
             return self._on_executor(msg)
-        elif isinstance(msg, (m.RobotState, m.Clock)):
+        elif isinstance(msg, m.RobotState):
+            self.state = msg
+            return self._check_timeout(msg.stamp_ns)
+        elif isinstance(msg, m.Clock):
             return self._check_timeout(msg.stamp_ns)
         return []
 
@@ -71,53 +114,111 @@ class PlannerCore:
         fsa_id = self.run.fsa_id if self.run is not None else None
         return (T.PLANNER_STATUS, m.PlannerStatus(stamp_ns=stamp_ns, state=state, fsa_id=fsa_id, node_id=node_id, detail=detail))  # type: ignore[arg-type]
 
-    def _end(self, state: str, detail: str, stamp_ns: int) -> list[Output]:
-        out = [self._status(state, detail, stamp_ns=stamp_ns)]
+    def _end(self, state: str, detail: str, stamp_ns: int, *, node_id: str | None = None) -> list[Output]:
+        out = [self._status(state, detail, stamp_ns=stamp_ns, node_id=node_id)]
         (log.info if state == "done" else log.warning)("replay %s: %s", state, detail)
         self.run = None
         return out
 
+    def _now(self, stamp_ns: int) -> Now:
+        return Now(state=self.state, objects=self.objects, stamp_ns=stamp_ns)
+
+    def _policy(self, method: m.SequencingMethod) -> Policy:
+        if method not in self.learned:
+            cls = POLICIES.get(method)
+            if cls is None:
+                raise ReplayError(f"sequencing method {method!r} is not available (registered: {', '.join(POLICIES)})")
+            self.learned[method] = cls.learn(LearningData(segmentation=self.segmentation, demos=dict(self.demos)), self.config)
+        return self.learned[method]
+
     def _on_event(self, event: m.TeleopEvent) -> list[Output]:
         if event.kind == "stop":
-            if self.run is None:
+            run = self.run
+            if run is None:
                 return []
-            return self._end("stopped", "stop event", event.stamp_ns)
+            self.interrupted = Interruption(
+                replay_id=run.replay_id, fsa_id=run.fsa_id, method=run.method, node_id=run.node_id,
+                request_id=run.current.request_id if run.current is not None else None,
+                history=tuple(run.history[:-1] if run.current is not None else run.history), stamp_ns=event.stamp_ns,
+            )  # fmt: skip
+            return self._end("stopped", f"stop event at node {run.node_id}", event.stamp_ns, node_id=run.node_id)
         if event.kind != "replay_task":
             return []
         if self.run is not None:
             return [self._status("running", "a replay is already running; request ignored", stamp_ns=event.stamp_ns)]
         self.replays += 1
-        prefix = f"replay{self.replays}"
+        replay_id = f"replay{self.replays}"
+        method = event.method or self.config.default_method
+        now = self._now(event.stamp_ns)
         try:
-            plan = plan_replay(
-                list(self.demos.values()), self.segmentation, self.objects, config=self.config, request_prefix=prefix, stamp_ns=event.stamp_ns
-            )
+            policy_run = self._policy(method).begin(now, replay_id=replay_id)
         except ReplayError as exc:
             log.warning("replay refused: %s", exc)
             return [self._status("failed", str(exc), stamp_ns=event.stamp_ns)]
-        if not plan.requests:
-            return [self._status("failed", f"demonstration {plan.demo_id} has no skills", stamp_ns=event.stamp_ns)]
-        self.run = _Run(plan=plan, fsa_id=f"{prefix}:{plan.demo_id}")
-        fsa = sequence_fsa(plan, fsa_id=self.run.fsa_id, stamp_ns=event.stamp_ns)
-        detail = (
-            f"demonstration {plan.demo_id} (configuration distance {plan.distance_m:.3f} m over {', '.join(plan.object_names)}), "
-            f"{len(plan.requests)} skills"
-        )
-        return [(T.TASK_FSA, fsa), self._status("running", detail, stamp_ns=event.stamp_ns), *self._send_next(event.stamp_ns)]
+        self.run = _Run(replay_id=replay_id, method=method, policy_run=policy_run, started_ns=event.stamp_ns)
+        fsa = policy_run.fsa
+        return [(T.TASK_FSA, fsa), self._status("running", self._start_detail(policy_run), stamp_ns=event.stamp_ns), *self._step(now)]
 
-    def _send_next(self, stamp_ns: int) -> list[Output]:
+    @staticmethod
+    def _start_detail(policy_run: PolicyRun) -> str:
+        plan = getattr(policy_run, "plan", None)
+        if plan is not None:  # Algorithm 1: which demonstration, as before schema 1.2
+            return (
+                f"demonstration {plan.demo_id} (configuration distance {plan.distance_m:.3f} m over {', '.join(plan.object_names)}), "
+                f"{len(plan.requests)} skills"
+            )
+        fsa = policy_run.fsa
+        return f"{fsa.variant} automaton {fsa.fsa_id}: {len(fsa.nodes) - 2} nodes, {sum(e.count > 0 for e in fsa.edges)} transitions"
+
+    def _step(self, now: Now) -> list[Output]:
+        """Decide at the current node and send the chosen skill (or end the replay)."""
         run = self.run
         assert run is not None
-        if run.next_index >= len(run.plan.requests):
-            return self._end("done", f"all {len(run.plan.requests)} skills of {run.plan.demo_id} done", stamp_ns)
-        k = run.next_index
+        cfg = self.config
+        if (now.stamp_ns - run.started_ns) * 1e-9 > cfg.max_replay_s:
+            return self._end("failed", f"time limit: {cfg.max_replay_s:.0f} s of sim time without reaching the end", now.stamp_ns, node_id=run.node_id)
+        request_id = f"{run.replay_id}-{run.steps}"
         try:
-            request = with_current_frame(run.plan.requests[k], self.objects, stamp_ns=stamp_ns)
+            choice = run.policy_run.decide(run.node_id, now, request_id=request_id)
         except ReplayError as exc:
-            return self._end("failed", str(exc), stamp_ns)
-        run.current, run.next_index, run.sent_ns = request, k + 1, stamp_ns
-        detail = f"skill {k + 1}/{len(run.plan.requests)}: {request.skill} (frame {request.frame}, request {request.request_id})"
-        return [self._status("running", detail, stamp_ns=stamp_ns, node_id=f"s{k}"), (T.SKILL_REQUEST, request)]
+            return self._end("failed", f"no decision at node {run.node_id}: {exc}", now.stamp_ns, node_id=run.node_id)
+        decision = choice.message(fsa_id=run.fsa_id, method=run.method, replay_id=run.replay_id, step=run.steps, stamp_ns=now.stamp_ns)
+        out: list[Output] = [(T.PLANNER_DECISION, decision)]
+        if choice.chosen == END:
+            return out + self._end("done", self._done_detail(run), now.stamp_ns)
+        if run.steps >= cfg.max_steps:  # the end may still be chosen at the limit; another skill may not
+            return out + self._end("failed", f"step limit: {cfg.max_steps} skills run without reaching the end", now.stamp_ns, node_id=run.node_id)
+        repeats = run.repeats + 1 if choice.chosen == run.node_id else 1
+        if repeats > cfg.max_node_repeats:
+            return out + self._end(
+                "failed", f"no progress: node {choice.chosen} chosen {repeats} times in a row (limit {cfg.max_node_repeats})",
+                now.stamp_ns, node_id=run.node_id,
+            )  # fmt: skip
+        assert choice.request is not None
+        run.node_id, run.repeats, run.steps = choice.chosen, repeats, run.steps + 1
+        run.history.append(choice.chosen)
+        run.current, run.sent_ns = choice.request, now.stamp_ns
+        return out + [self._status("running", self._skill_detail(run, choice), stamp_ns=now.stamp_ns, node_id=choice.chosen), (T.SKILL_REQUEST, choice.request)]
+
+    @staticmethod
+    def _skill_detail(run: _Run, choice: Choice) -> str:
+        request = choice.request
+        assert request is not None
+        plan = getattr(run.policy_run, "plan", None)
+        if plan is not None:  # Algorithm 1's wording, as before schema 1.2
+            return f"skill {run.steps}/{len(plan.requests)}: {request.skill} (frame {request.frame}, request {request.request_id})"
+        ex = request.exemplar
+        return (
+            f"step {run.steps}: node {choice.chosen} ({choice.skill}, exemplar {ex.demo_id} {ex.arm} segment {ex.segment_index}, "
+            f"frame {request.frame}, request {request.request_id})"
+        )
+
+    @staticmethod
+    def _done_detail(run: _Run) -> str:
+        plan = getattr(run.policy_run, "plan", None)
+        if plan is not None:
+            return f"all {len(plan.requests)} skills of {plan.demo_id} done"
+        return f"end node reached after {run.steps} skills ({' -> '.join(run.history)})"
 
     def _on_executor(self, status: m.ExecutorStatus) -> list[Output]:
         run = self.run
@@ -126,7 +227,7 @@ class PlannerCore:
         skill = f"skill {run.current.skill} ({status.request_id})"
         if status.state == "done":
             run.current = None
-            return self._send_next(status.stamp_ns)
+            return self._step(self._now(status.stamp_ns))
         if status.state in ("refused", "failed"):
             return self._end("failed", f"{skill} {status.state}: {status.detail}", status.stamp_ns)
         if status.state == "stopped":
@@ -139,4 +240,6 @@ class PlannerCore:
             return []
         if (stamp_ns - run.sent_ns) * 1e-9 > self.config.skill_timeout_s:
             return self._end("failed", f"no answer from the executor for {run.current.request_id} within {self.config.skill_timeout_s:.0f} s", stamp_ns)
+        if (stamp_ns - run.started_ns) * 1e-9 > self.config.max_replay_s:
+            return self._end("failed", f"time limit: {self.config.max_replay_s:.0f} s of sim time without reaching the end", stamp_ns, node_id=run.node_id)
         return []

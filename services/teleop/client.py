@@ -11,7 +11,7 @@ import uuid
 
 from schemas import topics as T
 from schemas.geometry import Pose
-from schemas.messages import Arm, Clock, EndEffectorTarget, RobotState, SegmentRequest, SimControl, TeleopEvent, TeleopEventKind
+from schemas.messages import Arm, Clock, EndEffectorTarget, RobotState, SegmentRequest, SequencingMethod, SimControl, TeleopEvent, TeleopEventKind
 from services.bus.config import BusConfig
 from services.bus.node import Node
 
@@ -74,7 +74,7 @@ class TeleopClient:
         return self._targets.wait_for_subscribers(timeout_s)
 
     # ---------------------------------------------------------------- outputs
-    def event(self, kind: TeleopEventKind, *, arm: Arm | None = None, task: str | None = None, demo_id: str | None = None, is_correction: bool = False, note: str = "", stamp_ns: int | None = None) -> TeleopEvent:
+    def event(self, kind: TeleopEventKind, *, arm: Arm | None = None, task: str | None = None, demo_id: str | None = None, is_correction: bool = False, note: str = "", stamp_ns: int | None = None, method: SequencingMethod | None = None) -> TeleopEvent:
         msg = TeleopEvent(
             stamp_ns=self.now_ns if stamp_ns is None else stamp_ns,
             kind=kind,
@@ -83,6 +83,7 @@ class TeleopClient:
             demo_id=demo_id,
             is_correction=is_correction,
             note=note,
+            method=method,
         )
         return self._events.publish(msg)  # type: ignore[return-value]
 

@@ -47,24 +47,27 @@ def test_replay_sends_skills_one_at_a_time_until_done(inputs, synth):
     _demos, _seg, now_red, now_green = inputs
     core = _loaded(inputs, synth)
     out = core.handle(m.TeleopEvent(stamp_ns=10, kind="replay_task"))
-    assert _kinds(out) == ["TaskFSA", "PlannerStatus", "PlannerStatus", "SkillRequest"]
+    assert _kinds(out) == ["TaskFSA", "PlannerStatus", "PlannerDecision", "PlannerStatus", "SkillRequest"]
     fsa, first = out[0][1], out[-1][1]
     assert fsa.variant == "sequence" and fsa.fsa_id == "replay1:d1" and len(fsa.nodes) == 5
-    assert out[2][1].state == "running" and out[2][1].node_id == "s0"
+    decision = out[2][1]
+    assert (decision.node_id, decision.chosen, decision.rule, decision.request_id) == ("start", "s0", "fixed-order", "replay1-0")
+    assert out[3][1].state == "running" and out[3][1].node_id == "s0"
     assert first.request_id == "replay1-0" and first.frame == "red_block" and first.stamp_ns == 10
     assert core.handle(_status(20, "executing", "replay1-0")) == []
     assert core.handle(_status(20, "done", "someone-else")) == []
     moved_green = synth.block(-0.14, 0.02, 0.1)
     core.handle(synth.object_poses(25, red_block=now_red, green_block=moved_green))
     out = core.handle(_status(30, "done", "replay1-0"))
-    assert _kinds(out) == ["PlannerStatus", "SkillRequest"]
-    second = out[1][1]
+    assert _kinds(out) == ["PlannerDecision", "PlannerStatus", "SkillRequest"]
+    second = out[2][1]
     assert second.request_id == "replay1-1" and second.stamp_ns == 30
     np.testing.assert_allclose(matrix_from_pose(second.frame_pose_now), moved_green, atol=1e-12)
-    third = core.handle(_status(40, "done", "replay1-1"))[1][1]
+    third = core.handle(_status(40, "done", "replay1-1"))[2][1]
     assert third.frame == "torso"
     out = core.handle(_status(50, "done", "replay1-2"))
-    assert _kinds(out) == ["PlannerStatus"] and out[0][1].state == "done" and out[0][1].fsa_id == "replay1:d1"
+    assert _kinds(out) == ["PlannerDecision", "PlannerStatus"] and out[1][1].state == "done" and out[1][1].fsa_id == "replay1:d1"
+    assert out[0][1].chosen == "end"
     again = core.handle(m.TeleopEvent(stamp_ns=60, kind="replay_task"))
     assert again[-1][1].request_id == "replay2-0", "a second replay has fresh request ids"
 

@@ -13,4 +13,5 @@ from __future__ import annotations
 #: experiment name -> module (imported only when that experiment runs)
 EXPERIMENTS: dict[str, str] = {
     "pick-place": "tools.experiments.pick_place",
+    "assembly-fsa": "tools.experiments.assembly_fsa",
 }

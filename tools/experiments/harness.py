@@ -129,10 +129,11 @@ class Harness:
                 return watch.perceived_ns
         raise ExperimentError("the simulator went quiet after a reset")
 
-    def replay(self, task: str, *, timeout_s: float, settle_s: float = 1.0) -> tuple[bool | None, str]:
-        """Ask the planner to perform the task; the predicate ``settle_s`` after it ends."""
+    def replay(self, task: str, *, timeout_s: float, settle_s: float = 1.0, method: m.SequencingMethod | None = None) -> tuple[bool | None, str]:
+        """Ask the planner to perform the task (sequenced by ``method``, None: the planner's
+        default); the predicate ``settle_s`` after it ends."""
         self._drain(self.results)
-        event = self.client.event("replay_task", task=task)
+        event = self.client.event("replay_task", task=task, method=method)
         end_ns = None
         detail = ""
         for _topic, msg in self.results.messages(self.stop, poll_s=10.0, drain_on_stop=False):
@@ -194,6 +195,7 @@ def run_experiment(name: str, args: argparse.Namespace, body: Body, *, stack: li
         return 2
     out_dir = (args.out or REPO_ROOT / "logs" / "experiments" / f"{name}-seed{args.seed}").resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
+    args.out_dir = out_dir  # where the body writes files of its own
     session = f"{name}-seed{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     os.environ.setdefault("LFD_SIM_MODE", "lockstep")

@@ -2,13 +2,17 @@
 
 The scripted teacher demonstrates the task in the task's demonstration configurations (the
 paper's Figure 4), the BP-AR-HMM segments the demonstrations and frames are detected, then
-the task is replayed (Algorithm 1) in novel configurations drawn from the seed; each trial is
-judged by the simulator's success predicate (red block resting on green).
+the task is replayed in novel configurations drawn from the seed, sequenced by each
+``--method`` in turn (``sequence``: Algorithm 1; ``fsa-split``, ``fsa-basic``, ``asm``: the
+planner's learned automata, docs/algorithms.md section 8); each trial is judged by the
+simulator's success predicate (red block resting on green).
 
-    lfd experiment pick-place [--demos 5] [--trials 20] [--seed S] [--json OUT]
+    lfd experiment pick-place [--demos 5] [--trials 20] [--seed S] [--method fsa-split[,sequence...]] [--json OUT]
 
-Writes ``<out>/result.json`` and ``<out>/segmentation.png`` (one coloured bar per skill per
-demonstration, like the paper's Figure 5). Exit 0 when every trial succeeded.
+Writes ``<out>/result.json`` (each trial with its ``method``; ``methods``: trials and
+successes per method), ``<out>/segmentation.png`` (one coloured bar per skill per
+demonstration, like the paper's Figure 5) and, per FSA method, ``<out>/<method>/`` with the
+automaton as ``lfd fsa build`` writes it. Exit 0 when every trial succeeded.
 """
 
 from __future__ import annotations
@@ -29,12 +33,27 @@ from tools.experiments.harness import (
 from tools.skill_recognition import PAPER_SKILL_FRAMES, score_segmentation
 
 TASK = "pick-place"
+#: the planner's sequencing methods (services/planner/policies.py registers them)
+METHODS = ("fsa-split", "fsa-basic", "asm", "sequence")
 DESCRIPTION = "the paper's experiment 1: pick-and-place learned from 5 demonstrations, replayed in novel configurations"
 
 
 def register(parser: argparse.ArgumentParser) -> None:
     add_common_args(parser, trials=20)
     parser.add_argument("--demos", type=int, default=5, help="demonstrations, in the task's demonstration configurations")
+    parser.add_argument(
+        "--method", type=methods_arg, default=["fsa-split"], metavar="M[,M...]",
+        help=f"sequencing methods, each replaying every trial ({', '.join(METHODS)}; default fsa-split)",
+    )
+
+
+def methods_arg(text: str) -> list[str]:
+    """``fsa-split,sequence`` -> ``['fsa-split', 'sequence']``, each a method the planner has."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in METHODS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f"unknown method {', '.join(unknown) or text!r}; choose from {', '.join(METHODS)}")
+    return list(dict.fromkeys(names))
 
 
 def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
@@ -58,10 +77,35 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
         "all_segments_framed": all(s.frame is not None for d in seg.demos for s in d.segments),
         "paper_skills": skills,
     })
+    write_automata(seg, list(h.assembled_demonstrations().values()), args.method, args.out_dir, result)
     trials: list[dict] = []
     result["trial_results"] = trials
+    per_method = result.setdefault("methods", {})
     for k, name in enumerate(novel_configurations(args.seed, args.trials)):
-        h.reset_and_settle(TASK, name, args.perception_settle)
-        success, detail = h.replay(TASK, timeout_s=args.trial_timeout)
-        trials.append(trial_record(name, success, detail))
-        print(f"trial {k + 1}/{args.trials} {name}: {'success' if success else 'FAILED'} ({detail})", file=sys.stderr)
+        for method in args.method:
+            h.reset_and_settle(TASK, name, args.perception_settle)
+            success, detail = h.replay(TASK, timeout_s=args.trial_timeout, method=method)
+            trials.append(trial_record(name, success, detail, method=method))
+            tally = per_method.setdefault(method, {"trials": 0, "successes": 0})
+            tally["trials"] += 1
+            tally["successes"] += bool(success)
+            print(f"trial {k + 1}/{args.trials} {name} {method}: {'success' if success else 'FAILED'} ({detail})", file=sys.stderr)
+
+
+def write_automata(seg, demos: list, methods: list[str], out_dir, result: dict) -> None:
+    """The automaton of each FSA method as ``lfd fsa build`` writes it (the planner builds the same
+    from the same data), under ``<out>/<method>/``; a summary in ``result["fsa"]``."""
+    from services.planner.config import FsaConfig
+    from services.planner.errors import PlannerError
+    from tools.fsa_cmd import VARIANTS, write_fsa_outputs
+
+    for method in methods:
+        if method not in VARIANTS:
+            continue
+        try:
+            summary = write_fsa_outputs(seg, demos, variant=method, alpha=FsaConfig().alpha, out_dir=out_dir / method)
+        except PlannerError as exc:
+            summary = {"error": str(exc)}
+        result.setdefault("fsa", {})[method] = summary
+        for line in summary.get("splits", []):
+            print(f"  {method} split {line['line']}", file=sys.stderr)

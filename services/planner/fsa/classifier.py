@@ -1,0 +1,148 @@
+"""Transition classifiers and exemplar choice (paper 4.2.2-4.2.3, docs/algorithms.md sections 8.4-8.5).
+
+Pure logic, no I/O. Nearest neighbours in the feature space of :mod:`.observation`, with
+scipy's :class:`~scipy.spatial.cKDTree`: exact Euclidean search, already a dependency of the
+project (scikit-learn would add a large one for a 1-NN), no fitted state beyond the tree, and
+deterministic. Ties are broken by training order, never by the tree's traversal: every query
+ranks by (distance, training index).
+
+- Transition classifier of a node with several successors: its exemplars' *final*
+  observations, each labelled with the node that followed it (``end`` after a
+  demonstration's last segment). The start node's: each demonstration's *first*
+  observation (the first sample of its first segment), labelled with its first node.
+  A new observation goes to the label of its nearest training example; every label's
+  nearest distance is reported.
+- Exemplar choice at a node: the exemplar whose first observation is nearest to the current
+  one, among those that can run now (the caller says which).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from schemas import messages as m
+from services.planner.errors import FsaError
+from services.planner.fsa.construction import END, START, FsaGraph
+from services.planner.fsa.observation import FeatureSpace, Observation, demo_observation
+
+
+@dataclass(frozen=True)
+class LabelDistance:
+    """The nearest training example of one label: its distance (feature units) and index."""
+
+    label: str
+    distance: float
+    index: int
+
+
+class NearestNeighbour:
+    """1-NN over labelled points (N, D); labels in first-appearance order."""
+
+    def __init__(self, points: np.ndarray, labels: Sequence[str]) -> None:
+        points = np.asarray(points, dtype=float)
+        if points.ndim != 2 or points.shape[0] == 0 or points.shape[0] != len(labels):
+            raise FsaError(f"a nearest-neighbour classifier needs (N, D) points with N labels, got {points.shape} and {len(labels)}")
+        self.points = points
+        self.labels = tuple(labels)
+        self.tree = cKDTree(points)
+
+    @property
+    def dim(self) -> int:
+        return int(self.points.shape[1])
+
+    def ranked(self, x: np.ndarray) -> list[tuple[float, int]]:
+        """(distance, training index) of every point, nearest first (ties: training order)."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.dim,):
+            raise FsaError(f"observation has {x.shape} features, the classifier {self.dim}")
+        n = len(self.labels)
+        dist, idx = self.tree.query(x, k=n)
+        dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
+        return sorted(zip(map(float, dist), map(int, idx)))
+
+    def per_label(self, x: np.ndarray) -> tuple[LabelDistance, ...]:
+        """The nearest example of every label, in label order (first appearance in training)."""
+        best: dict[str, LabelDistance] = {}
+        for dist, i in self.ranked(x):
+            label = self.labels[i]
+            if label not in best:
+                best[label] = LabelDistance(label, dist, i)
+        order = dict.fromkeys(self.labels)
+        return tuple(best[label] for label in order)
+
+    def classify(self, x: np.ndarray) -> tuple[str, tuple[LabelDistance, ...]]:
+        """The label of the nearest example, and every label's nearest distance."""
+        per = self.per_label(x)
+        dist, i = self.ranked(x)[0]
+        return self.labels[i], per
+
+
+@dataclass(frozen=True)
+class ExemplarObservations:
+    """(N, D) first and final observation features of every exemplar of a graph, and (M, D)
+    first observation features of every demonstration (rows in ``graph.sequences`` order)."""
+
+    first: np.ndarray
+    final: np.ndarray
+    demo_first: np.ndarray
+
+
+def exemplar_observations(graph: FsaGraph, demos: Mapping[str, m.Demonstration], space: FeatureSpace) -> ExemplarObservations:
+    """Observation features of the graph's exemplars from their demonstrations; :class:`FsaError`
+    when a demonstration is missing or shorter than its segments."""
+
+    def obs(demo_id: str, t: int) -> Observation:
+        demo = demos.get(demo_id)
+        if demo is None:
+            raise FsaError(f"demonstration {demo_id} of the segmentation was not received: its observations are needed")
+        if not 0 <= t < len(demo.times_ns):
+            raise FsaError(f"demonstration {demo_id} has {len(demo.times_ns)} samples; a segment needs sample {t}")
+        return demo_observation(demo, t)
+
+    first = space.features_of([obs(e.demo_id, e.start) for e in graph.exemplars])
+    final = space.features_of([obs(e.demo_id, e.end - 1) for e in graph.exemplars])
+    demo_first = np.stack([first[seq[0]] for seq in graph.sequences])
+    return ExemplarObservations(first=first, final=final, demo_first=demo_first)
+
+
+def transition_classifiers(graph: FsaGraph, observations: ExemplarObservations) -> dict[str, NearestNeighbour]:
+    """Node (``start`` included) -> its transition classifier, for every node with several successors."""
+    out: dict[str, NearestNeighbour] = {}
+    if len(graph.children(START)) > 1:
+        out[START] = NearestNeighbour(observations.demo_first, [graph.node_of[seq[0]] for seq in graph.sequences])
+    for node in graph.node_order:
+        if len(graph.children(node)) > 1:
+            members = graph.members[node]
+            out[node] = NearestNeighbour(observations.final[list(members)], [graph.next(k) for k in members])
+    return out
+
+
+def choose_exemplar(
+    graph: FsaGraph, node: str, x: np.ndarray, first: np.ndarray, *, runnable: Callable[[int], str]
+) -> tuple[int, float, int]:
+    """The exemplar of ``node`` whose first observation (rows of ``first``) is nearest to ``x``
+    (D,) among those ``runnable`` accepts (it returns ``''`` or the reason it cannot run);
+    returns (exemplar index, distance, how many were runnable). :class:`FsaError` when none can run."""
+    members = graph.members[node]
+    nn = NearestNeighbour(first[list(members)], [str(k) for k in members])
+    reasons: dict[str, int] = {}
+    chosen: tuple[int, float] | None = None
+    runnable_count = 0
+    for dist, i in nn.ranked(x):
+        k = members[i]
+        reason = runnable(k)
+        if reason:
+            reasons[reason] = reasons.get(reason, 0) + 1
+            continue
+        runnable_count += 1
+        if chosen is None:
+            chosen = (k, dist)
+    if chosen is None:
+        detail = "; ".join(f"{n} x {r}" for r, n in reasons.items())
+        raise FsaError(f"no exemplar of node {node} can run now ({detail})")
+    return chosen[0], chosen[1], runnable_count
+

@@ -1,0 +1,71 @@
+"""Algorithm 2, step 4 (paper 4.2.2): BuildFSM, SemanticSplit, TrainClassifiers, as one learned FSA.
+
+Pure logic, no I/O. :func:`learn_fsa` builds the baseline automaton from a segmentation
+(:mod:`.construction`), splits its nodes (:mod:`.splitting`, unless asked not to) and, given
+the demonstrations, computes every exemplar's first and final observation features
+(:mod:`.observation`) and trains the transition classifiers (:mod:`.classifier`). Without
+demonstrations it is the structure alone (``lfd fsa build`` of a segmentation JSON).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+from schemas import messages as m
+from services.planner.fsa.classifier import ExemplarObservations, NearestNeighbour, exemplar_observations, transition_classifiers
+from services.planner.fsa.construction import FsaGraph, fsa_from_segmentation
+from services.planner.fsa.export import task_fsa
+from services.planner.fsa.observation import FeatureConfig, FeatureSpace, common_objects
+from services.planner.fsa.splitting import Split, split_nodes
+
+
+@dataclass(frozen=True)
+class LearnedFsa:
+    """The automaton, how it came about, and (with demonstrations) its classifiers."""
+
+    basic: FsaGraph  #: before node splitting
+    graph: FsaGraph  #: the automaton that is run (``basic`` when not split)
+    splits: tuple[Split, ...]
+    alpha: float | None  #: None when not split
+    segmentation_id: str
+    space: FeatureSpace | None = None
+    observations: ExemplarObservations | None = None
+    classifiers: Mapping[str, NearestNeighbour] | None = None
+
+    @property
+    def trained(self) -> bool:
+        return self.classifiers is not None
+
+    def to_message(self, *, variant: m.SequencingMethod, fsa_id: str, stamp_ns: int, all_transitions: bool = False) -> m.TaskFSA:
+        examples = {node: len(c.labels) for node, c in (self.classifiers or {}).items()}
+        return task_fsa(
+            self.graph, variant=variant, fsa_id=fsa_id, stamp_ns=stamp_ns, splits=self.splits, alpha=self.alpha,
+            segmentation_id=self.segmentation_id, objects=self.space.object_names if self.space else (),
+            classifier_examples=examples, all_transitions=all_transitions,
+        )  # fmt: skip
+
+
+def learn_fsa(
+    segmentation: m.Segmentation,
+    demos: Mapping[str, m.Demonstration] | None,
+    *,
+    split: bool,
+    alpha: float = 0.05,
+    features: FeatureConfig = FeatureConfig(),
+    min_segment_samples: int = 3,
+    exclude: Iterable[str] = (),
+    max_partitions: int = 1 << 16,
+) -> LearnedFsa:
+    """See the module docstring; ``exclude``: demonstration ids left out (corrections, by default)."""
+    basic = fsa_from_segmentation(segmentation, min_segment_samples=min_segment_samples, exclude=exclude)
+    graph, splits = split_nodes(basic, alpha=alpha, max_partitions=max_partitions) if split else (basic, ())
+    learned = LearnedFsa(basic=basic, graph=graph, splits=splits, alpha=alpha if split else None, segmentation_id=segmentation.request_id)
+    if demos is None:
+        return learned
+    space = FeatureSpace(common_objects([demos[d] for d in graph.demo_ids if d in demos]), features)
+    observations = exemplar_observations(graph, demos, space)
+    return LearnedFsa(
+        basic=basic, graph=graph, splits=splits, alpha=learned.alpha, segmentation_id=segmentation.request_id, space=space,
+        observations=observations, classifiers=transition_classifiers(graph, observations),
+    )  # fmt: skip

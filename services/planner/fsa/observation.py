@@ -1,0 +1,132 @@
+"""Observations in one normalised feature space (paper 4.2.2, docs/algorithms.md section 8.3).
+
+Pure logic, no I/O. An observation is the paper's ``y in SE(3)^(n+2) x R^2``: both tool
+poses, both gripper openings and the pose of every task object, all in the torso frame. Its
+feature vector (D,), ``D = 2 * 13 + 12 * n``, is, for the left arm then the right arm:
+the tool position / ``position_scale_m`` (3), its rotation matrix flattened row-major /
+(sqrt 2 * ``rotation_scale_rad``) (9), the gripper opening / ``gripper_scale_m`` (1); then
+for each object in name order: its position / ``position_scale_m`` (3) and rotation matrix
+/ (sqrt 2 * ``rotation_scale_rad``) (9).
+
+So a Euclidean distance of 1 is ``position_scale_m`` of any position, ``rotation_scale_rad``
+of any rotation (the chordal distance ``||R1 - R2||_F = 2 sqrt 2 sin(theta / 2)``, about
+``sqrt 2 theta`` for small angles; rotation matrices have no quaternion sign ambiguity) or
+``gripper_scale_m`` of a gripper. The scales are fixed physical units, not fitted to the
+data: distances between two observations do not change when a demonstration (or a
+correction) is added, and a channel that barely varies in the demonstrations (an idle arm,
+a block that never moves) is not blown up into noise as per-channel standardisation would.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial.transform import Rotation
+
+from schemas import messages as m
+from services.planner.errors import FsaError
+
+#: per-arm width of the feature vector: position 3, rotation 9, gripper 1
+ARM_FEATURES = 13
+#: per-object width: position 3, rotation 9
+OBJECT_FEATURES = 12
+
+
+class FeatureConfig(BaseModel):
+    """Scales of the observation feature space (one unit of distance each)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    position_scale_m: float = Field(default=0.05, gt=0, description="tool or object displacement worth one unit of distance")
+    rotation_scale_rad: float = Field(default=0.5, gt=0, description="tool or object rotation worth one unit of distance")
+    gripper_scale_m: float = Field(default=0.01, gt=0, description="gripper opening change worth one unit of distance")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot observes at one instant: both arms' 8-D samples ``[x, y, z, qx, qy, qz, qw,
+    gripper_opening_m]`` (tool in the torso frame) and object name -> (7,) ``torso_from_object``."""
+
+    left: np.ndarray
+    right: np.ndarray
+    objects: Mapping[str, np.ndarray]
+
+
+def demo_observation(demo: m.Demonstration, t: int) -> Observation:
+    """The observation at sample ``t`` of ``demo``: each object's pose then, or its first-seen pose
+    if it had not been seen yet (objects never seen in the demonstration are absent)."""
+    objects: dict[str, np.ndarray] = {}
+    for name, series in demo.object_poses.items():
+        pose = series[t] if t < len(series) else None
+        if pose is None:
+            pose = next((p for p in series if p is not None), None)
+        if pose is not None:
+            objects[name] = np.asarray(pose, dtype=float)
+    return Observation(left=np.asarray(demo.left[t], dtype=float), right=np.asarray(demo.right[t], dtype=float), objects=objects)
+
+
+def live_observation(state: m.RobotState, objects: m.ObjectPoses | None) -> Observation:
+    """The observation now: the measured tool poses and grippers, perception's latest object poses."""
+    arms = {a: getattr(state, a) for a in m.ARMS}
+    samples = {a: np.array([*s.torso_from_tool.as_list(), s.gripper_opening_m], dtype=float) for a, s in arms.items()}
+    seen = {} if objects is None else {
+        o.name: np.asarray(o.torso_from_object.as_list(), dtype=float) for o in objects.objects if o.torso_from_object is not None
+    }
+    return Observation(left=samples["left"], right=samples["right"], objects=seen)
+
+
+@dataclass(frozen=True)
+class FeatureSpace:
+    """The feature layout (which objects, in name order) and its scales."""
+
+    object_names: tuple[str, ...]
+    config: FeatureConfig = FeatureConfig()
+
+    @property
+    def dim(self) -> int:
+        return 2 * ARM_FEATURES + OBJECT_FEATURES * len(self.object_names)
+
+    def _rotation(self, quat_xyzw: np.ndarray) -> np.ndarray:
+        q = np.asarray(quat_xyzw, dtype=float)
+        norm = float(np.linalg.norm(q))
+        if not math.isfinite(norm) or norm < 1e-9:
+            raise FsaError("an observed orientation is not a rotation (zero or non-finite quaternion)")
+        return Rotation.from_quat(q / norm).as_matrix().reshape(9) / (math.sqrt(2.0) * self.config.rotation_scale_rad)
+
+    def features(self, obs: Observation) -> np.ndarray:
+        """(D,) the observation's feature vector (see the module docstring); :class:`FsaError`
+        when an object of the layout is not in the observation."""
+        cfg = self.config
+        parts: list[np.ndarray] = []
+        for sample in (obs.left, obs.right):
+            s = np.asarray(sample, dtype=float)
+            parts += [s[:3] / cfg.position_scale_m, self._rotation(s[3:7]), s[7:8] / cfg.gripper_scale_m]
+        for name in self.object_names:
+            pose = obs.objects.get(name)
+            if pose is None:
+                raise FsaError(f"object {name!r} is not observed: it is part of every demonstration's observations")
+            p = np.asarray(pose, dtype=float)
+            parts += [p[:3] / cfg.position_scale_m, self._rotation(p[3:7])]
+        out = np.concatenate(parts)
+        if not np.all(np.isfinite(out)):
+            raise FsaError("an observation has non-finite values")
+        return out
+
+    def features_of(self, observations: Sequence[Observation]) -> np.ndarray:
+        """(N, D) feature vectors of ``observations``."""
+        if not observations:
+            return np.zeros((0, self.dim))
+        return np.stack([self.features(o) for o in observations])
+
+
+def common_objects(demos: Sequence[m.Demonstration]) -> tuple[str, ...]:
+    """Objects seen in every one of ``demos``, in name order: the feature layout's objects."""
+    names: set[str] | None = None
+    for demo in demos:
+        seen = {n for n, series in demo.object_poses.items() if any(p is not None for p in series)}
+        names = seen if names is None else names & seen
+    return tuple(sorted(names or ()))

@@ -1,0 +1,354 @@
+"""Sequencing policies, registered by name (paper 4.3.2, docs/algorithms.md section 8.6).
+
+Pure logic, no I/O. A policy is learned once from the planner's data (the latest
+segmentation and the demonstrations) and then runs replays: :meth:`Policy.begin` starts one
+(its automaton, as a ``TaskFSA``), :meth:`PolicyRun.decide` makes each decision from the
+current node and the current observation: which node next and, unless that is the end, the
+skill request of the chosen exemplar. The planner core (:mod:`services.planner.replay`)
+sends the request, waits for the executor and asks again; it also enforces the step, repeat
+and time limits, so every policy gets them.
+
+- ``sequence``: Algorithm 1 (paper 3.2.4): the nearest demonstration's skills in a fixed order.
+- ``asm``: the associative skill memory baseline (Pastor et al. 2012, as the paper ran it):
+  every motion category is available at every step; the nearest neighbour over the first
+  observations of all categories' exemplars picks the category and the exemplar at once.
+  The end is a category of its own, whose examples are each demonstration's final observation.
+- ``fsa-basic``: the FSA before node splitting; ``fsa-split``: after it. Transitions by the
+  node's nearest-neighbour classifier (a single successor needs none), exemplars by nearest
+  first observation.
+- ``fsa-ic`` (the FSA with interactive corrections) is the next step: a subclass of
+  :class:`FsaPolicy` that sets ``uses_corrections`` (corrections included in the FSA) and
+  registers itself in :data:`POLICIES`.
+"""
+
+from __future__ import annotations
+
+import logging
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from schemas import messages as m
+from schemas.geometry import Pose
+from services.planner.algorithm1 import PlannedSegment, ReplayPlan, plan_replay, seen_object_poses, sequence_fsa, skill_request, with_current_frame
+from services.planner.config import ReplayConfig
+from services.planner.errors import FsaError, ReplayError
+from services.planner.fsa.classifier import NearestNeighbour, choose_exemplar
+from services.planner.fsa.construction import END, START, Exemplar
+from services.planner.fsa.learned import LearnedFsa, learn_fsa
+from services.planner.fsa.observation import live_observation
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Now:
+    """What the planner knows at a decision: the latest robot state and object poses, sim time."""
+
+    state: m.RobotState | None
+    objects: m.ObjectPoses | None
+    stamp_ns: int
+
+
+@dataclass(frozen=True)
+class Choice:
+    """One decision: from ``node_id`` to ``chosen`` (``end``: done), and the request to send."""
+
+    node_id: str
+    rule: str
+    candidates: tuple[tuple[str, float | None], ...]
+    chosen: str
+    request: m.SkillRequest | None = None
+    exemplar_distance: float | None = None
+    exemplar_candidates: int = 0
+    features: tuple[float, ...] = ()
+    skill: str | None = None  #: the chosen node's skill name, for status lines
+
+    def message(self, *, fsa_id: str, method: m.SequencingMethod, replay_id: str, step: int, stamp_ns: int) -> m.PlannerDecision:
+        return m.PlannerDecision(
+            stamp_ns=stamp_ns, fsa_id=fsa_id, method=method, replay_id=replay_id, step=step, node_id=self.node_id,
+            rule=self.rule,  # type: ignore[arg-type]
+            candidates=[m.DecisionCandidate(node_id=n, distance=d) for n, d in self.candidates], chosen=self.chosen,
+            exemplar=self.request.exemplar if self.request is not None else None, exemplar_distance=self.exemplar_distance,
+            exemplar_candidates=self.exemplar_candidates, request_id=self.request.request_id if self.request is not None else None,
+            features=list(self.features),
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class LearningData:
+    """The planner's data for learning: the latest segmentation and the demonstrations by id (arrival order)."""
+
+    segmentation: m.Segmentation | None
+    demos: Mapping[str, m.Demonstration]
+
+
+class PolicyRun(ABC):
+    """One replay of a policy."""
+
+    fsa: m.TaskFSA
+
+    @abstractmethod
+    def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
+        """The decision at ``node`` (``start`` first) given ``now``; :class:`ReplayError` when none can be made."""
+
+
+class Policy(ABC):
+    """A sequencing method learned from the data (see the module docstring)."""
+
+    method: ClassVar[m.SequencingMethod]
+    #: whether correction demonstrations are part of what it learns from
+    uses_corrections: ClassVar[bool] = False
+
+    @classmethod
+    @abstractmethod
+    def learn(cls, data: LearningData, config: ReplayConfig) -> Policy:
+        """The policy learned from ``data``; :class:`ReplayError` when it cannot be."""
+
+    @abstractmethod
+    def begin(self, now: Now, *, replay_id: str) -> PolicyRun:
+        """Start a replay (``replay_id`` prefixes its request ids); :class:`ReplayError` when it cannot start."""
+
+
+POLICIES: dict[str, type[Policy]] = {}
+
+
+def register(cls: type[Policy]) -> type[Policy]:
+    """Class decorator: ``POLICIES[cls.method] = cls``."""
+    POLICIES[cls.method] = cls
+    return cls
+
+
+# --------------------------------------------------------------------------- sequence
+
+
+class _SequenceRun(PolicyRun):
+    def __init__(self, plan: ReplayPlan, *, replay_id: str, stamp_ns: int) -> None:
+        self.plan = plan
+        self.fsa = sequence_fsa(plan, fsa_id=f"{replay_id}:{plan.demo_id}", stamp_ns=stamp_ns)
+        self.order = [START, *(f"s{k}" for k in range(len(plan.requests))), END]
+
+    def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
+        k = self.order.index(node)
+        chosen = self.order[k + 1]
+        if chosen == END:
+            return Choice(node_id=node, rule="fixed-order", candidates=((END, None),), chosen=END)
+        request = with_current_frame(self.plan.requests[k], now.objects, stamp_ns=now.stamp_ns).model_copy(update={"request_id": request_id})
+        return Choice(node_id=node, rule="fixed-order", candidates=((chosen, None),), chosen=chosen, request=request, exemplar_candidates=1, skill=request.skill)
+
+
+@register
+class SequencePolicy(Policy):
+    """Algorithm 1: the demonstration nearest in object configuration, its skills in order."""
+
+    method = "sequence"
+
+    def __init__(self, data: LearningData, config: ReplayConfig) -> None:
+        self.data, self.config = data, config
+
+    @classmethod
+    def learn(cls, data: LearningData, config: ReplayConfig) -> Policy:
+        return cls(data, config)
+
+    def begin(self, now: Now, *, replay_id: str) -> PolicyRun:
+        plan = plan_replay(
+            list(self.data.demos.values()), self.data.segmentation, now.objects, config=self.config, request_prefix=replay_id,
+            stamp_ns=now.stamp_ns,
+        )  # fmt: skip
+        if not plan.requests:
+            raise ReplayError(f"demonstration {plan.demo_id} has no skills")
+        return _SequenceRun(plan, replay_id=replay_id, stamp_ns=now.stamp_ns)
+
+
+# --------------------------------------------------------------------------- learned FSA
+
+
+def _learn(data: LearningData, config: ReplayConfig, *, split: bool, uses_corrections: bool) -> LearnedFsa:
+    if data.segmentation is None:
+        raise ReplayError("no segmentation yet: segment the demonstrations first")
+    corrections = [] if uses_corrections else [d.demo_id for d in data.demos.values() if d.is_correction]
+    try:
+        return learn_fsa(
+            data.segmentation, data.demos, split=split, alpha=config.fsa.alpha, features=config.fsa.features,
+            min_segment_samples=config.min_segment_samples, exclude=corrections, max_partitions=config.fsa.max_partitions,
+        )  # fmt: skip
+    except FsaError as exc:
+        raise ReplayError(str(exc)) from None
+
+
+class _Executable:
+    """Which exemplars can run now, and their skill requests (shared by the FSA and ASM runs)."""
+
+    def __init__(self, learned: LearnedFsa, data: LearningData, now: Now) -> None:
+        assert data.segmentation is not None
+        self.learned, self.data = learned, data
+        self.seen_now: dict[str, Pose] = seen_object_poses(now.objects)
+        self.starts = data.segmentation.object_poses_at_start
+
+    def _starts(self, demo: m.Demonstration) -> dict[str, Pose]:
+        # schema 1.0 segmentations did not carry them: they are the demonstration's first-seen poses
+        return self.starts.get(demo.demo_id) or demo.first_seen_object_poses()
+
+    def reason(self, k: int) -> str:
+        """'' when exemplar ``k`` can run now, else why not."""
+        e = self.learned.graph.exemplars[k]
+        demo = self.data.demos.get(e.demo_id)
+        if demo is None:
+            return "demonstration not received"
+        if e.end > len(demo.times_ns):
+            return "segment beyond its demonstration"
+        if e.frame is None:
+            return "no frame"
+        if e.frame == m.TORSO_FRAME:
+            return ""
+        if e.frame not in self._starts(demo):
+            return f"frame object {e.frame!r} never seen in its demonstration"
+        if e.frame not in self.seen_now:
+            return f"frame object {e.frame!r} never seen by perception"
+        return ""
+
+    def request(self, k: int, *, request_id: str, stamp_ns: int) -> m.SkillRequest:
+        e: Exemplar = self.learned.graph.exemplars[k]
+        demo = self.data.demos[e.demo_id]
+        segment = m.Segment(start=e.start, end=e.end, label=e.label, skill=e.skill, frame=e.frame)
+        return skill_request(
+            demo, PlannedSegment(arm=e.arm, index=e.segment_index, segment=segment), starts=self._starts(demo),
+            seen_now=self.seen_now, request_id=request_id, stamp_ns=stamp_ns,
+        )  # fmt: skip
+
+
+def _features(learned: LearnedFsa, now: Now) -> np.ndarray:
+    if now.state is None:
+        raise ReplayError("no robot state yet: the observation needs both tool poses")
+    assert learned.space is not None
+    try:
+        return learned.space.features(live_observation(now.state, now.objects))
+    except FsaError as exc:
+        raise ReplayError(str(exc)) from None
+
+
+class _FsaRun(PolicyRun):
+    def __init__(self, learned: LearnedFsa, data: LearningData, fsa: m.TaskFSA) -> None:
+        self.learned, self.data, self.fsa = learned, data, fsa
+
+    def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
+        graph, learned = self.learned.graph, self.learned
+        x = _features(learned, now)
+        children = graph.children(node)
+        if not children:
+            raise ReplayError(f"node {node} has no successor")
+        if len(children) == 1:
+            chosen, rule, candidates = children[0], "single-successor", ((children[0], None),)
+        else:
+            assert learned.classifiers is not None
+            chosen, per = learned.classifiers[node].classify(x)
+            rule, candidates = "nearest-neighbour", tuple((c.label, c.distance) for c in per)
+        features = tuple(float(v) for v in x)
+        if chosen == END:
+            return Choice(node_id=node, rule=rule, candidates=candidates, chosen=END, features=features)
+        executable = _Executable(learned, self.data, now)
+        assert learned.observations is not None
+        try:
+            k, dist, n_runnable = choose_exemplar(graph, chosen, x, learned.observations.first, runnable=executable.reason)
+        except FsaError as exc:
+            raise ReplayError(str(exc)) from None
+        request = executable.request(k, request_id=request_id, stamp_ns=now.stamp_ns)
+        return Choice(
+            node_id=node, rule=rule, candidates=candidates, chosen=chosen, request=request, exemplar_distance=dist,
+            exemplar_candidates=n_runnable, features=features, skill=f"{graph.exemplars[k].category}",
+        )  # fmt: skip
+
+
+class FsaPolicy(Policy):
+    """The learned FSA (paper 4.2); ``split`` chooses before or after node splitting."""
+
+    split: ClassVar[bool]
+
+    def __init__(self, learned: LearnedFsa, data: LearningData) -> None:
+        self.learned, self.data = learned, data
+        self.fsa_id = f"{self.method}:{learned.segmentation_id}"
+
+    @classmethod
+    def learn(cls, data: LearningData, config: ReplayConfig) -> Policy:
+        learned = _learn(data, config, split=cls.split, uses_corrections=cls.uses_corrections)
+        for s in learned.splits:
+            log.info("%s split: %s", cls.method, s.describe())
+        return cls(learned, data)
+
+    def begin(self, now: Now, *, replay_id: str) -> PolicyRun:
+        return _FsaRun(self.learned, self.data, self.learned.to_message(variant=self.method, fsa_id=self.fsa_id, stamp_ns=now.stamp_ns))
+
+
+@register
+class FsaBasicPolicy(FsaPolicy):
+    method = "fsa-basic"
+    split = False
+
+
+@register
+class FsaSplitPolicy(FsaPolicy):
+    method = "fsa-split"
+    split = True
+
+
+# --------------------------------------------------------------------------- associative skill memory
+
+
+class _AsmRun(PolicyRun):
+    def __init__(self, policy: AsmPolicy, fsa: m.TaskFSA) -> None:
+        self.policy, self.fsa = policy, fsa
+
+    def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
+        p = self.policy
+        x = _features(p.learned, now)
+        executable = _Executable(p.learned, p.data, now)
+        per: dict[str, float] = {}
+        chosen: tuple[str, int | None, float] | None = None
+        for dist, i in p.memory.ranked(x):
+            label, k = p.memory.labels[i], p.exemplar_of[i]
+            per.setdefault(label, dist)
+            if chosen is None and (k is None or not executable.reason(k)):
+                chosen = (label, k, dist)
+        if chosen is None:
+            raise ReplayError("no exemplar of any category can run now")
+        label, k, dist = chosen
+        order = dict.fromkeys(p.memory.labels)
+        candidates = tuple((n, per[n]) for n in order)
+        features = tuple(float(v) for v in x)
+        if k is None:
+            return Choice(node_id=node, rule="nearest-neighbour", candidates=candidates, chosen=END, features=features)
+        request = executable.request(k, request_id=request_id, stamp_ns=now.stamp_ns)
+        return Choice(
+            node_id=node, rule="nearest-neighbour", candidates=candidates, chosen=label, request=request, exemplar_distance=dist,
+            exemplar_candidates=sum(not executable.reason(j) for j in p.learned.graph.members[label]), features=features,
+            skill=p.learned.graph.exemplars[k].category,
+        )  # fmt: skip
+
+
+@register
+class AsmPolicy(Policy):
+    """The associative skill memory (see the module docstring)."""
+
+    method = "asm"
+
+    def __init__(self, learned: LearnedFsa, data: LearningData) -> None:
+        self.learned, self.data = learned, data
+        self.fsa_id = f"asm:{learned.segmentation_id}"
+        graph, obs = learned.graph, learned.observations
+        assert obs is not None
+        points = [obs.first[k] for k in range(len(graph.exemplars))] + [obs.final[seq[-1]] for seq in graph.sequences]
+        labels = list(graph.node_of) + [END] * len(graph.sequences)
+        #: training row -> exemplar index (None: a demonstration's end)
+        self.exemplar_of: list[int | None] = list(range(len(graph.exemplars))) + [None] * len(graph.sequences)
+        self.memory = NearestNeighbour(np.stack(points), labels)
+
+    @classmethod
+    def learn(cls, data: LearningData, config: ReplayConfig) -> Policy:
+        return cls(_learn(data, config, split=False, uses_corrections=cls.uses_corrections), data)
+
+    def begin(self, now: Now, *, replay_id: str) -> PolicyRun:
+        fsa = self.learned.to_message(variant="asm", fsa_id=self.fsa_id, stamp_ns=now.stamp_ns, all_transitions=True)
+        return _AsmRun(self, fsa)
