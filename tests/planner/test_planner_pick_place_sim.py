@@ -1,6 +1,6 @@
-"""Algorithm 1 on the SAPIEN PR2: a hand-built pick-and-place demonstration (in ``demo-1``) is
-replayed by the planner and executor cores in a novel configuration, and the task's own success
-predicate holds. No perception or segmenter: object poses are the simulator's, the segments and
+"""Algorithm 1 and the learned FSA (one demonstration: a chain) on the SAPIEN PR2: a hand-built
+pick-and-place demonstration (in ``demo-1``) is replayed by the planner and executor cores in a
+novel configuration, and the task's own success predicate holds. No perception or segmenter: object poses are the simulator's, the segments and
 their frames are given (reach and grasp-and-lift in the red block's frame, place and release
 in the green block's, return home in the torso's). The gripper is recorded as a measured
 demonstration would be: the block's width while it is held.
@@ -87,7 +87,8 @@ def build_demonstration(home: np.ndarray, red: np.ndarray, green: np.ndarray) ->
 
 
 @pytest.mark.slow
-def test_pick_place_replays_in_a_novel_configuration(kin):
+@pytest.mark.parametrize("method", ["sequence", "fsa-split"])
+def test_pick_place_replays_in_a_novel_configuration(kin, method):
     from services.simulator.core import SimulatorCore
 
     world = sapien_world.World()
@@ -123,9 +124,10 @@ def test_pick_place_replays_in_a_novel_configuration(kin):
                 ends.append(msg)
 
     for _t, msg in outputs:
+        planner.handle(msg)
         route(executor.handle(msg), True)
     planner.handle(objects())
-    route(planner.handle(m.TeleopEvent(stamp_ns=sim.now_ns, kind="replay_task")), False)
+    route(planner.handle(m.TeleopEvent(stamp_ns=sim.now_ns, kind="replay_task", method=method)), False)
     for tick in range(4000):
         if ends:
             break
