@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Idempotent set-up on a fresh Debian 12 (bookworm) or Debian 13 (trixie) machine:
 #   1. system packages: Mesa's lavapipe Vulkan driver new enough for SAPIEN (>= 24.3:
-#      bookworm-backports on 12, the main archive on 13) and Python's venv module;
+#      bookworm-backports on 12, the main archive on 13), Python's venv module and Graphviz
+#      (`dot`, which draws the task automata of `lfd fsa build`);
 #   2. a virtual environment (default .venv, or $LFD_VENV) with the pinned dependencies
 #      of deploy/requirements.lock, and this project installed in it (editable).
 # Options: --bench also installs the benchmark peers (deploy/requirements-bench.txt);
@@ -56,7 +57,7 @@ system_packages() {
   fi
   # shellcheck disable=SC1091
   . /etc/os-release
-  local base=(libvulkan1 ca-certificates)
+  local base=(libvulkan1 ca-certificates graphviz)
   local missing=()
   for p in "${base[@]}"; do [ -n "$(pkg_version "$p")" ] || missing+=("$p"); done
   if ! "$PYTHON" -c 'import venv, ensurepip' >/dev/null 2>&1; then

@@ -34,7 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "dmp": ("tools.dmp_cmd", "DMP utilities (`lfd dmp reproduce`)"),
     "fsa": ("tools.fsa_cmd", "the task's finite-state automaton offline (`lfd fsa build`)"),
     "experiment": ("tools.experiment_cmd", "run a full learning experiment on the real stack"),
-    "bench": ("tools.bench_cmd", "benchmarks that print JSON (`lfd bench bus|sim|segment|dmp|perception`)"),
+    "bench": ("tools.bench_cmd", "benchmarks that print JSON (`lfd bench bus|sim|segment|dmp|perception|fsa`)"),
     "demo": ("tools.demo_cmd", "the main job: start the stack, teach, learn, replay (what `make demo` runs)"),
 }
 

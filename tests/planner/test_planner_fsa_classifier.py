@@ -11,7 +11,7 @@ from schemas import messages as m
 from services.planner.errors import FsaError
 from services.planner.fsa.classifier import NearestNeighbour, choose_exemplar, exemplar_observations, transition_classifiers
 from services.planner.fsa.construction import END, START, fsa_from_segmentation
-from services.planner.fsa.observation import FeatureConfig, FeatureSpace, Observation, common_objects
+from services.planner.fsa.observation import FeatureConfig, FeatureSpace, Observation, common_objects, rotation_matrix
 
 HOME = np.array([0.5, 0.2, 0.0, 0.0, 0.0, 0.0, 1.0, 0.08])
 BLOCK = np.array([0.6, 0.0, -0.2, 0.0, 0.0, 0.0, 1.0])
@@ -44,6 +44,8 @@ def test_feature_space_units_and_quaternion_sign():
     assert dist(obs(left=flipped)) == pytest.approx(0.0, abs=1e-12), "q and -q are the same orientation"
     with pytest.raises(FsaError, match="block"):
         space.features(Observation(left=HOME, right=HOME, objects={}))
+    for q in Rotation.random(20, random_state=3).as_quat():
+        np.testing.assert_allclose(rotation_matrix(3.0 * q), Rotation.from_quat(q).as_matrix(), atol=1e-12)
 
 
 def test_nearest_neighbour_labels_distances_and_ties():

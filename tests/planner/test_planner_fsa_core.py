@@ -9,87 +9,16 @@ import numpy as np
 import pytest
 
 from schemas import messages as m
-from schemas import topics as T
-from schemas.geometry import Pose
-from services.planner.config import ReplayConfig
 from services.planner.fsa.observation import FeatureSpace, live_observation
 from services.planner.policies import POLICIES
 from services.planner.replay import PlannerCore
-
-HOME = [0.5, 0.2, 0.0, 0.0, 0.0, 0.0, 1.0, 0.08]
-BLOCK = [0.6, 0.0, -0.2, 0.0, 0.0, 0.0, 1.0]
-
-
-def _state(stamp_ns: int, left: list[float]) -> m.RobotState:
-    arm = lambda s: m.ArmState(torso_from_tool=Pose.from_list(s[:7]), gripper_opening_m=s[7])  # noqa: E731
-    return m.RobotState(stamp_ns=stamp_ns, joint_names=[], joint_positions_rad=[], joint_velocities_rad_s=[], left=arm(left), right=arm(HOME))
-
-
-def _objects(stamp_ns: int, block=BLOCK) -> m.ObjectPoses:
-    return m.ObjectPoses(stamp_ns=stamp_ns, objects=[m.ObjectPose(name="block", torso_from_object=Pose.from_list(block), visible=True)])
-
-
-def _demo(demo_id: str, waypoints: list[list[float]], per_segment: int = 5, block=BLOCK) -> tuple[m.Demonstration, list[tuple[int, int]]]:
-    """The left tool going from home through each waypoint in turn, one segment per waypoint
-    (its first sample the previous waypoint, its last this one)."""
-    rows = []
-    for a, b in zip([HOME, *waypoints], waypoints):
-        rows += [list(np.asarray(a) + j / (per_segment - 1) * (np.asarray(b) - np.asarray(a))) for j in range(per_segment)]
-    n = len(rows)
-    demo = m.Demonstration(
-        stamp_ns=0, demo_id=demo_id, start_ns=0, end_ns=(n - 1) * 100_000_000, times_ns=[k * 100_000_000 for k in range(n)],
-        left=rows, right=[HOME] * n, active_arm=["left"] * n, object_poses={"block": [block] * n},
-    )  # fmt: skip
-    return demo, [(k * per_segment, (k + 1) * per_segment) for k in range(len(waypoints))]
-
-
-def _at(dx: float, gripper: float = 0.08) -> list[float]:
-    return [HOME[0] + dx, *HOME[1:7], gripper]
-
-
-def _segmentation(rows: dict[str, tuple[m.Demonstration, list[tuple[int, int]], list[int]]]) -> m.Segmentation:
-    demos = []
-    for demo_id, (_demo_msg, bounds, labels) in rows.items():
-        segments = [m.Segment(start=s, end=e, label=lab, skill=f"left/{lab}@torso", frame="torso") for (s, e), lab in zip(bounds, labels)]
-        demos.append(m.DemoSegmentation(demo_id=demo_id, arm="left", labels=[], segments=segments))
-    return m.Segmentation(
-        stamp_ns=0, request_id="seg1", demos=demos, seed=0, chains=1, iterations=1, log_probability=0.0, chain_log_probabilities=[],
-        object_poses_at_start={d: r[0].first_seen_object_poses() for d, r in rows.items()},
-    )  # fmt: skip
-
-
-class FakeExecutor:
-    """Answers every skill request 'done'; with ``moves`` the tool ends at the exemplar's last sample."""
-
-    def __init__(self, moves: bool = True) -> None:
-        self.moves, self.requests = moves, []
-
-    def run(self, core: PlannerCore, outputs, stamp_ns: int, left: list[float]) -> tuple[list, int]:
-        """Feed the core until the replay ends; every output, in order."""
-        seen = []
-        pending = list(outputs)
-        while pending:
-            topic, msg = pending.pop(0)
-            seen.append((topic, msg))
-            if topic is T.SKILL_REQUEST:
-                self.requests.append(msg)
-                stamp_ns += 1_000_000_000
-                if self.moves:
-                    left = msg.trajectory[-1]
-                pending += core.handle(_state(stamp_ns, left))
-                pending += core.handle(m.ExecutorStatus(stamp_ns=stamp_ns, state="done", request_id=msg.request_id, arm="left"))
-        return seen, stamp_ns
-
-
-def _core(rows, **config) -> PlannerCore:
-    core = PlannerCore(ReplayConfig(**config))
-    for demo, _b, _l in rows.values():
-        assert core.handle(demo) == []
-    core.handle(_segmentation(rows))
-    core.handle(_objects(1))
-    core.handle(_state(1, HOME))
-    return core
-
+from tests.planner.fsa_scenes import BLOCK, HOME, FakeExecutor
+from tests.planner.fsa_scenes import at as _at
+from tests.planner.fsa_scenes import core as _core
+from tests.planner.fsa_scenes import demo as _demo
+from tests.planner.fsa_scenes import objects as _objects
+from tests.planner.fsa_scenes import segmentation as _segmentation
+from tests.planner.fsa_scenes import state as _state
 
 def _of(outputs, model):
     return [msg for _t, msg in outputs if isinstance(msg, model)]
