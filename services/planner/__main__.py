@@ -1,20 +1,23 @@
-"""The planner: replays the learned task with Algorithm 1 (paper 3.2.4).
+"""The planner: performs the learned task, sequenced by Algorithm 1 (paper 3.2.4) or the learned FSA (paper 4.2).
 
 One thread takes the inbox in bus order (demonstrations, segmentations, object poses, robot
 state, teleop events, executor status); :class:`services.planner.replay.PlannerCore` decides,
-so the outputs (task FSA, skill requests, planner status) are a function of the ordered inputs.
+so the outputs (task FSA, decisions, skill requests, planner status) are a function of the
+ordered inputs. ``--default-method`` sets how a replay_task without a method is sequenced.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import typing
 
 from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
 from services.bus.serve import serve
 from services.bus.signals import stop_on_signals
-from services.planner.config import PlannerConfig
+from schemas.messages import SequencingMethod
+from services.planner.config import PlannerConfig, ReplayConfig
 from services.planner.replay import PlannerCore
 
 log = logging.getLogger("planner")
@@ -28,10 +31,14 @@ def main(cfg: PlannerConfig) -> None:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(prog="python -m services.planner", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--default-method", choices=typing.get_args(SequencingMethod), default=ReplayConfig().default_method,
+        help="sequencing of a replay_task event that names no method (default %(default)s)",
+    )
     add_bus_args(parser)
     args = parser.parse_args()
     setup_logging(args)
     try:
-        main(PlannerConfig(bus=bus_config_from_args(args)))
+        main(PlannerConfig(bus=bus_config_from_args(args), replay=ReplayConfig(default_method=args.default_method)))
     except BusError as exc:
         raise SystemExit(f"planner: {exc}") from None

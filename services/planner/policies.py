@@ -67,13 +67,14 @@ class Choice:
     features: tuple[float, ...] = ()
     skill: str | None = None  #: the chosen node's skill name, for status lines
 
-    def message(self, *, fsa_id: str, method: m.SequencingMethod, replay_id: str, step: int, stamp_ns: int) -> m.PlannerDecision:
+    def message(self, *, fsa_id: str, method: m.SequencingMethod, replay_id: str, step: int, stamp_ns: int, sent: bool = True) -> m.PlannerDecision:
+        """The decision as published; ``sent=False`` (a limit ended the replay) names no request."""
         return m.PlannerDecision(
             stamp_ns=stamp_ns, fsa_id=fsa_id, method=method, replay_id=replay_id, step=step, node_id=self.node_id,
             rule=self.rule,  # type: ignore[arg-type]
             candidates=[m.DecisionCandidate(node_id=n, distance=d) for n, d in self.candidates], chosen=self.chosen,
             exemplar=self.request.exemplar if self.request is not None else None, exemplar_distance=self.exemplar_distance,
-            exemplar_candidates=self.exemplar_candidates, request_id=self.request.request_id if self.request is not None else None,
+            exemplar_candidates=self.exemplar_candidates, request_id=self.request.request_id if sent and self.request is not None else None,
             features=list(self.features),
         )  # fmt: skip
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from schemas import messages as m
 from schemas import topics as T
 from services.planner.config import ReplayConfig
-from services.planner.errors import ReplayError
+from services.planner.errors import PlannerError
 from services.planner.fsa.construction import END, START
 from services.planner.policies import POLICIES, Choice, LearningData, Now, Policy, PolicyRun
 
@@ -127,7 +127,7 @@ class PlannerCore:
         if method not in self.learned:
             cls = POLICIES.get(method)
             if cls is None:
-                raise ReplayError(f"sequencing method {method!r} is not available (registered: {', '.join(POLICIES)})")
+                raise PlannerError(f"sequencing method {method!r} is not available (registered: {', '.join(POLICIES)})")
             self.learned[method] = cls.learn(LearningData(segmentation=self.segmentation, demos=dict(self.demos)), self.config)
         return self.learned[method]
 
@@ -152,7 +152,7 @@ class PlannerCore:
         now = self._now(event.stamp_ns)
         try:
             policy_run = self._policy(method).begin(now, replay_id=replay_id)
-        except ReplayError as exc:
+        except PlannerError as exc:
             log.warning("replay refused: %s", exc)
             return [self._status("failed", str(exc), stamp_ns=event.stamp_ns)]
         self.run = _Run(replay_id=replay_id, method=method, policy_run=policy_run, started_ns=event.stamp_ns)
@@ -180,21 +180,24 @@ class PlannerCore:
         request_id = f"{run.replay_id}-{run.steps}"
         try:
             choice = run.policy_run.decide(run.node_id, now, request_id=request_id)
-        except ReplayError as exc:
+        except PlannerError as exc:
             return self._end("failed", f"no decision at node {run.node_id}: {exc}", now.stamp_ns, node_id=run.node_id)
-        decision = choice.message(fsa_id=run.fsa_id, method=run.method, replay_id=run.replay_id, step=run.steps, stamp_ns=now.stamp_ns)
-        out: list[Output] = [(T.PLANNER_DECISION, decision)]
+
+        def decision(sent: bool) -> Output:
+            msg = choice.message(fsa_id=run.fsa_id, method=run.method, replay_id=run.replay_id, step=run.steps, stamp_ns=now.stamp_ns, sent=sent)
+            return (T.PLANNER_DECISION, msg)
+
         if choice.chosen == END:
-            return out + self._end("done", self._done_detail(run), now.stamp_ns)
+            return [decision(False), *self._end("done", self._done_detail(run), now.stamp_ns)]
         if run.steps >= cfg.max_steps:  # the end may still be chosen at the limit; another skill may not
-            return out + self._end("failed", f"step limit: {cfg.max_steps} skills run without reaching the end", now.stamp_ns, node_id=run.node_id)
+            why = f"step limit: {cfg.max_steps} skills run without reaching the end"
+            return [decision(False), *self._end("failed", why, now.stamp_ns, node_id=run.node_id)]
         repeats = run.repeats + 1 if choice.chosen == run.node_id else 1
         if repeats > cfg.max_node_repeats:
-            return out + self._end(
-                "failed", f"no progress: node {choice.chosen} chosen {repeats} times in a row (limit {cfg.max_node_repeats})",
-                now.stamp_ns, node_id=run.node_id,
-            )  # fmt: skip
+            why = f"no progress: node {choice.chosen} chosen {repeats} times in a row (limit {cfg.max_node_repeats})"
+            return [decision(False), *self._end("failed", why, now.stamp_ns, node_id=run.node_id)]
         assert choice.request is not None
+        out: list[Output] = [decision(True)]
         run.node_id, run.repeats, run.steps = choice.chosen, repeats, run.steps + 1
         run.history.append(choice.chosen)
         run.current, run.sent_ns = choice.request, now.stamp_ns

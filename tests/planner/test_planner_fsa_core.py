@@ -87,6 +87,7 @@ def test_a_loop_the_fsa_allows_runs_until_the_step_limit():
     outputs, _ = executor.run(core, core.handle(m.TeleopEvent(stamp_ns=10, kind="replay_task", method="fsa-basic")), 10, HOME)
     assert [r.request_id for r in executor.requests] == [f"replay1-{k}" for k in range(6)]
     assert [d.chosen for d in _of(outputs, m.PlannerDecision)] == ["left-0", "left-1", "left-0", "left-1", "left-0", "left-1", "left-0"]
+    assert _of(outputs, m.PlannerDecision)[-1].request_id is None, "the decision the limit stopped sent nothing"
     final = _of(outputs, m.PlannerStatus)[-1]
     assert final.state == "failed" and final.detail.startswith("step limit: 6 skills")
 
