@@ -54,6 +54,9 @@ class ReplayConfig(BaseModel):
         description="times one node may run in a row: a policy that keeps choosing the same node makes no progress and is stopped",
     )
     max_replay_s: float = Field(default=600.0, gt=0, description="sim time one replay may take before it stops")
+    observation_timeout_s: float = Field(
+        default=10.0, gt=0, description="sim time a decision waits for a robot state and object poses stamped at or after its moment"
+    )
     fsa: FsaConfig = Field(default_factory=FsaConfig)
 
 

@@ -103,6 +103,9 @@ class Policy(ABC):
     method: ClassVar[m.SequencingMethod]
     #: whether correction demonstrations are part of what it learns from
     uses_corrections: ClassVar[bool] = False
+    #: whether each decision waits for an observation made at or after its moment (the planner
+    #: core's rule, so that the decision does not depend on how the streams interleaved)
+    waits_for_observation: ClassVar[bool] = True
 
     @classmethod
     @abstractmethod
@@ -146,6 +149,8 @@ class SequencePolicy(Policy):
     """Algorithm 1: the demonstration nearest in object configuration, its skills in order."""
 
     method = "sequence"
+    #: Algorithm 1 reads no robot state, and its object poses are the latest ones, as before schema 1.2
+    waits_for_observation = False
 
     def __init__(self, data: LearningData, config: ReplayConfig) -> None:
         self.data, self.config = data, config

@@ -10,7 +10,16 @@ data change), publishes its automaton as a ``TaskFSA`` and runs Algorithm 2, ste
 current observation, publish the ``PlannerDecision``, send the chosen exemplar's skill
 request, and once the executor reports it done, decide again from the node just run, until
 the policy chooses ``end``. Skill requests go one at a time, each with ``frame_pose_now``
-from the latest object poses at that moment.
+from the decision's object poses.
+
+The observation of a decision (policies that read one: every one but ``sequence``) is the
+first robot state and the first object poses stamped at or after the decision's moment (the
+``replay_task`` event, or the executor's 'done'), so it is the same however the simulator's,
+perception's and the executor's streams interleaved on the way to the planner (or to the
+recorder): each stream arrives in stamp order, so "the first at or after t" is fixed by the
+stamps alone, and ``lfd replay --into planner --compare`` reproduces every decision. The
+decision is stamped with the later of the two; it fails after ``observation_timeout_s``
+without one.
 
 The replay ends 'done' at the end node; 'failed' when a skill is refused or fails, no
 decision can be made, a limit is reached (``max_steps`` skills, ``max_node_repeats`` runs of
@@ -25,6 +34,7 @@ before): where an interactive correction takes over.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from dataclasses import dataclass, field
 
 from schemas import messages as m
@@ -53,6 +63,7 @@ class _Run:
     history: list[str] = field(default_factory=list)  #: nodes run, in order
     current: m.SkillRequest | None = None
     sent_ns: int = 0
+    waiting_since_ns: int | None = None  #: a decision waits for an observation stamped at or after this
 
     @property
     def fsa_id(self) -> str:
@@ -86,6 +97,9 @@ class PlannerCore:
     interrupted: Interruption | None = None
     #: method -> the policy learned from the current data (dropped when the data change)
     learned: dict[str, Policy] = field(default_factory=dict)
+    #: the latest robot states and object poses, in arrival (= stamp) order: a waiting decision's observation is among them
+    recent_states: deque = field(default_factory=lambda: deque(maxlen=400))
+    recent_objects: deque = field(default_factory=lambda: deque(maxlen=50))
 
     def handle(self, msg: m.Message) -> list[Output]:
         if isinstance(msg, m.Demonstration):
@@ -97,13 +111,16 @@ class PlannerCore:
             self.learned.clear()
         elif isinstance(msg, m.ObjectPoses):
             self.objects = msg
+            self.recent_objects.append(msg)
+            return self._observe()
         elif isinstance(msg, m.TeleopEvent):
             return self._on_event(msg)
         elif isinstance(msg, m.ExecutorStatus):
             return self._on_executor(msg)
         elif isinstance(msg, m.RobotState):
             self.state = msg
-            return self._check_timeout(msg.stamp_ns)
+            self.recent_states.append(msg)
+            return self._observe() or self._check_timeout(msg.stamp_ns)
         elif isinstance(msg, m.Clock):
             return self._check_timeout(msg.stamp_ns)
         return []
@@ -157,7 +174,29 @@ class PlannerCore:
             return [self._status("failed", str(exc), stamp_ns=event.stamp_ns)]
         self.run = _Run(replay_id=replay_id, method=method, policy_run=policy_run, started_ns=event.stamp_ns)
         fsa = policy_run.fsa
-        return [(T.TASK_FSA, fsa), self._status("running", self._start_detail(policy_run), stamp_ns=event.stamp_ns), *self._step(now)]
+        return [(T.TASK_FSA, fsa), self._status("running", self._start_detail(policy_run), stamp_ns=event.stamp_ns), *self._decide_at(event.stamp_ns)]
+
+    def _decide_at(self, stamp_ns: int) -> list[Output]:
+        """Decide now (a policy that reads no observation) or once the observation of ``stamp_ns`` is in."""
+        run = self.run
+        assert run is not None
+        if not self.learned[run.method].waits_for_observation:
+            return self._step(self._now(stamp_ns))
+        run.waiting_since_ns = stamp_ns
+        return self._observe()
+
+    def _observe(self) -> list[Output]:
+        """The waiting decision, if its observation (see the module docstring) is complete."""
+        run = self.run
+        if run is None or run.waiting_since_ns is None:
+            return []
+        t = run.waiting_since_ns
+        state = next((s for s in self.recent_states if s.stamp_ns >= t), None)
+        objects = next((o for o in self.recent_objects if o.stamp_ns >= t), None)
+        if state is None or objects is None:
+            return []
+        run.waiting_since_ns = None
+        return self._step(Now(state=state, objects=objects, stamp_ns=max(state.stamp_ns, objects.stamp_ns)))
 
     @staticmethod
     def _start_detail(policy_run: PolicyRun) -> str:
@@ -230,7 +269,7 @@ class PlannerCore:
         skill = f"skill {run.current.skill} ({status.request_id})"
         if status.state == "done":
             run.current = None
-            return self._step(self._now(status.stamp_ns))
+            return self._decide_at(status.stamp_ns)
         if status.state in ("refused", "failed"):
             return self._end("failed", f"{skill} {status.state}: {status.detail}", status.stamp_ns)
         if status.state == "stopped":
@@ -239,7 +278,12 @@ class PlannerCore:
 
     def _check_timeout(self, stamp_ns: int) -> list[Output]:
         run = self.run
-        if run is None or run.current is None:
+        if run is None:
+            return []
+        if run.waiting_since_ns is not None and (stamp_ns - run.waiting_since_ns) * 1e-9 > self.config.observation_timeout_s:
+            why = f"no object poses stamped after {run.waiting_since_ns * 1e-9:.3f} s within {self.config.observation_timeout_s:.0f} s: is perception running?"
+            return self._end("failed", why, stamp_ns, node_id=run.node_id)
+        if run.current is None:
             return []
         if (stamp_ns - run.sent_ns) * 1e-9 > self.config.skill_timeout_s:
             return self._end("failed", f"no answer from the executor for {run.current.request_id} within {self.config.skill_timeout_s:.0f} s", stamp_ns)

@@ -54,16 +54,23 @@ def segmentation(rows: dict[str, tuple[m.Demonstration, list[tuple[int, int]], l
     )  # fmt: skip
 
 
+def observe(planner: PlannerCore, stamp_ns: int, left: list[float], block=BLOCK) -> list:
+    """A robot state and object poses stamped ``stamp_ns`` (what a decision waits for); the outputs."""
+    return planner.handle(state(stamp_ns, left)) + planner.handle(objects(stamp_ns, block))
+
+
 class FakeExecutor:
-    """Answers every skill request 'done'; with ``moves`` the tool ends at the exemplar's last sample."""
+    """Answers every skill request 'done' one second later; with ``moves`` the tool ends at the
+    exemplar's last sample. The block stays put."""
 
-    def __init__(self, moves: bool = True) -> None:
-        self.moves, self.requests = moves, []
+    def __init__(self, moves: bool = True, block=BLOCK) -> None:
+        self.moves, self.block, self.requests = moves, block, []
 
-    def run(self, core: PlannerCore, outputs, stamp_ns: int, left: list[float]) -> tuple[list, int]:
-        """Feed the core until the replay ends; every output, in order."""
+    def run(self, planner: PlannerCore, event: m.TeleopEvent, left: list[float]) -> list:
+        """Send ``event``, then answer the planner until the replay ends; every output, in order."""
+        stamp_ns = event.stamp_ns
+        pending = planner.handle(event) + observe(planner, stamp_ns, left, self.block)
         seen = []
-        pending = list(outputs)
         while pending:
             topic, msg = pending.pop(0)
             seen.append((topic, msg))
@@ -72,9 +79,10 @@ class FakeExecutor:
                 stamp_ns += 1_000_000_000
                 if self.moves:
                     left = msg.trajectory[-1]
-                pending += core.handle(state(stamp_ns, left))
-                pending += core.handle(m.ExecutorStatus(stamp_ns=stamp_ns, state="done", request_id=msg.request_id, arm="left"))
-        return seen, stamp_ns
+                pending += planner.handle(state(stamp_ns, left))
+                pending += planner.handle(m.ExecutorStatus(stamp_ns=stamp_ns, state="done", request_id=msg.request_id, arm="left"))
+                pending += planner.handle(objects(stamp_ns, self.block))
+        return seen
 
 
 def core(rows, **config) -> PlannerCore:

@@ -40,10 +40,10 @@ def _session(directory: Path, name: str, *, tamper: bool) -> Path:
     for d, _b, _l in rows.values():
         planner.handle(d)
     planner.handle(segmentation(rows))
-    planner.handle(objects(1, block=[BLOCK[0] + 0.03, *BLOCK[1:]]))
+    block_now = [BLOCK[0] + 0.03, *BLOCK[1:]]
+    planner.handle(objects(1, block=block_now))
     planner.handle(state(2, HOME))
-    out = planner.handle(m.TeleopEvent(stamp_ns=10, kind="replay_task", method="fsa-split"))
-    FakeExecutor().run(planner, out, 10, HOME)
+    FakeExecutor(block=block_now).run(planner, m.TeleopEvent(stamp_ns=10, kind="replay_task", method="fsa-split"), HOME)
     decisions = [msg for _t, msg in planner.log if isinstance(msg, m.PlannerDecision)]
     assert len(decisions) >= 4 and decisions[-1].chosen == "end"
     assert any(d.rule == "nearest-neighbour" for d in decisions), "the run has a classified decision"

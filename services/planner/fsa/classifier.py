@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from schemas import messages as m
 from services.planner.errors import FsaError
-from services.planner.fsa.construction import END, START, FsaGraph
+from services.planner.fsa.construction import START, FsaGraph
 from services.planner.fsa.observation import FeatureSpace, Observation, demo_observation
 
 
