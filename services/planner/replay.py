@@ -57,6 +57,7 @@ class _Run:
     method: m.SequencingMethod
     policy_run: PolicyRun
     started_ns: int
+    waits_for_observation: bool  #: the policy's (see the module docstring)
     node_id: str = START  #: the node whose skill runs (or last ran)
     steps: int = 0  #: decisions made
     repeats: int = 0  #: runs of ``node_id`` in a row
@@ -168,11 +169,15 @@ class PlannerCore:
         method = event.method or self.config.default_method
         now = self._now(event.stamp_ns)
         try:
-            policy_run = self._policy(method).begin(now, replay_id=replay_id)
+            policy = self._policy(method)
+            policy_run = policy.begin(now, replay_id=replay_id)
         except PlannerError as exc:
             log.warning("replay refused: %s", exc)
             return [self._status("failed", str(exc), stamp_ns=event.stamp_ns)]
-        self.run = _Run(replay_id=replay_id, method=method, policy_run=policy_run, started_ns=event.stamp_ns)
+        self.run = _Run(
+            replay_id=replay_id, method=method, policy_run=policy_run, started_ns=event.stamp_ns,
+            waits_for_observation=policy.waits_for_observation,
+        )  # fmt: skip
         fsa = policy_run.fsa
         return [(T.TASK_FSA, fsa), self._status("running", self._start_detail(policy_run), stamp_ns=event.stamp_ns), *self._decide_at(event.stamp_ns)]
 
@@ -180,7 +185,7 @@ class PlannerCore:
         """Decide now (a policy that reads no observation) or once the observation of ``stamp_ns`` is in."""
         run = self.run
         assert run is not None
-        if not self.learned[run.method].waits_for_observation:
+        if not run.waits_for_observation:
             return self._step(self._now(stamp_ns))
         run.waiting_since_ns = stamp_ns
         return self._observe()
