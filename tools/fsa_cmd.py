@@ -221,6 +221,9 @@ def write_fsa_outputs(
         "nodes": len(fsa.nodes) - 2,
         "edges": sum(e.count > 0 for e in fsa.edges),
         "nodes_before_splitting": len(learned.basic.node_order),
+        # how far from a chain: nodes (start included) with several successors, nodes with several parents
+        "branching_nodes": [n for n in ("start", *learned.graph.node_order) if len(learned.graph.children(n)) > 1],
+        "merging_nodes": [n for n in learned.graph.node_order if len(learned.graph.parents(n)) > 1],
         "splits": [{"node": s.node, "into": list(s.into), "criteria": list(s.criteria), "line": s.describe()} for s in learned.splits],
         "classifiers": sorted(learned.classifiers) if learned.classifiers is not None else None,
         "out_dir": str(out_dir),
@@ -250,6 +253,11 @@ def run(args: argparse.Namespace) -> int:
           f"splitting, {summary['nodes']} after, {summary['edges']} transitions")
     for split in summary["splits"]:
         print(f"  split {split['line']}")
+    if summary["variant"] != "asm":
+        shape = "a linear chain" if not summary["branching_nodes"] and not summary["merging_nodes"] else (
+            f"branches at {', '.join(summary['branching_nodes']) or 'none'}; merges at {', '.join(summary['merging_nodes']) or 'none'}"
+        )
+        print(f"  shape: {shape}")
     if summary["classifiers"] is None:
         print("  no demonstrations in the inputs: structure only, no classifiers (give the session MCAP or the experiment result)")
     else:
