@@ -332,6 +332,12 @@ class TaskFSA(Message):
         default_factory=dict, description="node_id -> what the node is made of (learned nodes only)", json_schema_extra={"since": "1.2"}
     )
     splits: list[FsaSplit] = Field(default_factory=list, description="every node split, in order", json_schema_extra={"since": "1.2"})
+    demonstrations: list[str] = Field(
+        default_factory=list, description="ids of the demonstrations it was learned from", json_schema_extra={"since": "1.2"}
+    )
+    left_out: dict[str, str] = Field(
+        default_factory=dict, description="demo_id -> why that demonstration is not part of it", json_schema_extra={"since": "1.2"}
+    )
 
 
 class SkillRequest(Message):

@@ -45,6 +45,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     build.add_argument("--variant", choices=VARIANTS, default="fsa-split", help="which automaton (default fsa-split)")
     build.add_argument("--alpha", type=float, default=0.05, help="significance level of the segment-length KS test (default 0.05)")
     build.add_argument("--min-segment-samples", type=int, default=3, help="shorter segments are dropped, as the planner does (default 3)")
+    build.add_argument("--keep-unframed", action="store_true",
+                       help="keep demonstrations with a segment without a frame (the planner leaves them out, as Algorithm 1 does)")
     build.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     build.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
@@ -184,6 +186,7 @@ def write_fsa_outputs(
     alpha: float,
     out_dir: Path,
     min_segment_samples: int = 3,
+    require_framed: bool = True,
 ) -> dict:
     """Build the FSA and write fsa.json, fsa.dot, fsa.svg (and skills.json with demonstrations)
     into ``out_dir``; returns a summary (node and edge counts, splits, files)."""
@@ -196,7 +199,7 @@ def write_fsa_outputs(
     corrections = [d.demo_id for d in demos if d.is_correction]
     learned = learn_fsa(
         segmentation, by_id if have_demos else None, split=variant == "fsa-split", alpha=alpha,
-        min_segment_samples=min_segment_samples, exclude=corrections,
+        min_segment_samples=min_segment_samples, exclude=corrections, require_framed=require_framed,
     )  # fmt: skip
     fsa = learned.to_message(variant=variant, fsa_id=f"{variant}:{segmentation.request_id}", stamp_ns=segmentation.stamp_ns,  # type: ignore[arg-type]
                              all_transitions=variant == "asm")
@@ -220,6 +223,7 @@ def write_fsa_outputs(
         "demonstrations": len(learned.graph.sequences),
         "nodes": len(fsa.nodes) - 2,
         "edges": sum(e.count > 0 for e in fsa.edges),
+        "left_out": dict(learned.left_out),
         "nodes_before_splitting": len(learned.basic.node_order),
         # how far from a chain: nodes (start included) with several successors, nodes with several parents
         "branching_nodes": [n for n in ("start", *learned.graph.node_order) if len(learned.graph.children(n)) > 1],
@@ -244,13 +248,16 @@ def run(args: argparse.Namespace) -> int:
         if segmentation is None:
             raise FsaInputError("no segmentation in the inputs (a session needs a recorded Segmentation)")
         summary = write_fsa_outputs(
-            segmentation, demos, variant=args.variant, alpha=args.alpha, out_dir=args.out, min_segment_samples=args.min_segment_samples
+            segmentation, demos, variant=args.variant, alpha=args.alpha, out_dir=args.out, min_segment_samples=args.min_segment_samples,
+            require_framed=not args.keep_unframed,
         )
     except (FsaInputError, PlannerError, ValueError) as exc:
         print(f"lfd fsa build: {exc}", file=sys.stderr)
         return 2
     print(f"{summary['variant']}: {summary['demonstrations']} demonstrations, {summary['nodes_before_splitting']} nodes before "
           f"splitting, {summary['nodes']} after, {summary['edges']} transitions")
+    for demo_id, why in summary["left_out"].items():
+        print(f"  left out {demo_id}: {why}")
     for split in summary["splits"]:
         print(f"  split {split['line']}")
     if summary["variant"] != "asm":

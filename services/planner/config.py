@@ -19,6 +19,13 @@ class FsaConfig(BaseModel):
         default=1 << 16, ge=1, description="parent partitions examined per node (all of them up to 17 parents): bounds the cost of one node"
     )
     features: FeatureConfig = Field(default_factory=FeatureConfig, description="scales of the observation feature space")
+    require_framed: bool = Field(
+        default=True,
+        description=(
+            "leave out demonstrations with a segment without a frame, as Algorithm 1 does (a path through it could not be run "
+            "in a new configuration), unless none is fully framed"
+        ),
+    )
 
 
 class ReplayConfig(BaseModel):

@@ -179,7 +179,8 @@ def _learn(data: LearningData, config: ReplayConfig, *, split: bool, uses_correc
     try:
         return learn_fsa(
             data.segmentation, data.demos, split=split, alpha=config.fsa.alpha, features=config.fsa.features,
-            min_segment_samples=config.min_segment_samples, exclude=corrections, max_partitions=config.fsa.max_partitions,
+            min_segment_samples=config.min_segment_samples, exclude=corrections, require_framed=config.fsa.require_framed,
+            max_partitions=config.fsa.max_partitions,
         )  # fmt: skip
     except FsaError as exc:
         raise ReplayError(str(exc)) from None
@@ -280,6 +281,8 @@ class FsaPolicy(Policy):
     @classmethod
     def learn(cls, data: LearningData, config: ReplayConfig) -> Policy:
         learned = _learn(data, config, split=cls.split, uses_corrections=cls.uses_corrections)
+        for demo_id, why in learned.left_out.items():
+            log.info("%s: demonstration %s left out: %s", cls.method, demo_id, why)
         for s in learned.splits:
             log.info("%s split: %s", cls.method, s.describe())
         return cls(learned, data)

@@ -136,3 +136,14 @@ def test_ks_direction_and_statistic():
         assert ks_two_sample(a, b, alpha=0.05).statistic == pytest.approx(stats.ks_2samp(a, b).statistic)
     with pytest.raises(ValueError):
         ks_critical_value(1.5)
+
+
+def test_demonstrations_with_an_unframed_segment_are_left_out_unless_none_is_framed():
+    from services.planner.fsa.learned import learn_fsa
+
+    seg = segmentation({"d1": [L(0), L(1, "red_block")], "d2": [L(0), L(1, None)], "d3": [L(0), L(2, "red_block")]})
+    learned = learn_fsa(seg, None, split=True)
+    assert learned.graph.demo_ids == ("d1", "d3") and learned.left_out == {"d2": "segment left/1 (left/1) has no frame"}
+    assert learn_fsa(seg, None, split=True, require_framed=False).graph.demo_ids == ("d1", "d2", "d3")
+    none_framed = segmentation({"d1": [L(0, None)], "d2": [L(1, None)]})
+    assert learn_fsa(none_framed, None, split=False).graph.demo_ids == ("d1", "d2"), "all of them rather than nothing"

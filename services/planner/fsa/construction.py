@@ -5,7 +5,9 @@ Pure logic, no I/O. From a :class:`~schemas.messages.Segmentation`:
 1. Per demonstration, the segments of both arms in time order (by start sample, then arm
    order); an arm switch is a segment break, each arm has its own labels (paper 4.2.1).
    Segments shorter than ``min_segment_samples`` are dropped first (too short to fit a DMP
-   on: the same rule as Algorithm 1), and corrections are left out unless asked for.
+   on: the same rule as Algorithm 1), and corrections are left out unless asked for. With
+   ``require_framed`` (the planner's default) so are demonstrations with a segment without a
+   frame, as Algorithm 1 leaves them out, unless no demonstration is fully framed.
 2. One node per (arm, label), named ``<arm>-<label>`` (``left-3``); each exemplar (one
    segment) belongs to exactly one node. ``prev(e)`` / ``next(e)`` are the nodes of the
    segments before and after it in its demonstration, ``start`` / ``end`` where there is none.
@@ -169,6 +171,27 @@ def ordered_exemplars(
     for row in out.values():
         row.sort(key=lambda e: (e.start, m.ARMS.index(e.arm)))
     return {demo_id: row for demo_id, row in out.items() if row}
+
+
+def unframed_demonstrations(per_demo: dict[str, list[Exemplar]]) -> dict[str, str]:
+    """Demo id -> why it cannot be run end to end (its first segment without a frame), for the
+    demonstrations with a segment that has no frame (the rule of Algorithm 1, section 7)."""
+    out = {}
+    for demo_id, row in per_demo.items():
+        e = next((e for e in row if e.frame is None), None)
+        if e is not None:
+            out[demo_id] = f"segment {e.arm}/{e.segment_index} ({e.skill}) has no frame"
+    return out
+
+
+def fully_framed(per_demo: dict[str, list[Exemplar]]) -> tuple[dict[str, list[Exemplar]], dict[str, str]]:
+    """The demonstrations whose every segment has a frame, and the others with why they are left
+    out, as Algorithm 1 leaves them out (a path through an unframed segment could not be run in
+    a new configuration); all of them, and none left out, when none is fully framed."""
+    unframed = unframed_demonstrations(per_demo)
+    if len(unframed) == len(per_demo):
+        return per_demo, {}
+    return {d: row for d, row in per_demo.items() if d not in unframed}, unframed
 
 
 def build_fsa(per_demo: dict[str, list[Exemplar]]) -> FsaGraph:

@@ -47,6 +47,7 @@ def task_fsa(
     objects: Sequence[str] = (),
     classifier_examples: Mapping[str, int] | None = None,
     all_transitions: bool = False,
+    left_out: Mapping[str, str] | None = None,
 ) -> m.TaskFSA:
     """The graph as a :class:`~schemas.messages.TaskFSA`. ``all_transitions`` (the associative
     skill memory) adds every transition the method allows, unobserved ones with count 0."""
@@ -77,7 +78,7 @@ def task_fsa(
     return m.TaskFSA(
         stamp_ns=stamp_ns, fsa_id=fsa_id, variant=variant, nodes=nodes, edges=edges, start=START, end=END,
         segmentation_id=segmentation_id, alpha=alpha, objects=list(objects), details=details,
-        splits=[split_message(s) for s in splits],
+        splits=[split_message(s) for s in splits], demonstrations=list(graph.demo_ids), left_out=dict(left_out or {}),
     )  # fmt: skip
 
 

@@ -10,11 +10,11 @@ demonstrations it is the structure alone (``lfd fsa build`` of a segmentation JS
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 from schemas import messages as m
 from services.planner.fsa.classifier import ExemplarObservations, NearestNeighbour, exemplar_observations, transition_classifiers
-from services.planner.fsa.construction import FsaGraph, fsa_from_segmentation
+from services.planner.fsa.construction import FsaGraph, build_fsa, fully_framed, ordered_exemplars
 from services.planner.fsa.export import task_fsa
 from services.planner.fsa.observation import FeatureConfig, FeatureSpace, common_objects
 from services.planner.fsa.splitting import Split, split_nodes
@@ -29,6 +29,7 @@ class LearnedFsa:
     splits: tuple[Split, ...]
     alpha: float | None  #: None when not split
     segmentation_id: str
+    left_out: Mapping[str, str] = field(default_factory=dict)  #: demo id -> why it is not in the automaton
     space: FeatureSpace | None = None
     observations: ExemplarObservations | None = None
     classifiers: Mapping[str, NearestNeighbour] | None = None
@@ -42,7 +43,7 @@ class LearnedFsa:
         return task_fsa(
             self.graph, variant=variant, fsa_id=fsa_id, stamp_ns=stamp_ns, splits=self.splits, alpha=self.alpha,
             segmentation_id=self.segmentation_id, objects=self.space.object_names if self.space else (),
-            classifier_examples=examples, all_transitions=all_transitions,
+            classifier_examples=examples, all_transitions=all_transitions, left_out=self.left_out,
         )  # fmt: skip
 
 
@@ -55,17 +56,22 @@ def learn_fsa(
     features: FeatureConfig = FeatureConfig(),
     min_segment_samples: int = 3,
     exclude: Iterable[str] = (),
+    require_framed: bool = True,
     max_partitions: int = 1 << 16,
 ) -> LearnedFsa:
-    """See the module docstring; ``exclude``: demonstration ids left out (corrections, by default)."""
-    basic = fsa_from_segmentation(segmentation, min_segment_samples=min_segment_samples, exclude=exclude)
+    """See the module docstring; ``exclude``: demonstration ids left out (corrections, by
+    default); ``require_framed``: only fully framed demonstrations
+    (:func:`~services.planner.fsa.construction.fully_framed`)."""
+    per_demo = ordered_exemplars(segmentation, min_segment_samples=min_segment_samples, exclude=exclude)
+    per_demo, left_out = fully_framed(per_demo) if require_framed else (per_demo, {})
+    basic = build_fsa(per_demo)
     graph, splits = split_nodes(basic, alpha=alpha, max_partitions=max_partitions) if split else (basic, ())
-    learned = LearnedFsa(basic=basic, graph=graph, splits=splits, alpha=alpha if split else None, segmentation_id=segmentation.request_id)
+    learned = LearnedFsa(
+        basic=basic, graph=graph, splits=splits, alpha=alpha if split else None, segmentation_id=segmentation.request_id,
+        left_out=left_out,
+    )  # fmt: skip
     if demos is None:
         return learned
     space = FeatureSpace(common_objects([demos[d] for d in graph.demo_ids if d in demos]), features)
     observations = exemplar_observations(graph, demos, space)
-    return LearnedFsa(
-        basic=basic, graph=graph, splits=splits, alpha=learned.alpha, segmentation_id=segmentation.request_id, space=space,
-        observations=observations, classifiers=transition_classifiers(graph, observations),
-    )  # fmt: skip
+    return replace(learned, space=space, observations=observations, classifiers=transition_classifiers(graph, observations))
