@@ -48,13 +48,19 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
         "segmentation_log_probability": seg.log_probability,
         "all_segments_framed": all(s.frame is not None for d in seg.demos for s in d.segments),
     })
+    from services.planner.errors import PlannerError
     from tools.fsa_cmd import write_fsa_outputs
 
     demos = list(h.assembled_demonstrations().values())
-    out_dir = args.out_dir
     summary: dict[str, dict] = {}
-    for variant in ("fsa-basic", "fsa-split"):
-        built = write_fsa_outputs(seg, demos, variant=variant, alpha=args.alpha, out_dir=out_dir / variant)
-        summary[variant] = built
-        print(f"{variant}: {built['nodes']} nodes, {built['edges']} edges, {len(built['splits'])} splits", file=sys.stderr)
     result["fsa"] = summary
+    for variant in ("fsa-basic", "fsa-split"):
+        try:
+            built = write_fsa_outputs(seg, demos, variant=variant, alpha=args.alpha, out_dir=args.out_dir / variant)
+        except PlannerError as exc:
+            raise ExperimentError(f"{variant}: {exc}") from None
+        summary[variant] = built
+        print(f"{variant}: {built['nodes']} nodes, {built['edges']} transitions, {len(built['splits'])} splits; "
+              f"branches at {', '.join(built['branching_nodes']) or 'none'}", file=sys.stderr)
+        for line in built["splits"]:
+            print(f"  split {line['line']}", file=sys.stderr)
