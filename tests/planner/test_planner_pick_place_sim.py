@@ -132,7 +132,7 @@ def test_pick_place_replays_in_a_novel_configuration(kin, method):
         if ends:
             break
         if tick % 10 == 0:
-            planner.handle(objects())  # perception at 10 Hz
+            route(planner.handle(objects()), False)  # perception at 10 Hz (an FSA decision may wait for it)
         for _t, msg in sim.tick():
             route(planner.handle(msg), False)
             route(executor.handle(msg), True)
