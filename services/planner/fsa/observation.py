@@ -78,19 +78,26 @@ def live_observation(state: m.RobotState, objects: m.ObjectPoses | None) -> Obse
     return Observation(left=samples["left"], right=samples["right"], objects=seen)
 
 
-def rotation_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    """(3, 3) the rotation of a quaternion ``[x, y, z, w]`` (any norm, either sign); :class:`FsaError`
-    for a zero or non-finite one. (scipy's ``Rotation`` costs 0.3 ms a call here, this 5 us.)"""
+def rotation_matrices(quat_xyzw: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) the rotations of quaternions (..., 4) ``[x, y, z, w]`` (any norm, either sign);
+    :class:`FsaError` for a zero or non-finite one. (scipy's ``Rotation`` costs 0.3 ms a call.)"""
     q = np.asarray(quat_xyzw, dtype=float)
-    norm = float(np.linalg.norm(q))
-    if not math.isfinite(norm) or norm < 1e-9:
+    # one norm per quaternion, as np.linalg.norm of that vector: bit for bit what a scalar version gives
+    norm = np.array([np.linalg.norm(v) for v in q.reshape(-1, 4)]).reshape(*q.shape[:-1], 1)
+    if not np.all(np.isfinite(norm)) or np.any(norm < 1e-9):
         raise FsaError("an observed orientation is not a rotation (zero or non-finite quaternion)")
-    x, y, z, w = q / norm
-    return np.array([
+    x, y, z, w = np.moveaxis(q / norm, -1, 0)
+    rows = [
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])  # fmt: skip
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def rotation_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
+    """(3, 3) the rotation of one quaternion (see :func:`rotation_matrices`)."""
+    return rotation_matrices(np.asarray(quat_xyzw, dtype=float)[None])[0]
 
 
 @dataclass(frozen=True)
@@ -104,33 +111,34 @@ class FeatureSpace:
     def dim(self) -> int:
         return 2 * ARM_FEATURES + OBJECT_FEATURES * len(self.object_names)
 
-    def _rotation(self, quat_xyzw: np.ndarray) -> np.ndarray:
-        return rotation_matrix(quat_xyzw).reshape(9) / (math.sqrt(2.0) * self.config.rotation_scale_rad)
-
     def features(self, obs: Observation) -> np.ndarray:
         """(D,) the observation's feature vector (see the module docstring); :class:`FsaError`
         when an object of the layout is not in the observation."""
-        cfg = self.config
-        parts: list[np.ndarray] = []
-        for sample in (obs.left, obs.right):
-            s = np.asarray(sample, dtype=float)
-            parts += [s[:3] / cfg.position_scale_m, self._rotation(s[3:7]), s[7:8] / cfg.gripper_scale_m]
-        for name in self.object_names:
-            pose = obs.objects.get(name)
-            if pose is None:
-                raise FsaError(f"object {name!r} is not observed: it is part of every demonstration's observations")
-            p = np.asarray(pose, dtype=float)
-            parts += [p[:3] / cfg.position_scale_m, self._rotation(p[3:7])]
-        out = np.concatenate(parts)
-        if not np.all(np.isfinite(out)):
-            raise FsaError("an observation has non-finite values")
-        return out
+        return self.features_of([obs])[0]
 
     def features_of(self, observations: Sequence[Observation]) -> np.ndarray:
-        """(N, D) feature vectors of ``observations``."""
+        """(N, D) feature vectors of ``observations`` (see :meth:`features`)."""
         if not observations:
             return np.zeros((0, self.dim))
-        return np.stack([self.features(o) for o in observations])
+        cfg = self.config
+        poses = []  # per observation: left 7, right 7, then each object's 7: (N, 2 + n, 7)
+        grippers = np.array([[o.left[7], o.right[7]] for o in observations], dtype=float)
+        for o in observations:
+            row = [np.asarray(o.left, dtype=float)[:7], np.asarray(o.right, dtype=float)[:7]]
+            for name in self.object_names:
+                pose = o.objects.get(name)
+                if pose is None:
+                    raise FsaError(f"object {name!r} is not observed: it is part of every demonstration's observations")
+                row.append(np.asarray(pose, dtype=float)[:7])
+            poses.append(row)
+        p = np.asarray(poses, dtype=float)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(grippers))):
+            raise FsaError("an observation has non-finite values")
+        positions = p[..., :3] / cfg.position_scale_m  # (N, 2 + n, 3)
+        rotations = rotation_matrices(p[..., 3:7]).reshape(*p.shape[:2], 9) / (math.sqrt(2.0) * cfg.rotation_scale_rad)
+        arms = [np.concatenate([positions[:, a], rotations[:, a], grippers[:, a : a + 1] / cfg.gripper_scale_m], axis=1) for a in (0, 1)]
+        objects = [np.concatenate([positions[:, 2 + j], rotations[:, 2 + j]], axis=1) for j in range(len(self.object_names))]
+        return np.concatenate([*arms, *objects], axis=1)
 
 
 def common_objects(demos: Sequence[m.Demonstration]) -> tuple[str, ...]:
