@@ -50,6 +50,7 @@ class Topic:
     description: str
     #: a larger payload on this key is refused before parsing, and counted
     max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES
+    since: str = "1.0"  #: the wire contract version that added the topic (a recording made before cannot hold it)
 
     @property
     def schema_name(self) -> str:
@@ -95,6 +96,14 @@ SEGMENTATION = Topic(
 TASK_FSA = Topic(_k("planner", "fsa"), m.TaskFSA, ("planner",), (), "the learned task automaton")
 SKILL_REQUEST = Topic(_k("planner", "skill_request"), m.SkillRequest, ("planner",), ("executor",), "run this skill")
 PLANNER_STATUS = Topic(_k("planner", "status"), m.PlannerStatus, ("planner",), (), "planner state")
+PLANNER_DECISION = Topic(
+    _k("planner", "decision"),
+    m.PlannerDecision,
+    ("planner",),
+    (),
+    "every sequencing decision of a replay: node, candidates, distances, choice",
+    since="1.2",
+)
 DMP_PLAN = Topic(_k("executor", "plan"), m.DmpPlan, ("executor",), (), "the DMP plan being executed")
 EXECUTOR_STATUS = Topic(_k("executor", "status"), m.ExecutorStatus, ("executor",), ("planner",), "executor state")
 LOG = Topic(
@@ -111,9 +120,10 @@ PRESENCE = Topic(
     ("router",),
     ("planner",),
     "a process joined or left the bus (its liveliness token, as a router saw it)",
+    since="1.2",
 )
 RECORDING_GAP = Topic(
-    _k("recorder", "gap"), m.RecordingGap, ("recorder",), (), "where the recording may miss messages (written by the recorder)"
+    _k("recorder", "gap"), m.RecordingGap, ("recorder",), (), "where the recording may miss messages (written by the recorder)", since="1.2"
 )
 
 TOPICS: tuple[Topic, ...] = (
@@ -133,6 +143,7 @@ TOPICS: tuple[Topic, ...] = (
     TASK_FSA,
     SKILL_REQUEST,
     PLANNER_STATUS,
+    PLANNER_DECISION,
     DMP_PLAN,
     EXECUTOR_STATUS,
     LOG,

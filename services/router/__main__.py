@@ -21,7 +21,6 @@ import zenoh
 
 from schemas import messages as m
 from schemas import topics as T
-
 from services.bus.cli import setup_logging
 from services.bus.config import DEFAULT_ROUTER_ENDPOINT, BusConfig
 from services.bus.errors import BusError
