@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("tools.record_cmd", "run the MCAP recorder alone"),
     "inspect": ("tools.inspect_cmd", "print topics, counts, rates and time range of an MCAP file"),
     "replay": ("tools.replay_cmd", "publish a recorded MCAP session back onto the bus"),
+    "view": ("tools.view_cmd", "draw a recorded session into a Rerun recording (.rrd; open it with `rerun FILE.rrd`)"),
     "teleop": ("tools.teleop_cmd", "send joystick, stop and correction events"),
     "teach": ("tools.teach_cmd", "run a scripted teacher against the running stack"),
     "markers": ("tools.markers_cmd", "write the simulated tasks' marker map for perception"),
