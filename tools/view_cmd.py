@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from schemas.messages import TaskFSA
 from tools.launcher import REPO_ROOT
 
 
@@ -32,6 +33,8 @@ class ViewResult:
     messages: int
     entities_logged: int
     seconds: float
+    #: the session's last task automaton, if it has one
+    fsa: TaskFSA | None = None
 
 
 def rerun_command(path: Path) -> str:
@@ -81,7 +84,7 @@ def write_rrd(
             view.feed(BY_KEY[recorded.topic].model.model_validate_json(recorded.data))
     finally:
         view.close()
-    return ViewResult(out, session_id, len(selected), view.logged, time.monotonic() - started)
+    return ViewResult(out, session_id, len(selected), view.logged, time.monotonic() - started, drawer.fsa)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -87,7 +87,14 @@ class SegmenterCore:
             for arm_, sweeps, total_ in gate.update(arm, chain, done, total):
                 report("sampling", sweeps, total_, detail=arm_)
 
-        report("preprocessing", detail=f"{len(chosen)} demonstrations, seed {seed}")
+        # Sampling follows at once; its first report comes after the chains' first tenth. Before
+        # that, a machine's first run compiles the sampler (python -m services.segmenter.warmup
+        # does it at set-up): say so, or the wait looks like a hang.
+        report(
+            "preprocessing",
+            detail=f"{len(chosen)} demonstrations, seed {seed}; then {sampler.chains} chains x {sampler.iterations} sweeps per arm "
+            "(a machine's first run compiles the sampler first: 1-2 min)",
+        )
         try:
             seg = segment_demonstrations(
                 chosen,

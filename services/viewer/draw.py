@@ -20,8 +20,8 @@ never ``log_time``, which Rerun fills with wall time):
 - ``world/demonstration/<arm>``: the last assembled demonstration's tool path;
   ``world/plan/<arm>``: the executor's planned path;
 - ``segmentation/lanes/<demo>/<arm>``: the segmentation as coloured lanes over the
-  demonstration's own sim time (StateChange); ``segmentation/figure``: the paper's Figure 5
-  (one row of coloured bars per demonstration, seconds from its start);
+  demonstration's own sim time (StateChange); ``segmentation/figure/{bars,rows}``: the paper's
+  Figure 5 (one row of coloured bars per demonstration, seconds from its start);
 - ``fsa``: the task automaton (GraphNodes, GraphEdges), its running node highlighted;
 - ``status/services``: a Markdown summary of every service's state; ``status/fsa``: the
   automaton as tables (edges with their counts); ``events/*``, ``logs/*``: text logs;
@@ -112,6 +112,13 @@ def entity_part(text: str) -> str:
 def short_demo(demo_id: str) -> str:
     """``pick-place/demo-1/teacher-seed-100`` -> ``demo-1/teacher-seed-100`` (the task is the session's)."""
     return demo_id.split("/", 1)[-1]
+
+
+def demo_label(demo_id: str) -> str:
+    """A short name for a row: the configuration of ``task/configuration/teacher`` ids, else the id
+    without its task."""
+    parts = demo_id.split("/")
+    return parts[1] if len(parts) == 3 else short_demo(demo_id)
 
 
 def fsa_layout(fsa: m.TaskFSA, dx: float = 220.0, dy: float = 90.0, wrap: int = 4) -> dict[str, tuple[float, float]]:
@@ -378,29 +385,31 @@ class Drawer:
 
     def _segmentation(self, msg: m.Segmentation) -> Iterator[Item]:
         rows = [d for d in msg.demos if d.segments]
-        mins, sizes, colours, labels = [], [], [], []
+        bars, colours, labels = [], [], []
         values: dict[str, int] = {}
         for row, d in enumerate(rows):
             demo = self.demos.get(d.demo_id)
             times = demo.times_ns if demo is not None else None
             start_ns = times[0] if times else 0
+            y = row + 0.5
             for seg in d.segments:
                 values.setdefault(seg.skill, seg.label)
                 t0 = (times[seg.start] - start_ns) * 1e-9 if times and seg.start < len(times) else seg.start * 0.1
                 t1 = (times[seg.end - 1] - start_ns) * 1e-9 + 0.1 if times and 0 < seg.end <= len(times) else seg.end * 0.1
-                mins.append([t0, row])
-                sizes.append([max(t1 - t0, 0.05), 0.8])
+                bars.append([[t0, y], [max(t1, t0 + 0.05), y]])
                 colours.append(label_colour(seg.label))
                 labels.append(f"{seg.label}@{seg.frame}" if seg.frame else str(seg.label))
-            mins.append([-3.0, row])
-            sizes.append([2.8, 0.8])
-            colours.append((235, 235, 235))
-            labels.append(f"{short_demo(d.demo_id)[-24:]} {d.arm}")
             if times:
                 yield from self._lane(d, times)
-        yield "segmentation/figure", rr.Boxes2D(mins=mins, sizes=sizes, colors=colours, labels=labels, show_labels=True)
+        # one bar per segment: a 2D line as thick as a row (radius in scene units), coloured by label
+        yield "segmentation/figure/bars", rr.LineStrips2D(bars, colors=colours, labels=labels, radii=0.38, show_labels=True)
+        yield "segmentation/figure/rows", rr.Points2D(
+            [[-0.4, row + 0.5] for row in range(len(rows))],
+            labels=[f"{demo_label(d.demo_id)} ({d.arm})" for d in rows],
+            radii=0.05, colors=[(200, 200, 200)], show_labels=True,
+        )
         yield "segmentation/lanes", rr.StateConfiguration(
-            values=list(values), labels=list(values), colors=[label_colour(v) for v in values.values()]
+            values=list(values), labels=[v.split("/", 1)[-1] for v in values], colors=[label_colour(v) for v in values.values()]
         )
         framed = sum(1 for d in rows for s in d.segments if s.frame)
         total = sum(len(d.segments) for d in rows)

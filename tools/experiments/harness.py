@@ -7,7 +7,9 @@ executor, segmenter, planner) as local processes with the simulator in lockstep
 change what happens in it; runs the experiment's body against it through one
 :class:`Harness`; takes the stack down (also on Ctrl-C / SIGTERM, and when the body fails)
 and writes ``<out>/result.json`` with whatever the body had filled in. Everything goes
-through the bus and is recorded; the result names the MCAP file.
+through the bus and is recorded; the result names the MCAP file. Beside it go the session
+drawn for Rerun (``session.rrd``), the automaton's picture (``fsa.png``) and ``report.md``
+(:mod:`tools.session_report`).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from services.bus.node import Inbox
 from services.teleop.client import TeleopClient, TeleopError
 from tools.launcher import REPO_ROOT
 from tools.local_bus import free_loopback_port
+from tools.session_report import write_session_outputs
 from tools.skill_recognition import Phase, phases_from_steps, phases_to_json
 
 log = logging.getLogger("experiment")
@@ -90,21 +93,27 @@ class Harness:
 
     def segment(self, *, chains: int, iters: int, seed: int, timeout_s: float) -> m.Segmentation:
         """Ask the segmenter to segment every demonstration so far; its progress goes to stderr."""
+        from tools.progress import SegmenterProgressBar
+
         self._drain(self.results)
         request = self.client.segment(chains=chains, iterations=iters, seed=seed)
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            item = self.results.get(1.0)
-            if item is None:
-                continue
-            self.results.done()
-            msg = item[1]
-            if isinstance(msg, m.SegmenterProgress) and msg.request_id == request.request_id:
-                print(f"  segmenter: {msg.phase} {msg.iteration}/{msg.total_iterations} {msg.detail}", file=sys.stderr)
-                if msg.phase == "failed":
-                    raise ExperimentError(f"segmentation failed: {msg.detail}")
-            elif isinstance(msg, m.Segmentation) and msg.request_id == request.request_id:
-                return msg
+        bar = SegmenterProgressBar()
+        try:
+            while time.monotonic() < deadline:
+                item = self.results.get(1.0)
+                if item is None:
+                    continue
+                self.results.done()
+                msg = item[1]
+                if isinstance(msg, m.SegmenterProgress) and msg.request_id == request.request_id:
+                    bar.update(msg)
+                    if msg.phase == "failed":
+                        raise ExperimentError(f"segmentation failed: {msg.detail}")
+                elif isinstance(msg, m.Segmentation) and msg.request_id == request.request_id:
+                    return msg
+        finally:
+            bar.close()
         raise ExperimentError(f"no segmentation after {timeout_s:.0f} s")
 
     def assembled_demonstrations(self) -> dict[str, m.Demonstration]:
@@ -219,11 +228,12 @@ def run_experiment(name: str, args: argparse.Namespace, body: Body, *, stack: li
     result["mcap"] = str(out_dir / f"{session}.mcap")
     if "segmentation" in result:
         result["figure"] = str(plot_segmentation(result["segmentation"], out_dir / "segmentation.png"))
+    write_session_outputs(out_dir, result)  # session.rrd, fsa.png, report.md
     text = json.dumps(result, indent=1)
     (out_dir / "result.json").write_text(text)
     if args.json:
         args.json.write_text(text)
-    summary = ("experiment", "seed", "successes", "trials", "all_segments_framed", "mcap", "figure", "error")
+    summary = ("experiment", "seed", "successes", "trials", "all_segments_framed", "mcap", "figure", "rrd", "report", "error")
     print(json.dumps({k: result.get(k) for k in summary}, indent=1))
     if interrupted is not None:
         raise interrupted
