@@ -3,7 +3,7 @@
 VENV ?= .venv
 export LFD_VENV := $(VENV)
 
-.PHONY: setup demo test bench clean-logs
+.PHONY: setup demo test compose-test bench clean-logs
 setup:
 	bash deploy/setup.sh
 
@@ -12,6 +12,12 @@ demo: setup
 
 test: setup
 	$(VENV)/bin/python -m pytest -q -ra
+
+# The stack in containers, for real (part of `make test` too): a local base image (debootstrap),
+# the image, `docker compose up`, one demonstration taught from the host, the recording and the
+# Rerun view checked on the bind mount, `docker compose down`. Starts dockerd if none runs.
+compose-test: setup
+	$(VENV)/bin/python -m pytest -q -ra -s tests/deploy/test_compose_stack.py
 
 bench:
 	bash deploy/setup.sh --bench

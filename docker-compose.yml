@@ -2,7 +2,8 @@
 # `lfd up` runs the same services as local processes from this file (tools/launcher.py):
 # the commands, dependencies, health check and stop grace periods below are the single
 # source of truth. Only the network variables (LFD_ROUTER, LFD_ROUTER_LISTEN) differ
-# locally, where everything binds to loopback.
+# locally, where everything binds to loopback. LFD_LOGS (default ./logs) is the folder the
+# recordings land in, LFD_ROUTER_PORT (default 7447) the router's port on the host.
 name: lfd
 
 x-lfd-base: &lfd-base
@@ -10,13 +11,16 @@ x-lfd-base: &lfd-base
   build:
     context: .
     dockerfile: deploy/Dockerfile
+    args:
+      # without a registry: deploy/base-image.sh, then LFD_BASE_IMAGE=lfd-base:bookworm
+      BASE: ${LFD_BASE_IMAGE:-python:3.11-slim-bookworm}
   working_dir: /app
   environment:
     LFD_ROUTER: tcp/router:7447
     LFD_SESSION: ${LFD_SESSION:-default}
     LFD_LOG_DIR: /app/logs
   volumes:
-    - ./logs:/app/logs
+    - ${LFD_LOGS:-./logs}:/app/logs
   stop_signal: SIGTERM
   stop_grace_period: 10s
   restart: "no"
@@ -35,7 +39,7 @@ services:
       LFD_ROUTER: tcp/127.0.0.1:7447
       LFD_ROUTER_LISTEN: tcp/0.0.0.0:7447
     ports:
-      - "127.0.0.1:7447:7447"
+      - "127.0.0.1:${LFD_ROUTER_PORT:-7447}:7447"
     healthcheck:
       test: ["CMD", "python", "-m", "services.router", "--check"]
       interval: 2s
@@ -51,8 +55,9 @@ services:
 
   viewer:
     <<: *lfd-service
-    # Writes logs/<session>.rrd; `--serve` for the web viewer, `--viewer-url` for a native one.
-    command: ["python", "-m", "services.viewer", "--no-images"]
+    # Writes logs/<session>.rrd (open it with `rerun logs/<session>.rrd`); `--serve` for the
+    # web viewer, `--viewer-url` for a native one, `--no-images` for a smaller file.
+    command: ["python", "-m", "services.viewer"]
 
   simulator:
     <<: *lfd-service

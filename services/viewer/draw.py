@@ -81,7 +81,7 @@ TERMINAL_COLOUR = (60, 60, 60)
 
 def label_colour(label: int) -> tuple[int, int, int]:
     """The colour of skill label ``label`` (golden-angle hues: neighbours differ, stable per label)."""
-    r, g, b = colorsys.hsv_to_rgb((label * 0.381966) % 1.0, 0.65, 0.95)
+    r, g, b = colorsys.hsv_to_rgb((0.58 + label * 0.381966) % 1.0, 0.65, 0.95)
     return int(255 * r), int(255 * g), int(255 * b)
 
 
@@ -196,7 +196,6 @@ class Drawer:
         self._cameras: OrderedDict[int, m.CameraImage] = OrderedDict()
         self._outlined = False
         self.demos: dict[str, m.Demonstration] = {}
-        self._lanes: set[str] = set()
         self.fsa: m.TaskFSA | None = None
         self.running_node: str | None = None
         self.status: dict[str, str] = {}
@@ -276,7 +275,8 @@ class Drawer:
                 continue
             base = f"world/objects/{obj.name}"
             yield base, _transform(obj.torso_from_object)
-            yield f"{base}/marker", rr.Points3D([[0, 0, 0]], radii=0.01, colors=[[0, 200, 0] if obj.visible else [160, 160, 160]])
+            if self._changed(f"{base}/marker", obj.visible):
+                yield f"{base}/marker", rr.Points3D([[0, 0, 0]], radii=0.01, colors=[[0, 200, 0] if obj.visible else [160, 160, 160]])
             shape = self.shapes.shape(obj.name, self.task)
             if shape is not None and self._changed(f"{base}/box", (shape, obj.visible)):
                 yield f"{base}/box", _boxes(shape, wireframe=False, colour=None if obj.visible else (160, 160, 160, 120))
@@ -307,7 +307,8 @@ class Drawer:
         for obj in msg.objects:
             base = f"world/ground_truth/{obj.name}"
             yield base, _transform(obj.torso_from_object)
-            yield f"{base}/point", rr.Points3D([[0, 0, 0]], radii=0.006, colors=[GROUND_TRUTH_COLOUR])
+            if self._changed(f"{base}/point", True):
+                yield f"{base}/point", rr.Points3D([[0, 0, 0]], radii=0.006, colors=[GROUND_TRUTH_COLOUR])
             shape = self.shapes.shape(obj.name, msg.task)
             if shape is not None and self._changed(f"{base}/box", shape):
                 yield f"{base}/box", _boxes(shape, wireframe=True, colour=GROUND_TRUTH_COLOUR)
@@ -430,7 +431,6 @@ class Drawer:
         for t, skill in zip(times, skills, strict=True):
             yield _AtTime(t, path, rr.StateChange(state=skill))
         yield _AtTime(times[-1] + 100_000_000, path, rr.StateChange(state=""))
-        self._lanes.add(path)
 
     # ------------------------------------------------------------------ planning and execution
 
@@ -510,8 +510,9 @@ class Drawer:
 
     def _status(self) -> Iterator[Item]:
         order = ("demonstration", "segmenter", "planner", "executor", "task")
-        lines = [f"- **{k}**: {self.status[k]}" for k in order if k in self.status]
-        yield "status/services", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN)
+        text = "\n".join(f"- **{k}**: {self.status[k]}" for k in order if k in self.status)
+        if self._changed("status/services", text):
+            yield "status/services", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN)
 
 
 class _AtTime(tuple):
