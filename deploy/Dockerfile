@@ -19,7 +19,7 @@ COPY sim sim
 COPY tools tools
 ENV LFD_VENV=/opt/venv PYTHON=python3
 RUN bash deploy/setup.sh --runtime && bash deploy/image-prune.sh /opt/venv \
-    && rm -rf /root/.cache/pip /var/lib/apt/lists/* /var/cache/apt/archives/*.deb
+    && rm -rf /root/.cache/pip /var/lib/apt/lists/* /var/cache/apt/*.bin /var/cache/apt/archives/*.deb
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1
 CMD ["lfd", "--help"]

@@ -7,13 +7,15 @@
 #   docker build --build-arg BASE=lfd-base:bookworm -f deploy/Dockerfile -t lfd:latest .
 #
 # The host's extra CA certificates (/usr/local/share/ca-certificates/*.crt) are copied in when
-# there are any: a proxy that re-signs HTTPS then works inside the image as it does outside.
+# there are any, and pip and Python's ssl are pointed at the system bundle (pip's own ignores
+# them): a proxy that re-signs HTTPS then works inside the image as it does outside.
 # Needs root, debootstrap and a running Docker engine. Environment: DEBIAN_MIRROR (default
 # http://deb.debian.org/debian). Takes 1-2 minutes; every step says what it does on stderr.
 set -euo pipefail
 
 TAG="${1:-lfd-base:bookworm}"
 MIRROR="${DEBIAN_MIRROR:-http://deb.debian.org/debian}"
+SECURITY_MIRROR="${DEBIAN_SECURITY_MIRROR:-http://deb.debian.org/debian-security}"
 SUITE=bookworm
 
 say() { echo "[base-image] $*" >&2; }
@@ -45,11 +47,15 @@ find "$root/usr/share/locale" -mindepth 1 -maxdepth 1 ! -name 'en*' -exec rm -rf
 # the mirror debootstrap used; setup.sh adds bookworm-backports for Mesa
 echo "deb $MIRROR $SUITE main" > "$root/etc/apt/sources.list"
 echo "deb $MIRROR $SUITE-updates main" >> "$root/etc/apt/sources.list"
+echo "deb $SECURITY_MIRROR $SUITE-security main" >> "$root/etc/apt/sources.list"
 
 say "docker import -> $TAG"
 tar -C "$root" --numeric-owner -c . | docker import \
   --change 'ENV PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin' \
   --change 'ENV LANG=C.UTF-8' \
+  --change 'ENV PIP_CERT=/etc/ssl/certs/ca-certificates.crt' \
+  --change 'ENV REQUESTS_CA_BUNDLE=/etc/ssl/certs/ca-certificates.crt' \
+  --change 'ENV SSL_CERT_FILE=/etc/ssl/certs/ca-certificates.crt' \
   --change 'CMD ["bash"]' \
   - "$TAG" >&2
 say "ready: $TAG ($(docker image inspect -f '{{.Size}}' "$TAG" | awk '{printf "%.0f MB", $1 / 1e6}'))"

@@ -4,7 +4,8 @@
 #   - the native Rerun viewer binary (rerun_cli): the viewer service only logs, through the SDK;
 #     a person opens the .rrd on their own machine (`rerun FILE.rrd`);
 #   - headers, static libraries, CMake and pkg-config files of the C++ wheels (pinocchio, coal,
-#     boost, eigenpy: cmeel.prefix);
+#     boost, eigenpy: cmeel.prefix), and their libraries' second and third copies (one per
+#     soname: linked to the first instead);
 #   - every robot of example-robot-data but the PR2;
 #   - Vulkan drivers for GPUs: the image renders on the CPU (Mesa's lavapipe).
 # Usage: bash deploy/image-prune.sh VENV
@@ -25,6 +26,16 @@ if [ -d "$prefix" ]; then
   rm -rf "$prefix"/include "$prefix"/share/cmake "$prefix"/share/doc "$prefix"/lib/cmake "$prefix"/lib/pkgconfig \
     "$prefix"/lib64/cmake "$prefix"/lib64/pkgconfig
   find "$prefix" -name '*.a' -delete
+  say "shared libraries copied under each soname (wheels hold no symlinks): links to one copy"
+  # per group of identical files, keep the longest name (libx.so.6.0.5) and link the others to it
+  (cd "$prefix/lib" && md5sum lib*.so* 2>/dev/null | sort | awk '
+      function flush() { for (i = 1; i <= n; i++) if (names[i] != keep) printf "%s %s\n", keep, names[i]; n = 0 }
+      $1 != last { flush(); keep = "" }
+      { names[++n] = $2; if (length($2) > length(keep)) keep = $2; last = $1 }
+      END { flush() }' |
+    while read -r keep dup; do
+      [ -f "$keep" ] && [ ! -L "$keep" ] && ln -sf "$keep" "$dup"
+    done)
   robots="$prefix/share/example-robot-data/robots"
   if [ -d "$robots/pr2_description" ]; then
     say "every example-robot-data robot but the PR2"

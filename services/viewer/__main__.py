@@ -21,6 +21,7 @@ from services.bus.node import Node
 from services.bus.signals import stop_on_signals
 from services.viewer.blueprint import blueprint
 from services.viewer.config import ViewerConfig
+from services.viewer.draw import DRAWN_TOPICS
 from services.viewer.session import APPLICATION_ID, SessionView, make_drawer
 
 log = logging.getLogger("viewer")
@@ -52,7 +53,9 @@ def main(cfg: ViewerConfig) -> None:
     view.start()
     try:
         with Node("viewer", cfg.bus) as node:
-            inbox = node.inbox(consumed_by("viewer"))
+            # what it draws (of everything the topic table gives the viewer): the clock, joint
+            # commands and teleop targets at 100 Hz would only be decoded to be dropped
+            inbox = node.inbox([t for t in consumed_by("viewer") if t in DRAWN_TOPICS])
             for _topic, msg in inbox.messages(stop):
                 view.feed(msg)
     finally:

@@ -72,24 +72,27 @@ class Rrd:
     def frame_edges(self, time_ns: int) -> dict[str, tuple[str, np.ndarray]]:
         """child frame -> (parent frame, (4, 4) parent_from_child) as of ``time_ns``: transforms
         with named frames (any entity), then the entity-path transforms (``tf#/<path>``)."""
-        edges: dict[str, tuple[str, np.ndarray, int]] = {}
-        for entity, rows in self.rows.items():
-            for r in rows:
-                if r.time_ns is not None and r.time_ns > time_ns:
-                    break
-                if "Transform3D:translation" not in r.values and "Transform3D:quaternion" not in r.values:
-                    continue
-                children = r.values.get("Transform3D:child_frame")
-                parents = r.values.get("Transform3D:parent_frame")
-                translations = r.values.get("Transform3D:translation") or [[0.0, 0.0, 0.0]]
-                quaternions = r.values.get("Transform3D:quaternion") or [[0.0, 0.0, 0.0, 1.0]]
-                if children:
-                    for k, child in enumerate(children):
-                        edges[child] = (parents[k], _matrix(translations[k], quaternions[k]), 0)
-                else:
-                    parent = "tf#" + (entity.rsplit("/", 1)[0] or "/")
-                    edges["tf#" + entity] = (parent, _matrix(translations[0], quaternions[0]), 0)
-        return {child: (parent, matrix) for child, (parent, matrix, _) in edges.items()}
+        edges: dict[str, tuple[str, np.ndarray]] = {}
+        # static rows first (the URDF's joint origins), then the temporal ones in time order:
+        # a transform logged later for a child frame, on any entity, overrides its static one
+        rows_in_order = sorted(
+            ((entity, r) for entity, rows in self.rows.items() for r in rows if r.time_ns is None or r.time_ns <= time_ns),
+            key=lambda item: -1 if item[1].time_ns is None else item[1].time_ns,
+        )
+        for entity, r in rows_in_order:
+            if "Transform3D:translation" not in r.values and "Transform3D:quaternion" not in r.values:
+                continue
+            children = r.values.get("Transform3D:child_frame")
+            parents = r.values.get("Transform3D:parent_frame")
+            translations = r.values.get("Transform3D:translation") or [[0.0, 0.0, 0.0]]
+            quaternions = r.values.get("Transform3D:quaternion") or [[0.0, 0.0, 0.0, 1.0]]
+            if children:
+                for k, child in enumerate(children):
+                    edges[child] = (parents[k], _matrix(translations[k], quaternions[k]))
+            else:
+                parent = "tf#" + (entity.rsplit("/", 1)[0] or "/")
+                edges["tf#" + entity] = (parent, _matrix(translations[0], quaternions[0]))
+        return edges
 
     def root_from(self, frame: str, time_ns: int, root: str = "tf#/") -> np.ndarray:
         """(4, 4) ``root``_from_``frame`` by walking parents; implicit frames ``tf#/a/b`` without a

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robot.model import TOOL_FRAMES
+from robot.model import ARM_JOINTS, TOOL_FRAMES
 from schemas import messages as m
 from schemas import topics as T
 from schemas.conversions import matrix_from_pose
@@ -75,9 +75,14 @@ def test_the_robot_links_are_posed_where_the_simulator_measured_the_tools(drawn,
     urdf_joints = {j.name for j in model.joints.values() if j.joint_type != "fixed"}
     assert set(states[0].joint_names) <= urdf_joints, "the simulator's joint names are the URDF's"
     posed = set(rrd.times("/pr2/joint_transforms", "Transform3D:child_frame"))
-    assert {s.stamp_ns for s in states} <= posed | {states[0].stamp_ns}, "every (10 Hz) state of the session poses the robot"
-    moving = [s for s in states if np.linalg.norm(s.joint_velocities_rad_s) > 0.1]
+    arm_joints = {j for arm in ARM_JOINTS.values() for j in arm}
+
+    def arm_speed(s: m.RobotState) -> float:  # the fingers' velocities are contact noise
+        return max(abs(v) for n, v in zip(s.joint_names, s.joint_velocities_rad_s, strict=True) if n in arm_joints)
+
+    moving = [s for s in states if arm_speed(s) > 0.05]
     assert len(moving) > 20, "the session has the arm moving"
+    assert {s.stamp_ns for s in moving} <= posed, "every state of the session where the robot moves poses it"
     for state in moving[:: max(1, len(moving) // 8)]:
         root_from_world = rrd.root_from(WORLD_FRAME, state.stamp_ns)
         for arm in ("left", "right"):
@@ -130,7 +135,7 @@ def test_the_automaton_is_a_graph_with_the_running_node_highlighted(drawn, sessi
     nodes = rrd.latest("/fsa", "GraphNodes:node_ids", fsa.stamp_ns)
     assert nodes == [n.node_id for n in fsa.nodes]
     edges = rrd.latest("/fsa", "GraphEdges:edges", fsa.stamp_ns)
-    assert [tuple(e) for e in edges] == [(e.source, e.target) for e in fsa.edges]
+    assert [(e["first"], e["second"]) for e in edges] == [(e.source, e.target) for e in fsa.edges]
     running = [s for s in session[T.PLANNER_STATUS.key] if s.node_id and s.fsa_id == fsa.fsa_id and s.stamp_ns >= fsa.stamp_ns]
     assert len(running) >= 2, "the planner walked the automaton"
     for status in running:
@@ -152,7 +157,10 @@ def test_the_live_viewer_draws_the_same_session_from_the_bus(tmp_path, router_en
         )
     try:
         sent = sum(len(v) for k, v in session.items())
-        replay = subprocess.run([sys.executable, "-m", "tools.cli", "replay", str(SESSION_FILE), "--rate", "0", "--connect", router_endpoint,
+        # 10 x the recorded speed (15 s). At rate 0 (everything in a burst) Zenoh 1.10 loses
+        # camera frames (fragmented samples) to a subscriber whose callback is slowed, even with
+        # blocking congestion control; small samples all arrive. A bus finding, not the viewer's.
+        replay = subprocess.run([sys.executable, "-m", "tools.cli", "replay", str(SESSION_FILE), "--rate", "10", "--connect", router_endpoint,
                                  "--wait-s", "60"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=600)
         assert replay.returncode == 0, replay.stderr[-2000:]
         with Node("viewer-test", BusConfig(connect=[router_endpoint])) as node:

@@ -2,17 +2,19 @@
 
     PYTHONPATH=. .venv/bin/python tests/data/viewer/make_session.py [--keep DIR]
 
-1. ``lfd experiment pick-place --demos 2 --trials 1 --chains 2 --iters 60 --seed 1``: the real
-   stack (simulator in lockstep, perception, segmenter, planner, executor, recorder) records two
-   teacher demonstrations, their segmentation and frames, the task automaton and one replay;
+1. ``lfd experiment pick-place --demos 5 --trials 1 --seed 1`` (the paper's 10 chains x 1000
+   sweeps; seed 1 frames every segment, so the planner builds its automaton): the real stack
+   (simulator in lockstep, perception, segmenter, planner, executor, recorder) records the
+   teacher's five demonstrations, their segmentation and frames, the task automaton and one
+   replay in a novel configuration;
 2. the session's MCAP file is copied into this folder with the high-rate topics thinned: robot
-   states at 10 Hz, head-camera images at 0.5 Hz, perceived and true object poses at 2 Hz (every
+   states at 5 Hz, head-camera images every 4 s, perceived and true object poses at 1 Hz (every
    one of them a recorded message, unchanged); the clock, joint commands, teleop targets and
    Foxglove channels are left out (the viewer does not draw them). Everything else (events,
    demonstrations, segmentation, automaton, statuses, plans) is kept whole.
 
 The viewer tests (tests/viewer/test_viewer_rrd.py) draw it with ``lfd view`` and read the
-``.rrd`` back. Takes 3-8 minutes (the experiment).
+``.rrd`` back. Takes 5-20 minutes (the experiment), the file about 1.5 MB.
 """
 
 from __future__ import annotations
@@ -35,10 +37,10 @@ from services.recorder.mcap_io import ChannelSpec, SessionWriter, read_recording
 OUT_NAME = "pick-place-short"
 #: topic -> keep one message per this many ns of sim time (None: drop the topic)
 THINNED = {
-    T.ROBOT_STATE.key: 100_000_000,
-    T.HEAD_IMAGE.key: 2_000_000_000,
-    T.OBJECT_POSES.key: 500_000_000,
-    T.GROUND_TRUTH.key: 500_000_000,
+    T.ROBOT_STATE.key: 200_000_000,
+    T.HEAD_IMAGE.key: 4_000_000_000,
+    T.OBJECT_POSES.key: 1_000_000_000,
+    T.GROUND_TRUTH.key: 1_000_000_000,
     T.CLOCK.key: None,
     T.JOINT_COMMAND.key: None,
     T.EE_TARGET.key: None,
@@ -73,13 +75,13 @@ def main() -> int:
         source = args.from_mcap
     else:
         work = args.keep or Path(tempfile.mkdtemp(prefix="lfd-viewer-fixture-"))
-        cmd = [sys.executable, "-m", "tools.cli", "experiment", "pick-place", "--demos", "2", "--trials", "1",
-               "--chains", "2", "--iters", "60", "--seed", "1", "--out", str(work)]
+        cmd = [sys.executable, "-m", "tools.cli", "experiment", "pick-place", "--demos", "5", "--trials", "1",
+               "--seed", "1", "--out", str(work)]
         print("$", " ".join(cmd), file=sys.stderr)
         subprocess.run(cmd, cwd=REPO, check=False)
         result = json.loads((work / "result.json").read_text())
-        if "error" in result:
-            raise SystemExit(f"the experiment failed: {result['error']}")
+        if result.get("error") or not result.get("successes"):
+            raise SystemExit(f"the experiment did not replay the task: {result.get('error') or result.get('trial_results')}")
         source = Path(result["mcap"])
     target = thin(source, HERE, OUT_NAME)
     print(f"wrote {target} ({target.stat().st_size / 1e6:.2f} MB)", file=sys.stderr)
