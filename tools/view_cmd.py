@@ -53,6 +53,7 @@ def write_rrd(
     progress: bool = True,
 ) -> ViewResult:
     """Draw the recorded session ``files`` into ``out``; raises McapReadError on an unreadable file."""
+    from pydantic import ValidationError
     from tqdm import tqdm
 
     from schemas.topics import BY_KEY
@@ -80,11 +81,19 @@ def write_rrd(
     view.start()
     try:
         bar = tqdm(selected, desc=f"drawing {out.name}", unit="msg", disable=not progress, file=sys.stderr, mininterval=1.0)
+        skipped = 0
         for recorded in bar:
-            view.feed(BY_KEY[recorded.topic].model.model_validate_json(recorded.data))
+            try:
+                msg = BY_KEY[recorded.topic].model.model_validate_json(recorded.data)
+            except ValidationError:
+                skipped += 1  # another contract's message: drawn without it
+                continue
+            view.feed(msg)
     finally:
         view.close()
-    return ViewResult(out, session_id, len(selected), view.logged, time.monotonic() - started, drawer.fsa)
+    if skipped:
+        print(f"lfd view: {skipped} recorded messages do not validate against this build's schemas; left out", file=sys.stderr)
+    return ViewResult(out, session_id, len(selected) - skipped, view.logged, time.monotonic() - started, drawer.fsa)
 
 
 def run(args: argparse.Namespace) -> int:

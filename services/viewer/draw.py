@@ -4,7 +4,9 @@
 MCAP file: ``lfd view``) and yields ``(entity_path, archetype)`` pairs; it keeps what a
 drawing needs from earlier messages (demonstrations for the segmentation's times, the camera
 for marker outlines, the automaton for its running node). It never logs itself, so the same
-code serves the live viewer and ``lfd view``.
+code serves the live viewer and ``lfd view``. Another message (the planner's decisions, when
+they come) is drawn by a method here, a line in ``_HANDLERS`` and its topic in
+:data:`DRAWN_TOPICS`.
 
 Entity paths (``world`` is the torso frame, ``torso_lift_link``; the timeline is ``sim_time``,
 never ``log_time``, which Rerun fills with wall time):
