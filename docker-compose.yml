@@ -7,13 +7,9 @@
 name: lfd
 
 x-lfd-base: &lfd-base
+  # one image for every service, built once (by the router's `build`), local: never pulled
   image: lfd:latest
-  build:
-    context: .
-    dockerfile: deploy/Dockerfile
-    args:
-      # without a registry: deploy/base-image.sh, then LFD_BASE_IMAGE=lfd-base:bookworm
-      BASE: ${LFD_BASE_IMAGE:-python:3.11-slim-bookworm}
+  pull_policy: never
   working_dir: /app
   environment:
     LFD_ROUTER: tcp/router:7447
@@ -34,6 +30,12 @@ x-lfd-service: &lfd-service
 services:
   router:
     <<: *lfd-base
+    build:
+      context: .
+      dockerfile: deploy/Dockerfile
+      args:
+        # without a registry: deploy/base-image.sh, then LFD_BASE_IMAGE=lfd-base:bookworm
+        BASE: ${LFD_BASE_IMAGE:-python:3.11-slim-bookworm}
     command: ["python", "-m", "services.router"]
     environment:
       LFD_ROUTER: tcp/127.0.0.1:7447

@@ -12,6 +12,7 @@
 # Options: --bench also installs the benchmark peers (deploy/requirements-bench.txt);
 #          --no-system skips step 1 (no root, or packages managed elsewhere);
 #          --runtime leaves the test-only packages out (pytest, compose-go: the Docker image);
+#          --deps-only installs the dependencies but not this project (the image's first layer);
 #          --no-warmup skips step 4.
 # Re-running does only what is missing. Every step says what it does on stderr.
 set -euo pipefail
@@ -25,6 +26,7 @@ MESA_MIN="24.3"
 WITH_BENCH=0
 WITH_SYSTEM=1
 RUNTIME_ONLY=0
+DEPS_ONLY=0
 WITH_WARMUP=1
 #: packages of the lock only the tests need
 TEST_ONLY='^(pytest|iniconfig|pluggy|compose-go)=='
@@ -33,8 +35,9 @@ for arg in "$@"; do
     --bench) WITH_BENCH=1 ;;
     --no-system) WITH_SYSTEM=0 ;;
     --runtime) RUNTIME_ONLY=1 ;;
+    --deps-only) DEPS_ONLY=1 ;;
     --no-warmup) WITH_WARMUP=0 ;;
-    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
     *) echo "setup.sh: unknown option $arg" >&2; exit 2 ;;
   esac
 done
@@ -119,7 +122,7 @@ python_env() {
     lock="$(mktemp)"
     grep -v -E "$TEST_ONLY" "$LOCK" > "$lock"
   fi
-  want="$(cat "$lock" pyproject.toml | sha256sum | cut -d' ' -f1)"
+  want="$( (cat "$lock" pyproject.toml; if [ "$DEPS_ONLY" -eq 1 ]; then echo "deps only"; fi) | sha256sum | cut -d' ' -f1)"
   if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     say "python dependencies up to date ($VENV)"
   else
@@ -128,8 +131,10 @@ python_env() {
     # --no-deps: the lock is complete; it keeps pip from pulling opencv-python (with GUI
     # libraries) next to opencv-python-headless, which sapien declares.
     "$VENV/bin/python" -m pip install -q --no-deps -r "$lock"
-    "$VENV/bin/python" -m pip install -q --no-deps -e . 2>&1 | grep -v -i -E "warning|^\s*$|!!|\*\*\*|editable|careful|folders|precedence|wheel_obj" >&2 || true
-    "$VENV/bin/python" -c 'import tools.cli' || die "installing the project into $VENV failed"
+    if [ "$DEPS_ONLY" -eq 0 ]; then
+      "$VENV/bin/python" -m pip install -q --no-deps -e . 2>&1 | grep -v -i -E "warning|^\s*$|!!|\*\*\*|editable|careful|folders|precedence|wheel_obj" >&2 || true
+      "$VENV/bin/python" -c 'import tools.cli' || die "installing the project into $VENV failed"
+    fi
     echo "$want" > "$stamp"
   fi
   if [ "$WITH_BENCH" -eq 1 ]; then

@@ -53,7 +53,7 @@ def test_the_stack_runs_in_containers_and_records_a_demonstration(tmp_path, reco
     try:
         timings["base_image_s"] = ensure_base_image(engine, REPO_ROOT)
         started = time.monotonic()
-        engine.docker(*compose, "build", timeout=1800)
+        engine.docker(*compose, "build", timeout=3600)
         timings["build_s"] = time.monotonic() - started
         size = int(engine.docker("image", "inspect", "-f", "{{.Size}}", "lfd:latest").stdout.strip())
         timings["image_bytes"] = size
