@@ -45,7 +45,8 @@ services:
     healthcheck:
       test: ["CMD", "python", "-m", "services.router", "--check"]
       interval: 2s
-      timeout: 5s
+      # a Python start and a Zenoh session: seconds on a loaded machine (5 s was not enough at load 25)
+      timeout: 20s
       retries: 15
       start_period: 2s
 
