@@ -42,10 +42,10 @@ import rerun as rr
 
 from robot.transforms import invert_transform
 from schemas import messages as m
+from schemas import topics as T
 from schemas.conversions import matrix_from_pose
 from schemas.geometry import Pose
 from schemas.topics import Topic
-from schemas import topics as T
 from services.viewer.robot import JOINT_TRANSFORMS, RobotModel, RobotPoser
 from services.viewer.scene import MarkerMap, ObjectShape, ObjectShapes
 
