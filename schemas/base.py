@@ -8,8 +8,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 #: Version of the wire contract. The major number is part of every topic key (``lfd/v1/...``);
 #: a minor bump adds optional fields, each marked ``json_schema_extra={"since": "1.<n>"}``
-#: (1.1: ``Segmentation.object_poses_at_start``).
-SCHEMA_VERSION = "1.1"
+#: (1.1: ``Segmentation.object_poses_at_start``; 1.2: ``SegmentRequest.library_demo_ids``,
+#: ``Segmentation.library_skills``).
+SCHEMA_VERSION = "1.2"
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
 
 

@@ -224,6 +224,14 @@ class SegmentRequest(Message):
     chains: int | None = Field(default=None, ge=1)
     iterations: int | None = Field(default=None, ge=1)
     seed: int | None = None
+    library_demo_ids: list[str] = Field(
+        default_factory=list,
+        description=(
+            "segment demo_ids against a skill library (paper 3.3.2): these demonstrations' segmentation (same seed and "
+            "settings) frozen as known skills; empty: no library"
+        ),
+        json_schema_extra={"since": "1.2"},
+    )
 
 
 class SegmenterProgress(Message):
@@ -249,6 +257,15 @@ class Segmentation(Message):
             "(Demonstration.first_seen_object_poses): the frames of the segmentation and of every goal shift"
         ),
         json_schema_extra={"since": "1.1"},
+    )
+    library_skills: dict[str, int] = Field(
+        default_factory=dict,
+        description=(
+            "arm -> number of frozen library skills the demonstrations were segmented against (SegmentRequest."
+            "library_demo_ids): labels below it are those skills, numbered as in the library's own segmentation; "
+            "higher labels are new skills. Empty: no library"
+        ),
+        json_schema_extra={"since": "1.2"},
     )
 
 

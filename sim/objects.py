@@ -67,7 +67,9 @@ class ObjectSpec:
     """One rigid object.
 
     mass_kg: None for a static object (the table). fiducials: markers on its faces, ids unique
-    in the scene. torso_from_object: (4, 4) initial pose in the torso frame.
+    in the scene. torso_from_object: (4, 4) initial pose in the torso frame. A static object
+    may have no boxes when it is a print (markers, decals) on another object's surface: it
+    has a pose perception can see and no physics.
     """
 
     name: str
@@ -85,8 +87,8 @@ class ObjectSpec:
         return self.mass_kg is None
 
     def __post_init__(self) -> None:
-        if not self.boxes:
-            raise TaskError(f"object '{self.name}' has no boxes")
+        if not self.boxes and not (self.is_static and (self.fiducials or self.decals)):
+            raise TaskError(f"object '{self.name}' has no boxes (only a static print, markers or decals, may have none)")
         if self.mass_kg is not None and self.mass_kg <= 0:
             raise TaskError(f"object '{self.name}' mass must be > 0 kg, got {self.mass_kg}")
         if np.asarray(self.torso_from_object).shape != (4, 4):

@@ -17,6 +17,7 @@ BENCHMARKS: dict[str, str] = {
     "perception": "tools.bench_perception",
     "segment": "tools.bench_segment",
     "dmp": "tools.bench_dmp",
+    "skills": "tools.bench_skills",
 }
 
 

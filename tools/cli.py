@@ -33,7 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "segment": ("tools.segment_cmd", "segment demonstrations offline with the BP-AR-HMM"),
     "dmp": ("tools.dmp_cmd", "DMP utilities (`lfd dmp reproduce`)"),
     "experiment": ("tools.experiment_cmd", "run a full learning experiment on the real stack"),
-    "bench": ("tools.bench_cmd", "benchmarks that print JSON (`lfd bench bus|sim|segment|dmp|perception`)"),
+    "bench": ("tools.bench_cmd", "benchmarks that print JSON (`lfd bench bus|sim|segment|dmp|perception|skills`)"),
     "demo": ("tools.demo_cmd", "the main job: start the stack, teach, learn, replay (what `make demo` runs)"),
 }
 

@@ -1,9 +1,10 @@
 """Score a segmentation against the skills a scripted teacher demonstrated.
 
-A teacher's script names, per step, the paper's skill it belongs to (pick-place: reach,
-grasp-and-lift, return home, place, return home). A demonstration's *phases* are runs of
-consecutive steps of one skill, each from the sim time its first step began to the next
-phase (the last one to the demonstration's end). A phase is *recognised* when the
+A teacher's script names, per step, the skill it belongs to (pick-place, the paper's: reach,
+grasp-and-lift, return home, place, return home; the other tasks' in :data:`PAPER_SKILL_FRAMES`).
+A demonstration's *phases* are runs of consecutive steps of one skill and one arm, each from
+the sim time its first step began to the next phase (the last one to the demonstration's end);
+a phase is scored against the segments of its own arm. A phase is *recognised* when the
 segment covering most of its samples has the coordinate frame the skill is defined in;
 its *coverage* is that segment's share of the phase's samples. Across demonstrations, the
 n-th phase is *consistent* when the same skill label covers it in every demonstration.
@@ -19,19 +20,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: task -> the frame each skill of the paper is defined in (section 3.3.1, Figure 6)
+#: task -> the frame each named skill of its teacher is defined in: pick-place the paper's
+#: (section 3.3.1, Figure 6), whiteboard the paper's (3.3.3: the marker box, the "robot"
+#: checkbox) with put-back and the seventh demonstration's lift above the head; the others
+#: name their objects (peg-in-hole's hole is in the table object, the table's frame is the hole).
 PAPER_SKILL_FRAMES: dict[str, dict[str, str]] = {
     "pick-place": {"reach": "red_block", "grasp-and-lift": "red_block", "return home": "torso", "place": "green_block"},
+    "whiteboard": {"reach": "holder", "grasp-and-lift": "holder", "draw X": "checkbox_robot", "put back": "holder",
+                   "return home": "torso", "lift overhead": "torso"},
+    "peg-in-hole": {"reach": "peg", "grasp-and-lift": "peg", "move to hole": "table", "missed insertion": "table",
+                    "insert": "table", "return home": "torso"},
+    "assembly": {"reach": "leg", "grasp-and-lift": "leg", "pull leg": "leg", "insert": "top", "hold top": "top",
+                 "grasp leg top": "top", "screw": "top", "let go": "top", "return home": "torso"},
 }
 
 
 @dataclass(frozen=True)
 class Phase:
-    """One phase of a demonstration: skill name and [start_ns, end_ns)."""
+    """One phase of a demonstration: skill name, [start_ns, end_ns) and the arm that performs
+    it (None: any; phases recorded before arms were kept)."""
 
     skill: str
     start_ns: int
     end_ns: int
+    arm: str | None = None
 
 
 @dataclass(frozen=True)
@@ -44,19 +56,22 @@ class PhaseScore:
     recognised: bool
 
 
-def phases_from_steps(step_starts: list[tuple[int, str]], end_ns: int) -> list[Phase]:
-    """Phases from (stamp_ns, skill) at each step's start, in time order; steps whose skill
-    is "" belong to no phase (they end the previous one)."""
+def phases_from_steps(step_starts: list[tuple[int, str] | tuple[int, str, str | None]], end_ns: int) -> list[Phase]:
+    """Phases from (stamp_ns, skill) or (stamp_ns, skill, arm) at each step's start, in time
+    order; steps whose skill is "" belong to no phase (they end the previous one). A phase
+    ends where the skill or the arm changes."""
     phases: list[Phase] = []
-    current: tuple[str, int] | None = None
-    for stamp_ns, skill in step_starts:
-        if current is not None and skill == current[0]:
+    current: tuple[str, int, str | None] | None = None
+    for step in step_starts:
+        stamp_ns, skill = step[0], step[1]
+        arm = step[2] if len(step) > 2 else None  # type: ignore[misc]
+        if current is not None and (skill, arm) == (current[0], current[2]):
             continue
         if current is not None and current[0]:
-            phases.append(Phase(current[0], current[1], stamp_ns))
-        current = (skill, stamp_ns)
+            phases.append(Phase(current[0], current[1], stamp_ns, current[2]))
+        current = (skill, stamp_ns, arm)
     if current is not None and current[0] and end_ns > current[1]:
-        phases.append(Phase(current[0], current[1], end_ns))
+        phases.append(Phase(current[0], current[1], end_ns, current[2]))
     return phases
 
 
@@ -110,10 +125,15 @@ def score_segmentation(segmentation: list[dict], phases: dict[str, list[Phase]],
     for d in segmentation:
         if d["demo_id"] not in times_ns or d["demo_id"] not in phases:
             continue
-        scores = score_demonstration(np.asarray(times_ns[d["demo_id"]]), d["segments"], phases[d["demo_id"]], expected_frames)
+        arm = d.get("arm")
+        own = [p for p in phases[d["demo_id"]] if arm is None or p.arm is None or p.arm == arm]
+        if not own:
+            continue
+        scores = score_demonstration(np.asarray(times_ns[d["demo_id"]]), d["segments"], own, expected_frames)
         per_demo.append(scores)
         rows.append({
             "demo_id": d["demo_id"],
+            **({"arm": arm} if arm is not None else {}),
             "phases": [{"skill": p.skill, "label": p.label, "frame": p.frame, "expected_frame": p.expected_frame,
                         "coverage": round(p.coverage, 3), "recognised": p.recognised} for p in scores],
         })
@@ -126,8 +146,9 @@ def score_segmentation(segmentation: list[dict], phases: dict[str, list[Phase]],
 
 
 def phases_to_json(phases: dict[str, list[Phase]]) -> dict[str, list[dict]]:
-    """{demo_id: [{skill, start_ns, end_ns}, ...]} (an experiment's result.json "phases")."""
-    return {demo: [{"skill": p.skill, "start_ns": int(p.start_ns), "end_ns": int(p.end_ns)} for p in ps]
+    """{demo_id: [{skill, start_ns, end_ns[, arm]}, ...]} (an experiment's result.json "phases")."""
+    return {demo: [{"skill": p.skill, "start_ns": int(p.start_ns), "end_ns": int(p.end_ns),
+                    **({"arm": p.arm} if p.arm is not None else {})} for p in ps]
             for demo, ps in phases.items()}
 
 
@@ -136,7 +157,9 @@ def phases_from_json(doc: dict) -> dict[str, list[Phase]]:
     if not isinstance(doc, dict):
         raise ValueError("phases must be an object of demo_id -> list of phases")
     try:
-        out = {str(demo): [Phase(str(p["skill"]), int(p["start_ns"]), int(p["end_ns"])) for p in ps] for demo, ps in doc.items()}
+        out = {str(demo): [Phase(str(p["skill"]), int(p["start_ns"]), int(p["end_ns"]),
+                                 None if p.get("arm") is None else str(p["arm"])) for p in ps]
+               for demo, ps in doc.items()}
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"malformed phase: {exc!r}") from None
     for demo, ps in out.items():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from services.bus.config import BusConfig
@@ -34,6 +36,27 @@ class PreprocessConfig(BaseModel):
         ),
     )
     min_stream_steps: int = Field(default=3, ge=1, description="single-arm stretches shorter than this after cleaning are dropped")
+    orientation: Literal["quaternion", "rotation_vector"] = Field(
+        default="rotation_vector",
+        description=(
+            "how the tool's orientation enters the segmentation: 'rotation_vector' (3 channels, rad, torso frame): the "
+            "rotation from the arm's orientation at the demonstration's start, unwrapped along time, so a turn about "
+            "one axis is one channel growing linearly, however far it turns; 'quaternion': the raw components (4)"
+        ),
+    )
+    normalisation: Literal["first_difference", "rigid_body"] = Field(
+        default="rigid_body",
+        description=(
+            "'first_difference' (the paper's): every channel scaled to unit first-difference variance, pooled over the "
+            "arm's streams (a channel that barely moves is scaled up to the others); 'rigid_body': the position "
+            "channels share one scale (their pooled RMS first difference) and a rotation counts as the displacement it "
+            "causes at orientation_lever_m from the tool frame, on the same scale; the gripper keeps its own"
+        ),
+    )
+    orientation_lever_m: float = Field(
+        default=0.1, gt=0,
+        description="'rigid_body': a rotation of 1 rad weighs as much as a translation of this many metres (a gripper's length)",
+    )
 
 
 class SegmenterConfig(BaseModel):

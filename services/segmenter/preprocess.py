@@ -5,15 +5,18 @@ opening (1, m), resampled to 10 Hz. The pipeline for one demonstration::
 
     streams = split_arm_streams(stamps_ns, left, right, active_arm)   # forced breaks
     each stream: clean_stream = resample_stream (quaternion continuity) -> smooth_stream -> idle_mask
-    normaliser = fit_normaliser(all streams of one arm)                # pooled over demos
-    segment normaliser.apply(stream) for every stream of that arm
+    features = segmentation_features(stream, reference)               # (T, 7): position, rotation vector, gripper
+    normaliser = fit_normaliser(features of every stream of one arm)  # pooled over demos
+    segment normaliser.apply(features) for every stream of that arm
 
-`preprocess_demonstrations` runs all of it for a list of demonstrations.
+`preprocess_demonstrations` runs all of it for a list of demonstrations. The features only
+decide where segments are: the DMPs are fitted on the demonstration's samples.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,14 +31,22 @@ STREAM_DIM = 8
 QUAT = slice(3, 7)
 
 
+POSITION = slice(0, 3)
+#: channels of a rotation-vector feature sequence: position (0:3), rotation vector (3:6), gripper (6)
+ROTATION = slice(3, 6)
+
+
 @dataclass(frozen=True)
 class ArmStream:
-    """One contiguous stretch of one arm: values (T, 8) at rate_hz, stamps_ns (T,)."""
+    """One contiguous stretch of one arm: values (T, 8) at rate_hz, stamps_ns (T,);
+    ``reference`` (8,): that arm's sample at the demonstration's first sample (its orientation is
+    the reference of the rotation-vector features), None when not known."""
 
     arm: str
     demo: int
     stamps_ns: np.ndarray
     values: np.ndarray
+    reference: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -118,6 +129,58 @@ def smooth_stream(values: np.ndarray, sigma_samples: float) -> np.ndarray:
     return out
 
 
+def rotation_vectors_rad(quats: np.ndarray, reference_quat: np.ndarray) -> np.ndarray:
+    """(T, 3) rotation vectors (rad, torso frame) of ``torso_from_tool(t) torso_from_tool(ref)^-1``
+    for quaternions (T, 4) (x y z w) and a reference (4,), unwrapped along time.
+
+    Either sign of any quaternion gives the same result. The log map's angle lies in [0, pi];
+    unwrapped, each vector is the one of {axis (angle + 2 pi k)} nearest the previous one, so a
+    turn about one axis is one continuous channel however far it goes (a screw turned four times
+    reads 8 pi, not a saw tooth). A turn of exactly pi keeps the previous vector's axis sign.
+    """
+    from scipy.spatial.transform import Rotation
+
+    q = _check(quats, "quaternions", 4)
+    ref = np.asarray(reference_quat, float).reshape(4)
+    if q.shape[0] == 0:
+        return np.zeros((0, 3))
+    if not np.all(np.isfinite(ref)) or np.linalg.norm(ref) < 1e-12:
+        raise InputDataError("the reference orientation must be a finite, nonzero quaternion")
+    raw = (Rotation.from_quat(q) * Rotation.from_quat(ref).inv()).as_rotvec()
+    out = raw.copy()
+    two_pi = 2.0 * np.pi
+    for t in range(1, q.shape[0]):
+        prev = out[t - 1]
+        angle = float(np.linalg.norm(raw[t]))
+        if angle > 1e-9:
+            axis = raw[t] / angle
+        elif np.linalg.norm(prev) > 1e-9:
+            axis = prev / np.linalg.norm(prev)
+        else:
+            continue
+        k = np.round((float(prev @ axis) - angle) / two_pi)
+        out[t] = axis * (angle + two_pi * k)
+    return out
+
+
+def segmentation_features(values: np.ndarray, reference: np.ndarray | None,
+                          settings: PreprocessConfig = PreprocessConfig()) -> np.ndarray:
+    """What the BP-AR-HMM sees of a cleaned 8-D stream (T, 8).
+
+    ``settings.orientation == "rotation_vector"``: (T, 7) position (m), the rotation vector (rad,
+    torso frame, :func:`rotation_vectors_rad`) from ``reference``'s orientation (the arm at the
+    demonstration's start; the stream's first sample when None), gripper (m). ``"quaternion"``:
+    the stream itself (T, 8).
+    """
+    v = _check(values, "values", STREAM_DIM)
+    if settings.orientation == "quaternion":
+        return v
+    ref = v[0, QUAT] if reference is None or v.shape[0] == 0 else np.asarray(reference, float)[QUAT]
+    if v.shape[0] == 0:
+        return np.zeros((0, 7))
+    return np.column_stack([v[:, POSITION], rotation_vectors_rad(v[:, QUAT], ref), v[:, 7]])
+
+
 def idle_mask(values: np.ndarray, settings: PreprocessConfig = PreprocessConfig()) -> np.ndarray:
     """(T,) True for steps to keep: idle runs (hand still, not turning, gripper still) of
     idle_min_s or longer are dropped."""
@@ -170,7 +233,7 @@ def split_arm_streams(stamps_ns: np.ndarray, left: np.ndarray, right: np.ndarray
         if t == st.shape[0] or arms[t] != arms[start]:
             arm = str(arms[start])
             src = L if arm == "left" else R
-            out.append(ArmStream(arm=arm, demo=demo, stamps_ns=st[start:t], values=src[start:t]))
+            out.append(ArmStream(arm=arm, demo=demo, stamps_ns=st[start:t], values=src[start:t], reference=src[0].copy()))
             start = t
     return out
 
@@ -180,12 +243,16 @@ def clean_stream(stream: ArmStream, settings: PreprocessConfig = PreprocessConfi
     grid, v = resample_stream(stream.stamps_ns, stream.values, settings.rate_hz)
     v = smooth_stream(v, settings.smooth_sigma_samples)
     keep = idle_mask(v, settings)
-    return ArmStream(arm=stream.arm, demo=stream.demo, stamps_ns=grid[keep], values=v[keep])
+    return ArmStream(arm=stream.arm, demo=stream.demo, stamps_ns=grid[keep], values=v[keep], reference=stream.reference)
 
 
-def fit_normaliser(streams: list[np.ndarray]) -> Normaliser:
-    """Pooled over all streams: mean per dim, scale = std of the first differences per dim.
+def fit_normaliser(streams: list[np.ndarray], *, shared: Sequence[tuple[Sequence[int], Sequence[int], float]] = ()) -> Normaliser:
+    """Pooled over all streams (T_i, D): mean per dim, scale = std of the first differences per dim.
 
+    ``shared``: groups ``(channels, basis, weight)`` whose channels all get the scale
+    ``rms(std of the first differences of the basis channels) / weight`` instead (e.g. the
+    position channels with weight 1, and the rotation channels on the position scale with
+    weight ``lever_m``: a rotation of 1 rad counts as ``lever_m`` metres).
     Constant dims (zero diff variance) keep scale 1, so they stay constant (the sampler
     drops constant dims and reports them).
     """
@@ -200,13 +267,32 @@ def fit_normaliser(streams: list[np.ndarray]) -> Normaliser:
     else:
         sd = np.ones(allv.shape[1])
     scale = np.where(sd > 1e-12, sd, 1.0)
+    for channels, basis, weight in shared:
+        common = float(np.sqrt(np.mean(sd[list(basis)] ** 2)))
+        if common > 1e-12:
+            scale[list(channels)] = common / float(weight)
     return Normaliser(mean=mean, scale=scale)
+
+
+def normaliser_groups(settings: PreprocessConfig, dim: int) -> list[tuple[list[int], list[int], float]]:
+    """The ``shared`` groups of :func:`fit_normaliser` for ``settings.normalisation`` and features
+    of ``dim`` channels: none for 'first_difference'; for 'rigid_body' the position channels on
+    their pooled scale and (rotation-vector features) the rotation channels on it too, 1 rad
+    counting as ``orientation_lever_m`` metres."""
+    if settings.normalisation == "first_difference":
+        return []
+    position = [0, 1, 2]
+    groups = [(position, position, 1.0)]
+    if dim == 7:
+        groups.append(([3, 4, 5], position, settings.orientation_lever_m))
+    return groups
 
 
 @dataclass(frozen=True)
 class PreprocessedArm:
-    """Everything segmentation needs for one arm: normalised sequences (T_i, 8), their
-    source streams (unnormalised, with stamps) and the normaliser used."""
+    """Everything segmentation needs for one arm: normalised feature sequences (T_i, D) (D = 7
+    with rotation vectors, 8 with quaternions), their source streams (unnormalised 8-D samples,
+    with stamps) and the normaliser used."""
 
     arm: str
     sequences: list[np.ndarray]
@@ -235,7 +321,10 @@ def preprocess_demonstrations(demos: list[tuple[np.ndarray, np.ndarray, np.ndarr
             by_arm.setdefault(s.arm, []).append(s)
     out = {}
     for arm, streams in by_arm.items():
-        norm = (normalisers or {}).get(arm) or fit_normaliser([s.values for s in streams])
-        out[arm] = PreprocessedArm(arm=arm, sequences=[norm.apply(s.values) for s in streams],
+        features = [segmentation_features(s.values, s.reference, settings) for s in streams]
+        norm = (normalisers or {}).get(arm) or fit_normaliser(features, shared=normaliser_groups(settings, features[0].shape[1]))
+        if norm.mean.shape[0] != features[0].shape[1]:
+            raise InputDataError(f"the {arm} normaliser has {norm.mean.shape[0]} channels, the features {features[0].shape[1]}")
+        out[arm] = PreprocessedArm(arm=arm, sequences=[norm.apply(f) for f in features],
                                    streams=streams, normaliser=norm, dropped=dropped.get(arm, []))
     return out

@@ -101,10 +101,14 @@ class TeleopClient:
         msg.stamp_ns = self.now_ns
         return self._control.publish(msg)  # type: ignore[return-value]
 
-    def segment(self, *, chains: int | None = None, iterations: int | None = None, seed: int | None = None, wait_s: float = 5.0) -> SegmentRequest:
+    def segment(self, *, chains: int | None = None, iterations: int | None = None, seed: int | None = None, wait_s: float = 5.0,
+                demo_ids: list[str] | None = None, library_demo_ids: list[str] | None = None) -> SegmentRequest:
+        """Ask the segmenter to segment ``demo_ids`` (None: every demonstration), against the skill
+        library of ``library_demo_ids``' segmentation when given."""
         if not self._segment.wait_for_subscribers(wait_s):
             raise TeleopError("no segmenter listens to segment requests (is the segmenter running?)")
-        msg = SegmentRequest(stamp_ns=self.now_ns, request_id=uuid.uuid4().hex[:8], chains=chains, iterations=iterations, seed=seed)
+        msg = SegmentRequest(stamp_ns=self.now_ns, request_id=uuid.uuid4().hex[:8], chains=chains, iterations=iterations, seed=seed,
+                             demo_ids=list(demo_ids or []), library_demo_ids=list(library_demo_ids or []))
         return self._segment.publish(msg)  # type: ignore[return-value]
 
     def close(self) -> None:

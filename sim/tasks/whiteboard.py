@@ -1,13 +1,22 @@
-"""``whiteboard``: take the marker pen from its holder and draw an X in the box labelled "robot".
+"""``whiteboard``: take the marker pen from its holder and draw an X in the box labelled "robot"
+(the paper's whiteboard survey, section 3.3.3).
 
-Objects: a whiteboard lying on the table (pose varies) with three labelled checkboxes in a
-column (label order varies) and an ArUco marker left of each box (as the robot sees it); a
-pen (1.6 x 1.6 x 12 cm, 30 g) standing in a holder, with a marker on the table in front of it.
+Objects: a whiteboard lying on the table (pose varies); three labelled checkboxes printed on it
+in a column (label order varies), each a print of its own (``checkbox_<label>``: the box
+outline, its label and an ArUco marker left of the box as the robot sees it, as the paper
+glued a fiducial beside each box), so the marker follows the label and perception sees where
+the "robot" box is; a pen (1.6 x 1.6 x 12 cm, 30 g) standing in a holder, with a marker on the
+table in front of it.
 
 Ink: after every control tick, while the pen touches the board, the pen tip's position in
 the board frame is recorded (``state["ink"]``). Success: inside the "robot" box the ink
 covers both diagonals (points within 8 mm of each diagonal spanning at least 60 % of it),
 and no ink lies in the other two boxes.
+
+Configurations: ``demo-1`` .. ``demo-3``, ``overhead-1`` (the paper's seventh demonstration,
+a different task: pick the pen up and lift it above the robot's head; success: the pen is held
+above ``OVERHEAD_MIN_Z_M`` and nothing is drawn), ``seed-<n>``. The set ``paper-demos`` is the
+paper's seven demonstrations: two in each of the three configurations, then the overhead one.
 """
 
 from __future__ import annotations
@@ -40,7 +49,11 @@ BOX_Y_M = 0.0
 MARKER_Y_M = 0.085
 LABEL_Y_M = -0.10
 MARKER_SIZE_M = 0.035
-BOARD_MARKER_IDS = (30, 31, 32)
+#: marker id of each checkbox: it follows the label, wherever the label is printed
+CHECKBOX_MARKER_IDS: dict[str, int] = {"robot": 30, "human": 31, "nobody": 32}
+#: the overhead configuration's goal: the pen's centre above this height (torso frame, m;
+#: the head camera is at about 0.48 m)
+OVERHEAD_MIN_Z_M = 0.5
 HOLDER_MARKER_ID = 33
 PEN_HALF_M = (0.008, 0.008, 0.06)
 PEN_MASS_KG = 0.03
@@ -75,6 +88,11 @@ def _on_board(x: float, y: float) -> np.ndarray:
     return pose
 
 
+def checkbox_name(label: str) -> str:
+    """Object name of the checkbox labelled ``label`` (``checkbox_robot`` ...)."""
+    return f"checkbox_{label}"
+
+
 @register_task("whiteboard")
 class WhiteboardTask(Task):
     """See the module docstring."""
@@ -82,7 +100,7 @@ class WhiteboardTask(Task):
     version = 1
 
     def _config(self, name: str, board: tuple[float, float, float], order: tuple[int, int, int],
-                holder_xy: tuple[float, float], *, seed: int | None) -> TaskConfig:
+                holder_xy: tuple[float, float], *, seed: int | None, goal: str = "draw") -> TaskConfig:
         return TaskConfig(
             task=self.name,
             name=name,
@@ -92,7 +110,7 @@ class WhiteboardTask(Task):
                 "holder": pose_xyz_yaw(holder_xy[0], holder_xy[1], TABLE_TOP_Z_TORSO_M),
                 "pen": pose_xyz_yaw(holder_xy[0], holder_xy[1], TABLE_TOP_Z_TORSO_M + PEN_HALF_M[2] + 0.0005),
             },
-            params={"row_of_robot": float(order.index(0)), "order": ",".join(LABELS[i] for i in order)},
+            params={"row_of_robot": float(order.index(0)), "order": ",".join(LABELS[i] for i in order), "goal": goal},
         )
 
     def named_configurations(self) -> dict[str, TaskConfig]:
@@ -100,11 +118,13 @@ class WhiteboardTask(Task):
             "demo-1": self._config("demo-1", (0.56, -0.05, 0.0), (1, 0, 2), (0.50, 0.26), seed=None),
             "demo-2": self._config("demo-2", (0.54, -0.08, 0.2), (0, 2, 1), (0.52, 0.24), seed=None),
             "demo-3": self._config("demo-3", (0.57, -0.02, -0.2), (2, 1, 0), (0.48, 0.28), seed=None),
+            "overhead-1": self._config("overhead-1", (0.55, -0.06, 0.1), (1, 2, 0), (0.51, 0.25), seed=None, goal="overhead"),
         }
 
     def configuration_sets(self) -> dict[str, tuple[str, ...]]:
         sets = super().configuration_sets()
         sets["demo"] = ("demo-1", "demo-2", "demo-3")
+        sets["paper-demos"] = ("demo-1", "demo-1", "demo-2", "demo-2", "demo-3", "demo-3", "overhead-1")
         return sets
 
     def sample(self, seed: int) -> TaskConfig:
@@ -122,20 +142,29 @@ class WhiteboardTask(Task):
         """(2,) centre of the labelled box in the board frame (m)."""
         return np.array([ROW_X_M[self.row_of(config, label)], BOX_Y_M])
 
-    def objects(self, config: TaskConfig) -> list[ObjectSpec]:
-        order = str(config.params["order"]).split(",")
-        decals = []
-        for row, label in enumerate(order):
-            decals.append(Decal(_outline_image(), _on_board(ROW_X_M[row], BOX_Y_M), (2 * BOX_HALF_M, 2 * BOX_HALF_M)))
-            # the label reads left to right as seen by the robot: image columns along -y
-            label_pose = _on_board(ROW_X_M[row], LABEL_Y_M)
-            label_pose[:3, :3] = np.column_stack([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-            decals.append(Decal(_label_image(label), label_pose, (0.075, 0.0225)))
-        board_markers = tuple(
-            face_marker(marker_id=BOARD_MARKER_IDS[row], size_m=MARKER_SIZE_M, face="+z", half_extents_m=BOARD_HALF_M,
-                        offset_m=(ROW_X_M[row], MARKER_Y_M))
-            for row in range(3)
+    def checkbox_pose(self, config: TaskConfig, label: str) -> np.ndarray:
+        """(4, 4) torso_from_checkbox: the labelled box's centre on the board's surface, axes the board's."""
+        centre = self.box_centre_on_board(config, label)
+        return config.pose("board") @ _on_board(float(centre[0]), float(centre[1]))
+
+    def _checkbox(self, config: TaskConfig, label: str) -> ObjectSpec:
+        """The print of one checkbox: outline, label and marker, in the checkbox's frame."""
+        # the label reads left to right as seen by the robot: image columns along -y
+        label_pose = _on_board(0.0, LABEL_Y_M - BOX_Y_M)
+        label_pose[:3, :3] = np.column_stack([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+        label_pose[2, 3] = 0.0
+        return ObjectSpec(
+            name=checkbox_name(label),
+            boxes=(),
+            color_rgba=(1.0, 1.0, 1.0, 1.0),
+            torso_from_object=self.checkbox_pose(config, label),
+            fiducials=(face_marker(marker_id=CHECKBOX_MARKER_IDS[label], size_m=MARKER_SIZE_M, face="+z",
+                                   half_extents_m=(0.0, 0.0, 0.0), offset_m=(0.0, MARKER_Y_M - BOX_Y_M)),),
+            decals=(Decal(_outline_image(), np.eye(4), (2 * BOX_HALF_M, 2 * BOX_HALF_M)),
+                    Decal(_label_image(label), label_pose, (0.075, 0.0225))),
         )
+
+    def objects(self, config: TaskConfig) -> list[ObjectSpec]:
         h, w, t = HOLDER_INNER_HALF_M, HOLDER_WALL_M, HOLDER_HEIGHT_M
 
         def wall(dx: float, dy: float, hx: float, hy: float) -> BoxPart:
@@ -153,10 +182,9 @@ class WhiteboardTask(Task):
                 boxes=(BoxPart(BOARD_HALF_M),),
                 color_rgba=(0.97, 0.97, 0.97, 1.0),
                 torso_from_object=config.pose("board"),
-                fiducials=board_markers,
-                decals=tuple(decals),
                 friction=BOARD_FRICTION,
             ),
+            *(self._checkbox(config, label) for label in LABELS),
             ObjectSpec(
                 name="holder",
                 boxes=(
@@ -200,6 +228,9 @@ class WhiteboardTask(Task):
 
     def success(self, world: WorldView, config: TaskConfig) -> bool:
         ink = np.asarray(world.task_state.get("ink", []), dtype=float).reshape(-1, 2)
+        if config.params.get("goal") == "overhead":
+            held = world.in_contact("pen", f"gripper:{config.arm}")
+            return bool(ink.shape[0] == 0 and held and world.object_pose("pen")[2, 3] >= OVERHEAD_MIN_Z_M)
         if ink.shape[0] == 0:
             return False
         for label in LABELS:

@@ -123,10 +123,10 @@ class AssemblyTeacher(Teacher):
         carry_yaw = float(np.clip(yaw_rad, -STANDARD_MAX_GRASP_YAW_RAD, STANDARD_MAX_GRASP_YAW_RAD))
         lifted = top_down_pose(np.array([grasp[0, 3], grasp[1, 3], TABLE_TOP_Z_TORSO_M + CARRY_HEIGHT_M]), carry_yaw)
         return [
-            Segment(arm, d(2.2), above, OPEN_M, events=events, label=reach_label),
-            Segment(arm, d(1.2), grasp, label="descend to leg"),
-            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp leg"),
-            Segment(arm, d(1.2 + 0.5 * abs(carry_yaw - yaw_rad)), lifted, label="lift leg"),
+            Segment(arm, d(2.2), above, OPEN_M, events=events, label=reach_label, skill="reach"),
+            Segment(arm, d(1.2), grasp, label="descend to leg", skill="grasp-and-lift"),
+            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp leg", skill="grasp-and-lift"),
+            Segment(arm, d(1.2 + 0.5 * abs(carry_yaw - yaw_rad)), lifted, label="lift leg", skill="grasp-and-lift"),
         ], grasp
 
     def plan(self, robot: ObservedRobot) -> list[Segment]:
@@ -154,7 +154,7 @@ class AssemblyTeacher(Teacher):
             middle = self.grasp_pose(leg, yaw_rad=standard_yaw)
             d = self.duration
             segments.append(Segment(left, d(2.6), top_down_pose(middle[:3, 3] + [0.0, 0.0, 0.08], standard_yaw), OPEN_M,
-                                    max_wait_s=0.0, label="reach above leg (stops short)"))
+                                    max_wait_s=0.0, label="reach above leg (stops short)", skill="reach"))
             pulled, pull_segments = self._plan_pull(left, leg, yaw_rad=leg_yaw)
             segments += pull_segments
             leg = pulled
@@ -178,8 +178,8 @@ class AssemblyTeacher(Teacher):
         d = self.duration
         hold = self._hold_pose(top)
         segments += [
-            Segment(left, d(0.8), top_down_pose(hold[:3, 3] + [0.0, 0.0, 0.06], yaw_of(hold)), OPEN_M, label="let go of top"),
-            Segment(left, d(2.0), homes[left], label="return home"),
+            Segment(left, d(0.8), top_down_pose(hold[:3, 3] + [0.0, 0.0, 0.06], yaw_of(hold)), OPEN_M, label="let go of top", skill="let go"),
+            Segment(left, d(2.0), homes[left], label="return home", skill="return home"),
         ]
         return segments
 
@@ -198,11 +198,11 @@ class AssemblyTeacher(Teacher):
         pulled_leg[:3, 3] += pull_m * direction
         above = top_down_pose(grasp[:3, 3] + [0.0, 0.0, 0.06], yaw_rad)
         segments = [
-            Segment(arm, d(1.6), above, events=(("stop", True), ("demo_start", True)), label="reach above leg end"),
-            Segment(arm, d(1.0), grasp, label="descend to leg end"),
-            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp leg end"),
-            Segment(arm, d(2.4), pulled_tool, label="pull leg closer"),
-            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release leg"),
+            Segment(arm, d(1.6), above, events=(("stop", True), ("demo_start", True)), label="reach above leg end", skill="pull leg"),
+            Segment(arm, d(1.0), grasp, label="descend to leg end", skill="pull leg"),
+            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp leg end", skill="pull leg"),
+            Segment(arm, d(2.4), pulled_tool, label="pull leg closer", skill="pull leg"),
+            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release leg", skill="pull leg"),
         ]
         return pulled_leg, segments
 
@@ -222,10 +222,10 @@ class AssemblyTeacher(Teacher):
         back = inserted.copy()
         back[:3, 3] -= BACK_OFF_M * rotation[:, 0]
         return [
-            Segment(arm, d(2.8), hover, label="turn leg over the hole"),
-            Segment(arm, d(1.4), inserted, label="insert screw"),
-            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release leg"),
-            Segment(arm, d(1.0), back, label="back off"),
+            Segment(arm, d(2.8), hover, label="turn leg over the hole", skill="insert"),
+            Segment(arm, d(1.4), inserted, label="insert screw", skill="insert"),
+            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release leg", skill="insert"),
+            Segment(arm, d(1.0), back, label="back off", skill="insert"),
         ]
 
     @staticmethod
@@ -238,8 +238,8 @@ class AssemblyTeacher(Teacher):
         hold = self._hold_pose(top)
         above = top_down_pose(hold[:3, 3] + [0.0, 0.0, 0.07], yaw_of(hold))
         return [
-            Segment(arm, d(1.8), above, CLOSED_M, label="move above top"),
-            Segment(arm, d(1.0), hold, label="hold top"),
+            Segment(arm, d(1.8), above, CLOSED_M, label="move above top", skill="hold top"),
+            Segment(arm, d(1.0), hold, label="hold top", skill="hold top"),
         ]
 
     def _plan_screw(self, arm: Arm, hole: np.ndarray, home: np.ndarray) -> list[Segment]:
@@ -249,9 +249,9 @@ class AssemblyTeacher(Teacher):
         grasp = top_down_pose(np.array([hole[0, 3], hole[1, 3], leg_top_z - SCREW_GRASP_BELOW_TOP_M]), yaw)
         above = top_down_pose(grasp[:3, 3] + [0.0, 0.0, 0.08], yaw)
         segments = [
-            Segment(arm, d(2.4), above, OPEN_M, label="reach above leg top"),
-            Segment(arm, d(1.0), grasp, label="descend to leg top"),
-            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp leg top"),
+            Segment(arm, d(2.4), above, OPEN_M, label="reach above leg top", skill="grasp leg top"),
+            Segment(arm, d(1.0), grasp, label="descend to leg top", skill="grasp leg top"),
+            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp leg top", skill="grasp leg top"),
         ]
         travel_m = SCREW_LENGTH_M - INSERT_TIP_DEPTH_M
         total_rad = travel_m / THREAD_LEAD_M * 2.0 * np.pi + EXTRA_TURN_RAD
@@ -261,10 +261,10 @@ class AssemblyTeacher(Teacher):
             turned_rad = (k + 1) * TURN_STEP_RAD
             descent = min(travel_m, THREAD_LEAD_M * turned_rad / (2.0 * np.pi))
             pose = top_down_pose(grasp[:3, 3] - [0.0, 0.0, descent], yaw - turned_rad)
-            segments.append(Segment(arm, d(0.9), pose, label=f"screw {k + 1}/{n_turns}"))
+            segments.append(Segment(arm, d(0.9), pose, label=f"screw {k + 1}/{n_turns}", skill="screw"))
         segments += [
-            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release leg top"),
-            Segment(arm, d(1.0), top_down_pose(pose[:3, 3] + [0.0, 0.0, 0.08], yaw_of(pose)), label="lift off leg"),
-            Segment(arm, d(2.2), home, label="return home"),
+            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release leg top", skill="let go"),
+            Segment(arm, d(1.0), top_down_pose(pose[:3, 3] + [0.0, 0.0, 0.08], yaw_of(pose)), label="lift off leg", skill="let go"),
+            Segment(arm, d(2.2), home, label="return home", skill="return home"),
         ]
         return segments

@@ -67,25 +67,25 @@ class PegInHoleTeacher(Teacher):
         hover = over_hole(0.0, 0.0, surface_z + HOVER_CLEARANCE_M)
         d = self.duration
         segments = [
-            Segment(arm, d(2.2), above_peg, OPEN_M, label="reach above peg"),
-            Segment(arm, d(1.2), grasp, label="descend to peg"),
-            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp"),
-            Segment(arm, d(1.2), lifted, label="lift"),
-            Segment(arm, d(2.2), hover, label="move above hole"),
+            Segment(arm, d(2.2), above_peg, OPEN_M, label="reach above peg", skill="reach"),
+            Segment(arm, d(1.2), grasp, label="descend to peg", skill="grasp-and-lift"),
+            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp", skill="grasp-and-lift"),
+            Segment(arm, d(1.2), lifted, label="lift", skill="grasp-and-lift"),
+            Segment(arm, d(2.2), hover, label="move above hole", skill="move to hole"),
         ]
         for k in range(self.missed_insertions):
             angle = float(self.rng.uniform(0.0, 2.0 * np.pi))
             miss_m = float(self.rng.uniform(0.012, 0.02))
             dx, dy = miss_m * np.cos(angle), miss_m * np.sin(angle)
             segments += [
-                Segment(arm, d(0.6), over_hole(dx, dy, surface_z + HOVER_CLEARANCE_M), label=f"aim {k + 1} (off)"),
-                Segment(arm, d(1.0), over_hole(dx, dy, surface_z - MISS_PRESS_M), label=f"insert {k + 1} (misses)"),
-                Segment(arm, d(0.8), hover, label=f"back off {k + 1}"),
+                Segment(arm, d(0.6), over_hole(dx, dy, surface_z + HOVER_CLEARANCE_M), label=f"aim {k + 1} (off)", skill="missed insertion"),
+                Segment(arm, d(1.0), over_hole(dx, dy, surface_z - MISS_PRESS_M), label=f"insert {k + 1} (misses)", skill="missed insertion"),
+                Segment(arm, d(0.8), hover, label=f"back off {k + 1}", skill="missed insertion"),
             ]
         segments += [
-            Segment(arm, d(1.4), over_hole(0.0, 0.0, surface_z - INSERT_DEPTH_M), label="insert"),
-            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release"),
-            Segment(arm, d(1.0), top_down_pose(hover[:3, 3] + [0.0, 0.0, 0.06], 0.0), label="lift"),
-            Segment(arm, d(2.0), home, label="return home"),
+            Segment(arm, d(1.4), over_hole(0.0, 0.0, surface_z - INSERT_DEPTH_M), label="insert", skill="insert"),
+            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release", skill="insert"),
+            Segment(arm, d(1.0), top_down_pose(hover[:3, 3] + [0.0, 0.0, 0.06], 0.0), label="lift", skill="insert"),
+            Segment(arm, d(2.0), home, label="return home", skill="return home"),
         ]
         return segments

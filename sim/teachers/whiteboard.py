@@ -1,7 +1,12 @@
 """Scripted teacher of ``whiteboard``: pick the pen, draw an X in the "robot" box, put it back.
 
 The pen is grasped top-down near its top, so its tip sits ``tool_to_tip`` below the tool
-frame; strokes are drawn with the tip pressed ``PRESS_M`` into the board's surface.
+frame; strokes are drawn with the tip pressed ``PRESS_M`` into the board's surface. The
+steps name the skills of the paper's section 3.3.3: reach (above the pen), grasp-and-lift,
+draw X (the transit to the box and both strokes), then put back and return home. In the
+overhead configuration (the paper's seventh demonstration) the pen is lifted above the
+robot's head instead of drawing (skill "lift overhead"), the tool turned to point forward (a
+top-down grasp cannot reach that high), and the demonstration ends there.
 """
 
 from __future__ import annotations
@@ -17,6 +22,12 @@ PRESS_M = 0.001
 HOVER_M = 0.03
 #: Stroke half length along each box axis, as a fraction of the box half side.
 STROKE_FRACTION = 0.85
+#: Tool position above the head (torso frame, m) in the overhead configuration, the tool
+#: pointing forward and up (pitched OVERHEAD_PITCH_RAD from horizontal), and a top-down
+#: waypoint on the way up.
+OVERHEAD_TOOL_M = (0.45, 0.25, 0.58)
+OVERHEAD_PITCH_RAD = 1.0
+OVERHEAD_WAYPOINT_M = (0.45, 0.25, 0.10)
 
 
 @register_teacher("whiteboard")
@@ -47,23 +58,33 @@ class WhiteboardTeacher(Teacher):
         above_holder = top_down_pose(put_back[:3, 3] + [0.0, 0.0, HOLDER_HEIGHT_M + 0.03], 0.0)
         d = self.duration
         segments = [
-            Segment(arm, d(2.2), above_pen, OPEN_M, label="reach above pen"),
-            Segment(arm, d(1.2), grasp, label="descend to pen"),
-            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp"),
-            Segment(arm, d(1.2), lifted, label="lift pen"),
+            Segment(arm, d(2.2), above_pen, OPEN_M, label="reach above pen", skill="reach"),
+            Segment(arm, d(1.2), grasp, label="descend to pen", skill="grasp-and-lift"),
+            Segment(arm, d(0.8), None, CLOSED_M, wait_gripper=True, label="grasp", skill="grasp-and-lift"),
+            Segment(arm, d(1.2), lifted, label="lift pen", skill="grasp-and-lift"),
         ]
+        if self.config.params.get("goal") == "overhead":
+            waypoint = top_down_pose(np.asarray(OVERHEAD_WAYPOINT_M), 0.0)
+            c, sn = np.cos(OVERHEAD_PITCH_RAD), np.sin(OVERHEAD_PITCH_RAD)
+            overhead = np.eye(4)
+            overhead[:3, :3] = [[c, 0.0, -sn], [0.0, 1.0, 0.0], [sn, 0.0, c]]  # tool x forward and up
+            overhead[:3, 3] = OVERHEAD_TOOL_M
+            return segments + [
+                Segment(arm, d(1.6), waypoint, label="lift towards the head", skill="lift overhead"),
+                Segment(arm, d(2.6), overhead, label="lift above the head", skill="lift overhead"),
+            ]
         for k, (start, end) in enumerate((((-a, -a), (a, a)), ((-a, a), (a, -a))), start=1):
             segments += [
-                Segment(arm, d(1.6 if k == 1 else 0.8), on_board(*start, HOVER_M), label=f"above stroke {k}"),
-                Segment(arm, d(0.7), on_board(*start, -PRESS_M), label=f"pen down {k}"),
-                Segment(arm, d(1.2), on_board(*end, -PRESS_M), label=f"stroke {k}"),
-                Segment(arm, d(0.6), on_board(*end, HOVER_M), label=f"pen up {k}"),
+                Segment(arm, d(1.6 if k == 1 else 0.8), on_board(*start, HOVER_M), label=f"above stroke {k}", skill="draw X"),
+                Segment(arm, d(0.7), on_board(*start, -PRESS_M), label=f"pen down {k}", skill="draw X"),
+                Segment(arm, d(1.2), on_board(*end, -PRESS_M), label=f"stroke {k}", skill="draw X"),
+                Segment(arm, d(0.6), on_board(*end, HOVER_M), label=f"pen up {k}", skill="draw X"),
             ]
         segments += [
-            Segment(arm, d(1.8), above_holder, label="move above holder"),
-            Segment(arm, d(1.2), put_back, label="put pen back"),
-            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release"),
-            Segment(arm, d(1.0), above_holder, label="lift"),
-            Segment(arm, d(2.0), home, label="return home"),
+            Segment(arm, d(1.8), above_holder, label="move above holder", skill="put back"),
+            Segment(arm, d(1.2), put_back, label="put pen back", skill="put back"),
+            Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release", skill="put back"),
+            Segment(arm, d(1.0), above_holder, label="lift", skill="put back"),
+            Segment(arm, d(2.0), home, label="return home", skill="return home"),
         ]
         return segments

@@ -158,8 +158,9 @@ def test_fields_newer_than_the_recording_are_not_compared() -> None:
             "log_probability": -1.0, "chain_log_probabilities": [-1.0]}
     old = _json.dumps(base).encode()
     new = _m.Segmentation(**base, object_poses_at_start={"d": {}}).model_dump_json().encode()
-    assert not_recorded_fields([_T.SEGMENTATION], "1.0") == {_T.SEGMENTATION.key: ("object_poses_at_start",)}
-    assert not_recorded_fields([_T.SEGMENTATION], "1.1") == {}
+    assert not_recorded_fields([_T.SEGMENTATION], "1.0") == {_T.SEGMENTATION.key: ("object_poses_at_start", "library_skills")}
+    assert not_recorded_fields([_T.SEGMENTATION], "1.1") == {_T.SEGMENTATION.key: ("library_skills",)}
+    assert not_recorded_fields([_T.SEGMENTATION], "1.2") == {}
     skip = not_recorded_fields([_T.SEGMENTATION], "1.0")
     assert compare_outputs({_T.SEGMENTATION.key: [old]}, {_T.SEGMENTATION.key: [new]}, [_T.SEGMENTATION], skip=skip) == []
     assert compare_outputs({_T.SEGMENTATION.key: [old]}, {_T.SEGMENTATION.key: [new]}, [_T.SEGMENTATION])

@@ -13,4 +13,6 @@ from __future__ import annotations
 #: experiment name -> module (imported only when that experiment runs)
 EXPERIMENTS: dict[str, str] = {
     "pick-place": "tools.experiments.pick_place",
+    "library": "tools.experiments.library",
+    "whiteboard": "tools.experiments.whiteboard",
 }

@@ -88,10 +88,12 @@ class Harness:
         while inbox.get(0) is not None:
             inbox.done()
 
-    def segment(self, *, chains: int, iters: int, seed: int, timeout_s: float) -> m.Segmentation:
-        """Ask the segmenter to segment every demonstration so far; its progress goes to stderr."""
+    def segment(self, *, chains: int, iters: int, seed: int, timeout_s: float, demo_ids: list[str] | None = None,
+                library_demo_ids: list[str] | None = None) -> m.Segmentation:
+        """Ask the segmenter to segment every demonstration so far (or ``demo_ids``; against the
+        skill library of ``library_demo_ids``' segmentation when given); its progress goes to stderr."""
         self._drain(self.results)
-        request = self.client.segment(chains=chains, iterations=iters, seed=seed)
+        request = self.client.segment(chains=chains, iterations=iters, seed=seed, demo_ids=demo_ids, library_demo_ids=library_demo_ids)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             item = self.results.get(1.0)
@@ -165,7 +167,9 @@ class Harness:
                 raise ExperimentError(f"the teacher failed its demonstration in {name}")
             steps = teacher.segments
             phases[teacher.demo_id] = phases_from_steps(
-                [(stamp, steps[k].skill if k < len(steps) else "") for stamp, k in outcome.step_starts], outcome.end_ns or 0
+                [(stamp, steps[k].skill if k < len(steps) else "", steps[k].arm if k < len(steps) else None)
+                 for stamp, k in outcome.step_starts],
+                outcome.end_ns or 0,
             )
             result["phases"] = {**result.get("phases", {}), **phases_to_json({teacher.demo_id: phases[teacher.demo_id]})}
         return phases

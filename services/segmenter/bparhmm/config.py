@@ -20,10 +20,13 @@ class SamplerConfig(BaseModel):
     order: int = Field(1, ge=1, le=10, description=(
         "AR order r (steps). The paper and the references use 1; the first r steps of every "
         "sequence are conditioned on and copy the label of step r."))
-    sigma_prior: Literal["hughes", "fox", "niekum"] = Field("hughes", description=(
+    sigma_prior: Literal["hughes", "fox", "niekum", "niekum_isotropic"] = Field("hughes", description=(
         "How S0 of the inverse-Wishart is set from the pooled first-difference covariance C "
         "of the data: hughes S0 = s0_scale*C (s0_scale default 0.5); fox S0 = (nu0-D-1)*0.75*C; "
-        "niekum S0 = (nu0-D-1)*mean_sigma_scale*diag(C) (the robotics adaptation's meanSigma)."))
+        "niekum S0 = (nu0-D-1)*mean_sigma_scale*diag(C) (the robotics adaptation's meanSigma); "
+        "niekum_isotropic S0 = (nu0-D-1)*mean_sigma_scale*mean(diag(C))*I: the same prior noise in "
+        "every channel, so a channel the data's scaling keeps small stays below it instead of "
+        "getting a prior of its own size (the same as niekum on data with unit diff variance)."))
     s0_scale: float = Field(0.5, gt=0, description="Scale of C in the 'hughes' S0 (unitless).")
     mean_sigma_scale: float = Field(5.0, gt=0, description=(
         "Scale of diag(C) in the 'niekum' S0: the prior mean of every Sigma is this times the "

@@ -103,6 +103,8 @@ def build_prior(config: SamplerConfig, data: ARData) -> mniw.MNIW:
         S0 = config.s0_scale * C
     elif config.sigma_prior == "fox":
         S0 = (nu0 - D - 1) * 0.75 * C
+    elif config.sigma_prior == "niekum_isotropic":
+        S0 = (nu0 - D - 1) * config.mean_sigma_scale * float(np.mean(np.diag(C))) * np.eye(D)
     else:
         S0 = (nu0 - D - 1) * config.mean_sigma_scale * np.diag(np.diag(C))
     if not np.all(np.linalg.eigvalsh(S0) > 0):
