@@ -44,6 +44,15 @@ class PreprocessConfig(BaseModel):
             "one axis is one channel growing linearly, however far it turns; 'quaternion': the raw components (4)"
         ),
     )
+    orientation_floor_rad: float = Field(
+        default=0.02, ge=0,
+        description=(
+            "rotation-vector features: principal axes of the arm's pooled rotation vectors whose standard deviation is "
+            "below this (rad) carry only the tracking's jitter and are left out (a channel of noise adds no information "
+            "but enlarges every skill's AR model; two such channels of 1 mrad made a constructed set of two skills one); "
+            "0 keeps all three"
+        ),
+    )
     normalisation: Literal["first_difference", "rigid_body"] = Field(
         default="rigid_body",
         description=(

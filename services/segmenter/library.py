@@ -2,7 +2,8 @@
 
 A library holds, per skill, its AR parameters (A (D, D*r), or (D, D*r + 1) for affine AR
 skills, Sigma (D, D)) and how many library sequences used it, plus the number of library
-sequences, the AR order, whether the skills have an intercept, the data dim and optionally the per-arm normalisation. Segmenting new sequences against it freezes those
+sequences, the AR order, whether the skills have an intercept, the data dim (and which input
+dims it kept when some were constant) and optionally the per-arm normalisation. Segmenting new sequences against it freezes those
 skills (recognised by their fixed theta, never re-estimated) while new skills can still be
 born (the paper's experiment 2). JSON only, no pickle.
 """
@@ -46,6 +47,9 @@ class SkillLibrary:
     normaliser: dict | None = None
     meta: dict = field(default_factory=dict)
     intercept: bool = False
+    #: the input dims the skills model (the others were constant in the library's data and
+    #: dropped); None: every dim. ``dim`` counts the kept ones.
+    kept_dims: tuple[int, ...] | None = None
 
     @property
     def regressors(self) -> int:
@@ -67,6 +71,7 @@ class SkillLibrary:
         return {
             "version": LIBRARY_VERSION, "order": self.order, "dim": self.dim, "intercept": self.intercept,
             "n_sequences": self.n_sequences, "normaliser": self.normaliser, "meta": self.meta,
+            "kept_dims": None if self.kept_dims is None else list(self.kept_dims),
             "skills": [{"id": s.skill_id, "A": s.A.tolist(), "Sigma": s.Sigma.tolist(), "usage": s.usage}
                        for s in self.skills],
         }
@@ -96,8 +101,12 @@ class SkillLibrary:
                 except np.linalg.LinAlgError:
                     raise LibraryError(f"skill {s['id']}: Sigma is not positive definite") from None
                 skills.append(Skill(skill_id=str(s["id"]), A=A, Sigma=0.5 * (Sigma + Sigma.T), usage=int(s["usage"])))
+            kept = d.get("kept_dims")
+            if kept is not None and len(kept) != dim:
+                raise LibraryError(f"kept_dims lists {len(kept)} dims, the skills have {dim}")
             return cls(skills=tuple(skills), order=order, dim=dim, n_sequences=int(d["n_sequences"]),
-                       normaliser=d.get("normaliser"), meta=dict(d.get("meta") or {}), intercept=intercept)
+                       normaliser=d.get("normaliser"), meta=dict(d.get("meta") or {}), intercept=intercept,
+                       kept_dims=None if kept is None else tuple(int(k) for k in kept))
         except (KeyError, TypeError, ValueError) as exc:
             raise LibraryError(f"malformed skill library: {exc}") from None
 
@@ -116,9 +125,11 @@ def library_from_result(result: SegmentationResult, *, previous: SkillLibrary | 
                         normaliser: dict | None = None) -> SkillLibrary:
     """Skills of a segmentation: recognised library skills keep their id and parameters (usage
     grows), new skills get fresh ids 'skill-<n>'. Skills of the previous library that were not
-    used this time are kept unchanged."""
-    if result.dropped_dims:
-        raise LibraryError("cannot build a library from a result that dropped constant dims")
+    used this time are kept unchanged. Dims the result dropped as constant stay dropped
+    (``kept_dims``): sequences segmented against the library lose them too."""
+    kept = tuple(result.kept_dims) if result.dropped_dims else None
+    if previous is not None and result.dropped_dims:
+        raise LibraryError("a segmentation against a library cannot drop dims (the library's skills model them)")
     n_new = len(result.labels)
     prev = {s.skill_id: s for s in (previous.skills if previous else ())}
     used: dict[str, Skill] = {}
@@ -137,7 +148,8 @@ def library_from_result(result: SegmentationResult, *, previous: SkillLibrary | 
         raise LibraryError(f"library skills have intercept {previous.intercept}, the result {result.config.intercept}")
     return SkillLibrary(skills=tuple(skills), order=result.config.order, dim=D, intercept=result.config.intercept,
                         n_sequences=(previous.n_sequences if previous else 0) + n_new,
-                        normaliser=normaliser if normaliser is not None else (previous.normaliser if previous else None))
+                        normaliser=normaliser if normaliser is not None else (previous.normaliser if previous else None),
+                        kept_dims=kept if kept is not None else (previous.kept_dims if previous else None))
 
 
 def segment_with_library(sequences, library: SkillLibrary, config: SamplerConfig | None = None,
@@ -151,4 +163,7 @@ def segment_with_library(sequences, library: SkillLibrary, config: SamplerConfig
         raise LibraryError(f"library has AR order {library.order}, config asks for {config.order}")
     if config.intercept != library.intercept:
         raise LibraryError(f"library skills have intercept {library.intercept}, config asks for {config.intercept}")
+    if library.kept_dims is not None:
+        dims = list(library.kept_dims)
+        sequences = [np.asarray(y, float)[:, dims] for y in sequences]
     return fit(sequences, config, seed, library=library.frozen(), **fit_kwargs)

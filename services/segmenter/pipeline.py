@@ -281,7 +281,7 @@ def segment_and_build_library(
                      "endpoints": np.round(endpoints, 6).tolist(),
                      "demo_ids": [demos[d].demo_id for d, _ in keys]}
         libraries[arm] = SkillLibrary(skills=library.skills, order=library.order, dim=library.dim, intercept=library.intercept,
-                                      n_sequences=library.n_sequences, normaliser=library.normaliser,
+                                      n_sequences=library.n_sequences, normaliser=library.normaliser, kept_dims=library.kept_dims,
                                       meta={"arm": arm, "exemplars": exemplars,
                                             "preprocess": preprocess.model_dump(mode="json")})
     return seg.model_copy(update={"request_id": request_id, "stamp_ns": stamp_ns}), libraries

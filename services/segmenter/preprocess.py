@@ -6,6 +6,7 @@ opening (1, m), resampled to 10 Hz. The pipeline for one demonstration::
     streams = split_arm_streams(stamps_ns, left, right, active_arm)   # forced breaks
     each stream: clean_stream = resample_stream (quaternion continuity) -> smooth_stream -> idle_mask
     features = segmentation_features(stream, reference)               # (T, 7): position, rotation vector, gripper
+    projection = feature_projection(features of the arm's streams)    # the rotation components that move
     normaliser = fit_normaliser(features of every stream of one arm)  # pooled over demos
     segment normaliser.apply(features) for every stream of that arm
 
@@ -51,23 +52,37 @@ class ArmStream:
 
 @dataclass(frozen=True)
 class Normaliser:
-    """y_norm = (y - mean) / scale per dim; scale makes first-difference variance 1."""
+    """y_norm = (y @ projection - mean) / scale per dim, y (T, D_in) -> (T, D_out); scale makes
+    first-difference variance 1 (or shares it within groups, :func:`fit_normaliser`).
+    ``projection`` (D_in, D_out), None: the identity (it keeps the rotation components that move,
+    :func:`rotation_basis`)."""
 
     mean: np.ndarray
     scale: np.ndarray
+    projection: np.ndarray | None = None
+
+    def project(self, values: np.ndarray) -> np.ndarray:
+        v = np.asarray(values, float)
+        return v if self.projection is None else v @ self.projection
 
     def apply(self, values: np.ndarray) -> np.ndarray:
-        return (np.asarray(values, float) - self.mean) / self.scale
+        return (self.project(values) - self.mean) / self.scale
 
     def invert(self, values: np.ndarray) -> np.ndarray:
+        """Back to the projected features (T, D_out) in their units."""
         return np.asarray(values, float) * self.scale + self.mean
 
-    def to_dict(self) -> dict[str, list[float]]:
-        return {"mean": self.mean.tolist(), "scale": self.scale.tolist()}
+    def to_dict(self) -> dict:
+        out: dict = {"mean": self.mean.tolist(), "scale": self.scale.tolist()}
+        if self.projection is not None:
+            out["projection"] = self.projection.tolist()
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> "Normaliser":
-        return cls(mean=np.asarray(d["mean"], float), scale=np.asarray(d["scale"], float))
+        projection = d.get("projection")
+        return cls(mean=np.asarray(d["mean"], float), scale=np.asarray(d["scale"], float),
+                   projection=None if projection is None else np.asarray(projection, float))
 
 
 def _check(values: np.ndarray, name: str, dim: int | None = None) -> np.ndarray:
@@ -246,7 +261,42 @@ def clean_stream(stream: ArmStream, settings: PreprocessConfig = PreprocessConfi
     return ArmStream(arm=stream.arm, demo=stream.demo, stamps_ns=grid[keep], values=v[keep], reference=stream.reference)
 
 
-def fit_normaliser(streams: list[np.ndarray], *, shared: Sequence[tuple[Sequence[int], Sequence[int], float]] = ()) -> Normaliser:
+def rotation_basis(rotations: list[np.ndarray], floor_rad: float) -> np.ndarray:
+    """(3, k) the principal axes of rotation vectors (T_i, 3) pooled over streams whose standard
+    deviation is at least ``floor_rad``, largest first (each axis signed so its largest
+    component is positive). The others hold only the tracking's jitter (a top-down tool that
+    only ever yaws moves its other two components by about a milliradian)."""
+    r = np.vstack([_check(x, "rotation vectors", 3) for x in rotations])
+    if r.shape[0] < 2:
+        return np.zeros((3, 0))
+    values, vectors = np.linalg.eigh(np.cov(r, rowvar=False))
+    order = np.argsort(values)[::-1]
+    values, vectors = values[order], vectors[:, order]
+    keep = np.sqrt(np.maximum(values, 0.0)) >= floor_rad
+    basis = vectors[:, keep]
+    for j in range(basis.shape[1]):
+        if basis[np.argmax(np.abs(basis[:, j])), j] < 0:
+            basis[:, j] = -basis[:, j]
+    return basis
+
+
+def feature_projection(features: list[np.ndarray], settings: PreprocessConfig) -> np.ndarray | None:
+    """(7, 4 + k) for rotation-vector features: position and gripper as they are, the rotation
+    vector onto its k moving principal axes (:func:`rotation_basis` with
+    ``settings.orientation_floor_rad``); None for quaternion features or a floor of 0."""
+    if settings.orientation != "rotation_vector" or settings.orientation_floor_rad <= 0:
+        return None
+    basis = rotation_basis([f[:, ROTATION] for f in features], settings.orientation_floor_rad)
+    k = basis.shape[1]
+    out = np.zeros((7, 4 + k))
+    out[POSITION, 0:3] = np.eye(3)
+    out[ROTATION, 3:3 + k] = basis
+    out[6, 3 + k] = 1.0
+    return out
+
+
+def fit_normaliser(streams: list[np.ndarray], *, shared: Sequence[tuple[Sequence[int], Sequence[int], float]] = (),
+                   projection: np.ndarray | None = None) -> Normaliser:
     """Pooled over all streams (T_i, D): mean per dim, scale = std of the first differences per dim.
 
     ``shared``: groups ``(channels, basis, weight)`` whose channels all get the scale
@@ -259,6 +309,8 @@ def fit_normaliser(streams: list[np.ndarray], *, shared: Sequence[tuple[Sequence
     if not streams:
         raise InputDataError("no streams to normalise")
     arrs = [_check(s, f"stream {i}") for i, s in enumerate(streams)]
+    if projection is not None:
+        arrs = [a @ projection for a in arrs]
     allv = np.vstack(arrs)
     diffs = [np.diff(a, axis=0) for a in arrs if a.shape[0] > 1]
     mean = allv.mean(axis=0)
@@ -271,20 +323,20 @@ def fit_normaliser(streams: list[np.ndarray], *, shared: Sequence[tuple[Sequence
         common = float(np.sqrt(np.mean(sd[list(basis)] ** 2)))
         if common > 1e-12:
             scale[list(channels)] = common / float(weight)
-    return Normaliser(mean=mean, scale=scale)
+    return Normaliser(mean=mean, scale=scale, projection=projection)
 
 
 def normaliser_groups(settings: PreprocessConfig, dim: int) -> list[tuple[list[int], list[int], float]]:
-    """The ``shared`` groups of :func:`fit_normaliser` for ``settings.normalisation`` and features
-    of ``dim`` channels: none for 'first_difference'; for 'rigid_body' the position channels on
-    their pooled scale and (rotation-vector features) the rotation channels on it too, 1 rad
-    counting as ``orientation_lever_m`` metres."""
+    """The ``shared`` groups of :func:`fit_normaliser` for ``settings.normalisation`` and
+    (projected) features of ``dim`` channels: none for 'first_difference'; for 'rigid_body' the
+    position channels on their pooled scale and (rotation-vector features: channels 3 .. dim - 2)
+    the rotation channels on it too, 1 rad counting as ``orientation_lever_m`` metres."""
     if settings.normalisation == "first_difference":
         return []
     position = [0, 1, 2]
     groups = [(position, position, 1.0)]
-    if dim == 7:
-        groups.append(([3, 4, 5], position, settings.orientation_lever_m))
+    if settings.orientation == "rotation_vector" and dim > 4:
+        groups.append((list(range(3, dim - 1)), position, settings.orientation_lever_m))
     return groups
 
 
@@ -322,9 +374,14 @@ def preprocess_demonstrations(demos: list[tuple[np.ndarray, np.ndarray, np.ndarr
     out = {}
     for arm, streams in by_arm.items():
         features = [segmentation_features(s.values, s.reference, settings) for s in streams]
-        norm = (normalisers or {}).get(arm) or fit_normaliser(features, shared=normaliser_groups(settings, features[0].shape[1]))
-        if norm.mean.shape[0] != features[0].shape[1]:
-            raise InputDataError(f"the {arm} normaliser has {norm.mean.shape[0]} channels, the features {features[0].shape[1]}")
+        norm = (normalisers or {}).get(arm)
+        if norm is None:
+            projection = feature_projection(features, settings)
+            dim = features[0].shape[1] if projection is None else projection.shape[1]
+            norm = fit_normaliser(features, shared=normaliser_groups(settings, dim), projection=projection)
+        expected = features[0].shape[1] if norm.projection is None else norm.projection.shape[0]
+        if expected != features[0].shape[1]:
+            raise InputDataError(f"the {arm} normaliser takes {expected} channels, the features have {features[0].shape[1]}")
         out[arm] = PreprocessedArm(arm=arm, sequences=[norm.apply(f) for f in features],
                                    streams=streams, normaliser=norm, dropped=dropped.get(arm, []))
     return out

@@ -7,9 +7,11 @@ import pytest
 from services.segmenter.config import PreprocessConfig
 from services.segmenter.errors import InputDataError
 from services.segmenter.preprocess import (
+    feature_projection,
     fit_normaliser,
     normaliser_groups,
     preprocess_demonstrations,
+    rotation_basis,
     rotation_vectors_rad,
     segmentation_features,
 )
@@ -99,7 +101,25 @@ def test_rigid_body_normalisation_by_hand():
     assert paper.scale[3] == paper.scale[4] == 1.0  # constant channels keep scale 1
 
 
-def test_the_pipeline_turns_8d_samples_into_7d_features():
+def test_only_the_rotation_components_that_move_are_kept():
+    """A tool that only yaws: its rotation vectors' other two components are the tracking's
+    jitter (about a milliradian) and are left out; the yaw axis is kept, signed positive."""
+    rng = np.random.default_rng(5)
+    yaw = np.linspace(0.0, 0.6, 50)
+    r = np.column_stack([rng.normal(0, 1e-3, 50), rng.normal(0, 1e-3, 50), -yaw])
+    basis = rotation_basis([r[:25], r[25:]], floor_rad=0.02)
+    assert basis.shape == (3, 1)
+    np.testing.assert_allclose(basis[:, 0], [0, 0, 1], atol=1e-2)
+    assert rotation_basis([r], floor_rad=0.0).shape == (3, 3)
+    f = np.column_stack([np.zeros((50, 3)), r, np.zeros(50)])
+    P = feature_projection([f], PreprocessConfig(orientation_floor_rad=0.02))
+    assert P.shape == (7, 5)
+    np.testing.assert_allclose((f @ P)[:, 3], r @ basis[:, 0])
+    np.testing.assert_allclose((f @ P)[:, [0, 1, 2, 4]], f[:, [0, 1, 2, 6]])
+    assert feature_projection([f], PreprocessConfig(orientation_floor_rad=0.0)) is None
+
+
+def test_the_pipeline_turns_8d_samples_into_position_yaw_gripper():
     rng = np.random.default_rng(2)
     T = 40
     st = np.arange(T, dtype=np.int64) * 100_000_000
@@ -110,7 +130,9 @@ def test_the_pipeline_turns_8d_samples_into_7d_features():
     right = left.copy()
     out = preprocess_demonstrations([(st, left, right, np.array(["left"] * T))])
     seq = out["left"].sequences[0]
-    assert seq.shape == (T, 7)
+    assert seq.shape == (T, 5), "position, the one rotation axis that moves (yaw), gripper"
     # the yaw channel grows linearly (after smoothing, away from the ends)
-    yaw = out["left"].normaliser.invert(seq)[:, 5]
+    yaw = out["left"].normaliser.invert(seq)[:, 3]
     np.testing.assert_allclose(np.diff(yaw[5:-5]), 0.05, atol=1e-6)
+    all_three = preprocess_demonstrations([(st, left, right, np.array(["left"] * T))], PreprocessConfig(orientation_floor_rad=0))
+    assert all_three["left"].sequences[0].shape == (T, 7)

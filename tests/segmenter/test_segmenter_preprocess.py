@@ -97,6 +97,6 @@ def test_split_at_arm_switches_and_pipeline():
     np.testing.assert_array_equal(parts[1].values, right[20:45])
     out = preprocess_demonstrations([(st, left, right, arm)])
     assert len(out["left"].sequences) == 2 and len(out["right"].sequences) == 1
-    assert out["left"].sequences[0].shape[1] == 7  # position, rotation vector, gripper
+    assert out["left"].sequences[0].shape[1] == 4  # position, gripper: the tool never turns
     with pytest.raises(InputDataError):
         split_arm_streams(st, left, right, np.array(["up"] * T))
