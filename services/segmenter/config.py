@@ -54,7 +54,7 @@ class PreprocessConfig(BaseModel):
         ),
     )
     normalisation: Literal["first_difference", "rigid_body"] = Field(
-        default="rigid_body",
+        default="first_difference",
         description=(
             "'first_difference' (the paper's): every channel scaled to unit first-difference variance, pooled over the "
             "arm's streams (a channel that barely moves is scaled up to the others); 'rigid_body': the position "

@@ -62,3 +62,21 @@ def json_round_trip(doc):
     import json
 
     return json.loads(json.dumps(doc))
+
+
+def test_phases_keep_their_arm_and_are_scored_on_that_arm_only() -> None:
+    from tools.skill_recognition import phases_from_json, phases_to_json, score_segmentation
+
+    t = _times(30)
+    steps = [(t[0], "reach", "left"), (t[10], "reach", "right"), (t[20], "home", "right")]
+    phases = phases_from_steps(steps, end_ns=int(t[-1]) + 1)
+    assert [(p.skill, p.arm) for p in phases] == [("reach", "left"), ("reach", "right"), ("home", "right")]
+    assert phases_from_json(json_round_trip(phases_to_json({"d": phases}))) == {"d": phases}
+    segmentation = [
+        {"demo_id": "d", "arm": "left", "segments": [{"start": 0, "end": 10, "label": 0, "frame": "red"}]},
+        {"demo_id": "d", "arm": "right", "segments": [{"start": 10, "end": 20, "label": 0, "frame": "red"},
+                                                      {"start": 20, "end": 30, "label": 1, "frame": "torso"}]},
+    ]
+    out = score_segmentation(segmentation, {"d": phases}, {"d": t}, FRAMES)
+    assert (out["phases"], out["recognised"]) == (3, 3), "each arm's phases against that arm's segments"
+    assert [(row["arm"], len(row["phases"])) for row in out["demos"]] == [("left", 1), ("right", 2)]

@@ -122,3 +122,42 @@ def test_whiteboard_predicate_rejects_strokes_elsewhere(physics_world):
     physics_world.task_state["ink"].clear()
     physics_world.task_state["ink"].extend(x_strokes[:40])  # one diagonal only
     assert not physics_world.success()
+
+
+def test_whiteboard_checkbox_markers_follow_their_labels():
+    """Each checkbox is a print of its own with its marker beside it: the marker of the "robot"
+    box is the same id in every configuration and sits beside wherever that box is printed."""
+    from sim.tasks import make_task
+    from sim.tasks.whiteboard import CHECKBOX_MARKER_IDS, MARKER_Y_M, checkbox_name
+
+    task = make_task("whiteboard")
+    for name in ("demo-1", "demo-2", "demo-3", "seed-4"):
+        config = task.configuration(name)
+        specs = {s.name: s for s in task.objects(config)}
+        assert not specs["board"].fiducials
+        for label, marker_id in CHECKBOX_MARKER_IDS.items():
+            spec = specs[checkbox_name(label)]
+            assert spec.is_static and [f.marker_id for f in spec.fiducials] == [marker_id]
+            centre = config.pose("board") @ np.array([*task.box_centre_on_board(config, label), 0.005, 1.0])
+            np.testing.assert_allclose(spec.torso_from_object[:3, 3], centre[:3], atol=1e-12)
+            marker = spec.torso_from_object @ spec.fiducials[0].object_from_marker
+            np.testing.assert_allclose(np.linalg.inv(config.pose("board")) @ marker[:, 3] - [0, 0, 0, 0],
+                                       [*(task.box_centre_on_board(config, label) + [0, MARKER_Y_M]), 0.005, 1.0], atol=1e-9)
+    orders = {task.configuration(n).params["order"] for n in ("demo-1", "demo-2", "demo-3")}
+    assert len(orders) == 3, "the demonstrations put the robot box in different rows"
+
+
+def test_whiteboard_overhead_demonstration_lifts_the_pen_above_the_head(physics_world, kinematics):
+    """The paper's seventh demonstration: pick the pen up and lift it above the head (no ink)."""
+    from sim.tasks.whiteboard import OVERHEAD_MIN_Z_M
+
+    config = physics_world.reset("whiteboard", config="overhead-1")
+    teacher = make_teacher("whiteboard", config, seed=6)
+    run = run_teacher(physics_world, teacher, kinematics)
+    assert run.success and run.ik_failures == 0
+    assert physics_world.object_pose("pen")[2, 3] >= OVERHEAD_MIN_Z_M
+    assert not physics_world.task_state["ink"]
+    assert [s.skill for s in teacher.segments][-1] == "lift overhead"
+    # the drawing configurations' predicate is not satisfied by lifting the pen
+    drawing = physics_world.task.configuration("demo-1")
+    assert not physics_world.task.success(physics_world, drawing)
