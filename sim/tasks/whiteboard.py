@@ -115,9 +115,11 @@ class WhiteboardTask(Task):
 
     def named_configurations(self) -> dict[str, TaskConfig]:
         return {
-            "demo-1": self._config("demo-1", (0.56, -0.05, 0.0), (1, 0, 2), (0.50, 0.26), seed=None),
-            "demo-2": self._config("demo-2", (0.54, -0.08, 0.2), (0, 2, 1), (0.52, 0.24), seed=None),
-            "demo-3": self._config("demo-3", (0.57, -0.02, -0.2), (2, 1, 0), (0.48, 0.28), seed=None),
+            # the marker box more than the frame threshold (5 cm) apart between configurations, as
+            # the robot box is: otherwise the torso frame explains the reach as well as the box does
+            "demo-1": self._config("demo-1", (0.56, -0.05, 0.0), (1, 0, 2), (0.47, 0.23), seed=None),
+            "demo-2": self._config("demo-2", (0.54, -0.08, 0.2), (0, 2, 1), (0.53, 0.29), seed=None),
+            "demo-3": self._config("demo-3", (0.57, -0.02, -0.2), (2, 1, 0), (0.47, 0.29), seed=None),
             "overhead-1": self._config("overhead-1", (0.55, -0.06, 0.1), (1, 2, 0), (0.51, 0.25), seed=None, goal="overhead"),
         }
 

@@ -1,0 +1,30 @@
+"""The paper's experiment 3, short: the real stack learns the whiteboard survey from four of the
+paper's seven demonstrations (two configurations) and draws the X in one novel configuration,
+judged by the simulator (the X inside the "robot" box, nothing in the other two)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tools.launcher import REPO_ROOT
+
+
+@pytest.mark.slow
+def test_whiteboard_survey_is_learned_and_replayed_in_a_novel_configuration(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "experiment", "whiteboard", "--demos", "4", "--trials", "1",
+         "--chains", "4", "--iters", "300", "--seed", "0", "--out", str(tmp_path), "--no-figure"],
+        cwd=REPO_ROOT, capture_output=True, text=True, timeout=1200,
+    )
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert "error" not in result, out.stderr[-3000:]
+    assert [d["config"] for d in result["demonstrations"]] == ["demo-1", "demo-1", "demo-2", "demo-2"]
+    assert all(d["success"] for d in result["demonstrations"]), "the teacher demonstrates successfully"
+    frames = {s["frame"] for d in result["segmentation"] for s in d["segments"]}
+    assert {"holder", "checkbox_robot", "torso"} <= frames, "skills are grounded in the marker box, the robot box and the torso"
+    drawn = [p for d in result["paper_skills"]["demos"] for p in d["phases"] if p["skill"] == "draw X"]
+    assert drawn and all(p["frame"] == "checkbox_robot" for p in drawn), "the X is drawn in the robot box's frame"
+    assert result["trials"] == 1 and result["successes"] == 1, json.dumps(result["trial_results"], indent=1)
+    assert out.returncode == 0
