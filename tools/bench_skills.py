@@ -46,6 +46,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="a sampler setting (SamplerConfig field), repeatable")
     parser.add_argument("--preprocess", dest="preprocess", action="append", default=[], metavar="KEY=VALUE",
                         help="a preprocessing setting (PreprocessConfig field), repeatable")
+    parser.add_argument("--chain-choice", choices=["framed", "log_prob"], default=None,
+                        help="which chain is kept (default: the segmenter's, framed)")
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA_DIR, help=f"demonstration sets (default {DEFAULT_DATA_DIR})")
     parser.add_argument("--no-record", action="store_true", help="fail instead of recording a missing set")
     parser.add_argument("--json", type=Path, help="also write the JSON document here")
@@ -115,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, SegmenterError) as exc:
         print(f"lfd bench skills: invalid setting: {exc}", file=sys.stderr)
         return 2
+    chain_choice = args.chain_choice or service.chain_choice
     sessions = list(range(args.first_session, args.first_session + args.sessions))
     try:
         sets = ensure_sets([(t, s) for t in args.tasks for s in sessions], args.data, record=not args.no_record)
@@ -126,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
         "sampler": sampler.model_dump(mode="json"),
         "preprocess": preprocess.model_dump(mode="json"),
         "seed_offsets": offsets,
+        "chain_choice": chain_choice,
         "tasks": {},
     }
     for demo_set in sets:
@@ -135,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
             t0 = time.monotonic()
             try:
                 seg = segment_demonstrations(list(demo_set.demonstrations), sampler=sampler, preprocess=preprocess,
-                                             frames=service.frames, min_segment_samples=service.min_segment_samples, seed=seed)
+                                             frames=service.frames, min_segment_samples=service.min_segment_samples, seed=seed,
+                                             chain_choice=chain_choice)
             except SegmenterError as exc:
                 entry["runs"].append({"session": demo_set.session, "seed": seed, "error": str(exc), "at_bar": False})
                 print(f"{demo_set.task} session {demo_set.session} seed {seed}: failed: {exc}", file=sys.stderr)

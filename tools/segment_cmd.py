@@ -197,7 +197,8 @@ def _run_sessions(args: argparse.Namespace) -> int:
         config = sampler_config(service.sampler.model_dump(), args.settings, order=args.order,
                                 iterations=args.iters, chains=args.chains, workers=args.workers)
         seg = segment_demonstrations(demos, sampler=config, preprocess=service.preprocess, frames=service.frames,
-                                     min_segment_samples=service.min_segment_samples, seed=args.seed)
+                                     min_segment_samples=service.min_segment_samples, seed=args.seed,
+                                     chain_choice=service.chain_choice)
     except SegmenterError as exc:
         print(f"lfd segment: {exc}", file=sys.stderr)
         return 2

@@ -79,5 +79,14 @@ class SegmenterConfig(BaseModel):
     preprocess: PreprocessConfig = Field(default_factory=PreprocessConfig)
     frames: FrameConfig = Field(default_factory=FrameConfig)
     min_segment_samples: int = Field(default=3, ge=1, description="shorter runs are absorbed into a neighbouring skill")
+    chain_choice: Literal["framed", "log_prob"] = Field(
+        default="framed",
+        description=(
+            "which of the chains is kept: 'framed', the one whose segments have a coordinate frame for the largest share of "
+            "the samples, the highest joint log probability among those (a skill takes place in a frame, paper 3.2.3, and "
+            "Algorithm 1 replays only fully framed demonstrations; the joint log probability sees the motion, not the "
+            "objects); 'log_prob', the highest joint log probability (the paper's)"
+        ),
+    )
     seed: int = Field(default=0, description="run seed when a request gives none; logged with the result")
     progress_steps: int = Field(default=10, ge=1, description="progress messages per segmentation (deterministic points)")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -30,6 +31,8 @@ log = logging.getLogger(__name__)
 
 #: progress(arm, chain, sweeps_done, sweeps_per_chain)
 ArmProgress = Callable[[str, int, int, int], None]
+#: which of the chains is kept (SegmenterConfig.chain_choice)
+ChainChoice = Literal["framed", "log_prob"]
 
 
 @dataclass(frozen=True)
@@ -98,35 +101,103 @@ def absorb_short_runs(labels: np.ndarray, min_samples: int) -> np.ndarray:
             return out
 
 
+def _arm_labels(demos, data, arm: str, stream_labels: list[np.ndarray], min_segment_samples: int):
+    """Every demonstration's labels (T,) on its 10 Hz samples for one arm, and their runs."""
+    out = {}
+    for d, demo in enumerate(demos):
+        idx = [i for i, s in enumerate(data.streams) if s.demo == d]
+        times = np.asarray(demo.times_ns, np.int64)
+        mask = np.asarray(demo.active_arm) == arm
+        labels = _labels_on_samples(times, mask, [data.streams[i].stamps_ns for i in idx], [stream_labels[i] for i in idx])
+        labels = absorb_short_runs(labels, min_segment_samples)
+        out[(d, arm)] = (labels, _runs(labels))
+    return out
+
+
+def _arm_frames(demos, arm: str, per_demo_arm, object_frames, common: list[str], frames: FrameConfig,
+                library: SkillLibrary | None):
+    """Frame detection over every segment of one arm across demonstrations (and the library's
+    exemplars): {(demo, arm, start): frame}, the segments' keys and end points (S, F, 3)."""
+    keys = [(d, run) for (d, _a), (_l, runs) in sorted(per_demo_arm.items()) for run in runs]
+    frame_names = [m.TORSO_FRAME, *common]
+    if not keys:
+        return {}, keys, np.zeros((0, len(frame_names), 3))
+    endpoints = _endpoints(demos, keys, object_frames, common, arm)
+    labels = np.array([run[2] for _, run in keys])
+    names, all_labels, all_endpoints = frame_names, labels, endpoints
+    exemplars = library.meta.get("exemplars") if library is not None else None
+    if exemplars:
+        # the library's segments are more examples of its skills: cluster with them
+        names = [n for n in exemplars["frame_names"] if n in frame_names]
+        lib_cols = [exemplars["frame_names"].index(n) for n in names]
+        new_cols = [frame_names.index(n) for n in names]
+        lib_ep = np.asarray(exemplars["endpoints"], float).reshape(-1, len(exemplars["frame_names"]), 3)[:, lib_cols]
+        all_labels = np.concatenate([np.asarray(exemplars["labels"], np.int64), labels])
+        all_endpoints = np.concatenate([lib_ep, endpoints[:, new_cols]])
+    fa = assign_frames(all_labels, all_endpoints, names, frames)
+    assignments = {(d, arm, run[0]): frame for (d, run), frame in zip(keys, fa.frames[len(fa.frames) - len(keys):])}
+    return assignments, keys, endpoints
+
+
+def framed_share(per_demo_arm, assignments) -> float:
+    """Share of an arm's demonstrated samples that lie in segments with a frame (0..1)."""
+    total = framed = 0
+    for (d, arm), (_labels, runs) in per_demo_arm.items():
+        for start, end, _label in runs:
+            total += end - start
+            framed += (end - start) * (assignments.get((d, arm, start), NO_FRAME) != NO_FRAME)
+    return framed / total if total else 1.0
+
+
 def _fit_arms(demos, prepared, *, sampler: SamplerConfig, seed: int, min_segment_samples: int,
-              progress: ArmProgress | None, libraries: dict[str, SkillLibrary] | None):
+              progress: ArmProgress | None, libraries: dict[str, SkillLibrary] | None,
+              object_frames, common: list[str], frames: FrameConfig, chain_choice: str):
     """Per arm: the BP-AR-HMM fit (against the arm's frozen library skills when ``libraries`` has
-    one) and every demonstration's labels on its 10 Hz samples. Library skills keep their label in
-    the library (its position there), new skills are numbered after them."""
+    one), every demonstration's labels on its 10 Hz samples and every segment's frame. Library
+    skills keep their label in the library (its position there), new skills are numbered after
+    them. ``chain_choice`` "framed": the chain kept is the one whose segments have frames for the
+    largest share of the samples, the highest joint log probability among those; "log_prob": the
+    highest joint log probability (the paper's)."""
     per_demo: dict[tuple[int, str], tuple[np.ndarray, list[tuple[int, int, int]]]] = {}
     fits: dict[str, tuple[SegmentationResult, ArmResult]] = {}
+    arm_frames: dict[str, tuple[dict, list, np.ndarray]] = {}
     for arm in m.ARMS:
         if arm not in prepared:
             continue
         data = prepared[arm]
         arm_progress = (lambda c, done, total, arm=arm: progress(arm, c, done, total)) if progress else None
         library = (libraries or {}).get(arm)
+
+        def in_library_numbering(labels: list[np.ndarray], ids: list[str | None], library=library) -> list[np.ndarray]:
+            if library is None:
+                return labels
+            position = {sk.skill_id: i for i, sk in enumerate(library.skills)}
+            new = iter(range(len(library.skills), len(library.skills) + len(ids)))
+            mapping = np.array([position[i] if i is not None else next(new) for i in ids], np.int64)
+            return [mapping[lab] for lab in labels]
+
+        def choose(candidates, arm=arm, data=data, library=library):
+            scored = []
+            for index, log_prob, labels, ids in candidates:
+                arm_demo = _arm_labels(demos, data, arm, in_library_numbering(labels, ids), min_segment_samples)
+                assignments, _k, _e = _arm_frames(demos, arm, arm_demo, object_frames, common, frames, library)
+                scored.append((round(framed_share(arm_demo, assignments), 9), log_prob, -index, index))
+            return max(scored)[3]
+
+        chooser = choose if chain_choice == "framed" else None
         if library is None:
-            result = fit(data.sequences, sampler, seed=_arm_seed(seed, arm), progress=arm_progress)
-            stream_labels = result.labels
+            result = fit(data.sequences, sampler, seed=_arm_seed(seed, arm), progress=arm_progress, choose=chooser)
         else:
-            result = segment_with_library(data.sequences, library, sampler.model_copy(update={"order": library.order}),
-                                          seed=_arm_seed(seed, arm), progress=arm_progress)
-            stream_labels = [library_labels(result, library)[lab] for lab in result.labels]
+            # the library's transition and feature-count hyperparameters are where its chains start
+            start = {k: float(v) for k, v in (library.meta.get("hyperparameters") or {}).items() if k in ("alpha", "kappa", "gamma", "c")}
+            result = segment_with_library(data.sequences, library, sampler.model_copy(update={"order": library.order, **start}),
+                                          seed=_arm_seed(seed, arm), progress=arm_progress, choose=chooser)
+        ids = [f.library_id for f in sorted(result.features, key=lambda f: f.label)]
         fits[arm] = (result, ArmResult(arm, float(result.log_prob), [float(t.log_prob) for t in result.traces]))  # type: ignore[arg-type]
-        for d, demo in enumerate(demos):
-            idx = [i for i, s in enumerate(data.streams) if s.demo == d]
-            times = np.asarray(demo.times_ns, np.int64)
-            mask = np.asarray(demo.active_arm) == arm
-            labels = _labels_on_samples(times, mask, [data.streams[i].stamps_ns for i in idx], [stream_labels[i] for i in idx])
-            labels = absorb_short_runs(labels, min_segment_samples)
-            per_demo[(d, arm)] = (labels, _runs(labels))
-    return per_demo, fits
+        arm_demo = _arm_labels(demos, data, arm, in_library_numbering(result.labels, ids), min_segment_samples)
+        per_demo.update(arm_demo)
+        arm_frames[arm] = _arm_frames(demos, arm, arm_demo, object_frames, common, frames, library)
+    return per_demo, fits, arm_frames
 
 
 def library_labels(result: SegmentationResult, library: SkillLibrary) -> np.ndarray:
@@ -156,7 +227,7 @@ def _endpoints(demos, keys, object_frames, frame_objects: list[str], arm: str) -
     return out
 
 
-def _segment(demos, *, sampler, preprocess, frames, min_segment_samples, seed, progress, libraries):
+def _segment(demos, *, sampler, preprocess, frames, min_segment_samples, seed, progress, libraries, chain_choice: ChainChoice):
     """Everything of :func:`segment_demonstrations`; also returns, per arm, the fit, the
     segments' keys (demo index, run), their end points in every frame and the frame names."""
     if not demos:
@@ -171,32 +242,15 @@ def _segment(demos, *, sampler, preprocess, frames, min_segment_samples, seed, p
     object_frames = [initial_object_frames(d) for d in demos]
     common = sorted(set.intersection(*(set(f) for f in object_frames))) if object_frames else []
     frame_names = [m.TORSO_FRAME, *common]
-    per_demo, fits = _fit_arms(demos, prepared, sampler=sampler, seed=seed, min_segment_samples=min_segment_samples,
-                               progress=progress, libraries=libraries)
-
-    # Frame detection over every segment of one arm, across demonstrations (and the library's exemplars).
+    per_demo, fits, arm_frames = _fit_arms(
+        demos, prepared, sampler=sampler, seed=seed, min_segment_samples=min_segment_samples, progress=progress,
+        libraries=libraries, object_frames=object_frames, common=common, frames=frames, chain_choice=chain_choice)
     assignments: dict[tuple[int, str, int], str] = {}
     arm_segments: dict[str, tuple[list, np.ndarray]] = {}
-    for arm in m.ARMS:
-        keys = [(d, run) for (d, a), (_l, runs) in sorted(per_demo.items()) if a == arm for run in runs]
-        if not keys:
-            continue
-        endpoints = _endpoints(demos, keys, object_frames, common, arm)
-        arm_segments[arm] = (keys, endpoints)
-        labels = np.array([run[2] for _, run in keys])
-        names = frame_names
-        exemplars = ((libraries or {}).get(arm) or SkillLibrary((), 1, 0, 0)).meta.get("exemplars")
-        if exemplars:
-            # the library's segments are more examples of its skills: cluster with them
-            names = [n for n in exemplars["frame_names"] if n in frame_names]
-            lib_cols = [exemplars["frame_names"].index(n) for n in names]
-            new_cols = [frame_names.index(n) for n in names]
-            lib_ep = np.asarray(exemplars["endpoints"], float).reshape(-1, len(exemplars["frame_names"]), 3)[:, lib_cols]
-            labels = np.concatenate([np.asarray(exemplars["labels"], np.int64), labels])
-            endpoints = np.concatenate([lib_ep, endpoints[:, new_cols]])
-        fa = assign_frames(labels, endpoints, names, frames)
-        for (d, run), frame in zip(keys, fa.frames[len(fa.frames) - len(keys):]):
-            assignments[(d, arm, run[0])] = frame
+    for arm, (arm_assignments, keys, endpoints) in arm_frames.items():
+        assignments.update(arm_assignments)
+        if keys:
+            arm_segments[arm] = (keys, endpoints)
 
     out = []
     for (d, arm), (labels, runs) in sorted(per_demo.items()):
@@ -242,6 +296,7 @@ def segment_demonstrations(
     stamp_ns: int = 0,
     progress: ArmProgress | None = None,
     libraries: dict[str, SkillLibrary] | None = None,
+    chain_choice: ChainChoice = "framed",
 ) -> m.Segmentation:
     """Segment ``demos`` (every one, from scratch) and detect frames; see the module docstring.
 
@@ -249,9 +304,10 @@ def segment_demonstrations(
     skills instead (paper 3.3.2): the library's normalisation, its skills recognised by their
     labels in the library (``Segmentation.library_skills`` says how many there are per arm; higher
     labels are new skills), and frames detected with the library's segments as further examples.
+    ``chain_choice``: which chain is kept, see :class:`~services.segmenter.config.SegmenterConfig`.
     """
     seg, *_ = _segment(demos, sampler=sampler, preprocess=preprocess, frames=frames, min_segment_samples=min_segment_samples,
-                       seed=seed, progress=progress, libraries=libraries)
+                       seed=seed, progress=progress, libraries=libraries, chain_choice=chain_choice)
     return seg.model_copy(update={"request_id": request_id, "stamp_ns": stamp_ns})
 
 
@@ -266,13 +322,14 @@ def segment_and_build_library(
     request_id: str = "",
     stamp_ns: int = 0,
     progress: ArmProgress | None = None,
+    chain_choice: ChainChoice = "framed",
 ) -> tuple[m.Segmentation, dict[str, SkillLibrary]]:
     """:func:`segment_demonstrations`, and the result frozen as a skill library per arm
     (docs/algorithms.md section 3): the fitted skills in label order (skill ``i`` is label ``i``),
     the arm's normaliser, and as exemplars every segment's label and end point in each frame."""
     seg, prepared, fits, arm_segments, frame_names = _segment(
         demos, sampler=sampler, preprocess=preprocess, frames=frames, min_segment_samples=min_segment_samples,
-        seed=seed, progress=progress, libraries=None)
+        seed=seed, progress=progress, libraries=None, chain_choice=chain_choice)
     libraries = {}
     for arm, (result, _summary) in fits.items():
         keys, endpoints = arm_segments.get(arm, ([], np.zeros((0, len(frame_names), 3))))
@@ -282,6 +339,6 @@ def segment_and_build_library(
                      "demo_ids": [demos[d].demo_id for d, _ in keys]}
         libraries[arm] = SkillLibrary(skills=library.skills, order=library.order, dim=library.dim, intercept=library.intercept,
                                       n_sequences=library.n_sequences, normaliser=library.normaliser, kept_dims=library.kept_dims,
-                                      meta={"arm": arm, "exemplars": exemplars,
+                                      meta={"arm": arm, "exemplars": exemplars, "hyperparameters": dict(result.hyperparameters),
                                             "preprocess": preprocess.model_dump(mode="json")})
     return seg.model_copy(update={"request_id": request_id, "stamp_ns": stamp_ns}), libraries

@@ -74,7 +74,7 @@ class SegmenterCore:
 
     def _library_key(self, demos: list[m.Demonstration], seed: int, sampler) -> tuple:
         return (tuple(d.demo_id for d in demos), seed, sampler.model_dump_json(), self.cfg.preprocess.model_dump_json(),
-                self.cfg.frames.model_dump_json(), self.cfg.min_segment_samples)
+                self.cfg.frames.model_dump_json(), self.cfg.min_segment_samples, self.cfg.chain_choice)
 
     def _keep_library(self, key: tuple, libraries: dict[str, SkillLibrary]) -> None:
         self.libraries.pop(key, None)
@@ -113,7 +113,7 @@ class SegmenterCore:
                 report("sampling", sweeps, total_, detail=arm_)
 
         settings = dict(sampler=sampler, preprocess=cfg.preprocess, frames=cfg.frames, min_segment_samples=cfg.min_segment_samples,
-                        seed=seed, request_id=req.request_id, stamp_ns=req.stamp_ns)
+                        chain_choice=cfg.chain_choice, seed=seed, request_id=req.request_id, stamp_ns=req.stamp_ns)
         try:
             if req.library_demo_ids:
                 missing = sorted(set(req.library_demo_ids) - {d.demo_id for d in library_demos})

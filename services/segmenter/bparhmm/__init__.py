@@ -19,6 +19,7 @@ The first r steps of a sequence (conditioned on, not modelled) copy the label of
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +30,7 @@ from services.segmenter.bparhmm.sampler import FrozenSkills
 from services.segmenter.errors import InputDataError
 
 __all__ = [
+    "ChainChooser",
     "ChainTrace",
     "FrozenSkills",
     "LearnedFeature",
@@ -162,14 +164,22 @@ def _canonical(state, data_starts, raw_lengths, order):
     return labels_feat, first_seen
 
 
+#: choose(candidates) -> the index of the chain to keep; candidates: (chain index, joint log
+#: prob, canonical labels per sequence, the library id of each label or None) of every chain's
+#: kept sample
+ChainChooser = Callable[[list[tuple[int, float, list[np.ndarray], list[str | None]]]], int]
+
+
 def fit(sequences, config: SamplerConfig | None = None, seed: int = 0, *, chains: int | None = None,
         iterations: int | None = None, progress: ProgressFn | None = None,
-        library: FrozenSkills | None = None, mp_context: str = "spawn") -> SegmentationResult:
+        library: FrozenSkills | None = None, mp_context: str = "spawn",
+        choose: ChainChooser | None = None) -> SegmentationResult:
     """Segment ``sequences`` with the BP-AR-HMM; returns the best chain's segmentation.
 
     ``chains``/``iterations`` override the config fields; ``library`` holds frozen known skills
     (see services.segmenter.library), which are recognised but not re-estimated; ``progress``
-    is called as progress(chain, sweeps_done, sweeps_per_chain) from this process.
+    is called as progress(chain, sweeps_done, sweeps_per_chain) from this process. ``choose``
+    picks the chain to keep from every chain's labels (default: the highest joint log prob).
     """
     config = config or SamplerConfig()
     updates = {}
@@ -198,10 +208,22 @@ def fit(sequences, config: SamplerConfig | None = None, seed: int = 0, *, chains
                 f"(order {config.order}, intercept {config.intercept})")
     outputs: list[ChainOutput] = run_chains(seqs, config, seed, library=library, progress=progress,
                                             mp_context=mp_context)
-    best = max(outputs, key=lambda o: (o.log_prob, -o.index))
-    st = best.state
     from services.segmenter.bparhmm.sampler import build_ar_data  # local: cheap, avoids cycles
     data = build_ar_data(seqs, config.order, config.intercept)
+    if choose is None:
+        best = max(outputs, key=lambda o: (o.log_prob, -o.index))
+    else:
+        candidates = []
+        for o in outputs:
+            feats, seen = _canonical(o.state, data.starts, data.raw_lengths, config.order)
+            ids = [library.ids[int(o.state.lib_index[k])] if library is not None and o.state.lib_index[k] >= 0 else None
+                   for k, _ in sorted(seen.items(), key=lambda kv: kv[1])]
+            candidates.append((o.index, o.log_prob, [np.array([seen[int(k)] for k in lf], np.int64) for lf in feats], ids))
+        chosen = int(choose(candidates))
+        best = next((o for o in outputs if o.index == chosen), None)
+        if best is None:
+            raise InputDataError(f"the chain chooser returned {chosen}, not a chain index")
+    st = best.state
     labels_feat, first_seen = _canonical(st, data.starts, data.raw_lengths, config.order)
     labels = [np.array([first_seen[int(k)] for k in lf], np.int64) for lf in labels_feat]
     features = []
