@@ -19,6 +19,7 @@ BENCHMARKS: dict[str, str] = {
     "segment": "tools.bench_segment",
     "dmp": "tools.bench_dmp",
     "fsa": "tools.bench_fsa",
+    "skills": "tools.bench_skills",
 }
 
 

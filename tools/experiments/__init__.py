@@ -14,4 +14,6 @@ from __future__ import annotations
 EXPERIMENTS: dict[str, str] = {
     "pick-place": "tools.experiments.pick_place",
     "assembly-fsa": "tools.experiments.assembly_fsa",
+    "library": "tools.experiments.library",
+    "whiteboard": "tools.experiments.whiteboard",
 }
