@@ -1,11 +1,15 @@
-"""Compiled MNIW routines and likelihood kernels against the numpy reference (mniw.py)."""
+"""Compiled MNIW routines, likelihood and HMM kernels and the paired split-merge posterior against
+the numpy reference (mniw.py) and the reference kernels (reference_hmm.py, reference_predictive.py)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from services.segmenter.bparhmm import kernels, linalg_jit, mniw, moves
+from services.segmenter.bparhmm import hmm, linalg_jit, mniw, split_merge
+from services.segmenter.bparhmm.sampler import build_emission_prior
+from tests.segmenter.reference_hmm import ar_loglik, backward_sample_from_loglik
+from tests.segmenter.reference_predictive import post_add, post_init
 
 
 def _prior(D, P, rng):
@@ -96,9 +100,9 @@ def test_refresh_loglik_matches_reference_kernel():
     L = np.linalg.cholesky(Sig)
     L_inv = np.linalg.inv(L)
     logdet = 2 * np.log(np.diagonal(L, axis1=1, axis2=2)).sum(1)
-    ref = kernels.ar_loglik(Y, X, A, L_inv, logdet)
+    ref = ar_loglik(Y, X, A, L_inv, logdet)
     ll = np.full((T, K + 2), 7.0)
-    moves.refresh_loglik(Y, X, A, L_inv, logdet, ll, 1, K, 5, 30)
+    hmm.refresh_loglik(Y, X, A, L_inv, logdet, ll, k_lo=1, k_hi=K, t_lo=5, t_hi=30)
     np.testing.assert_allclose(ll[5:30, 1:K], ref[5:30, 1:K], rtol=1e-11)
     assert np.all(ll[:5] == 7.0) and np.all(ll[:, 0] == 7.0) and np.all(ll[:, K:] == 7.0)
 
@@ -110,17 +114,17 @@ def test_scaled_forward_matches_log_domain_and_falls_back():
     eta = rng.gamma(1.0, size=(K, K)) + 5 * np.eye(K)
     own = np.array([0, 2, 3])
     E = np.empty((T, K))
-    off = moves._seq_exp(ll, 0, T, K, E)
+    off = hmm.exp_scaled_rows(ll, 0, T, K, E)
     bufs = (np.empty((K, K)), np.empty(K), np.empty(K))
-    got = moves.forward_exp(E, off, eta, own, *bufs)
-    assert got == pytest.approx(kernels.forward_logml(ll, eta, own), rel=1e-11)
+    got = hmm.forward_exp(E, off, eta, own, *bufs)
+    assert got == pytest.approx(hmm.forward_logml(ll, eta, own), rel=1e-11)
     # an owned subset far below the row maximum underflows: NaN signals the fallback
     ll2 = ll.copy()
     ll2[:, 1] = 2000.0
-    off2 = moves._seq_exp(ll2, 0, T, K, E)
-    assert math.isnan(moves.forward_exp(E, off2, eta, own, *bufs))
-    v = moves._seq_forward(ll2, 0, T, E, off2, eta, own, *bufs)
-    assert v == pytest.approx(kernels.forward_logml(ll2, eta, own), rel=1e-11)
+    off2 = hmm.exp_scaled_rows(ll2, 0, T, K, E)
+    assert math.isnan(hmm.forward_exp(E, off2, eta, own, *bufs))
+    v = hmm.forward_with_fallback(ll2, 0, T, E, off2, eta, own, *bufs)
+    assert v == pytest.approx(hmm.forward_logml(ll2, eta, own), rel=1e-11)
 
 
 def test_paired_posteriors_match_single_form_and_block_refresh():
@@ -128,28 +132,31 @@ def test_paired_posteriors_match_single_form_and_block_refresh():
     D, P = 3, 3
     p = _prior(D, P, rng)
     Y, X = _data(D, P, 30, rng)
-    lgd = kernels.predictive_table(p.nu, D, 40)
-    K0inv, S0inv, ldS0 = np.linalg.inv(p.K), np.linalg.inv(p.S), mniw.logdet_pd(p.S)
+    prior = build_emission_prior(p, n_steps=38)
+    lgd = prior.predictive_lgamma
+    assert lgd.shape == (41,)
     # reference: single-candidate rank-one form
     bufs = [np.empty((2, P, P)), np.empty((2, D, P)), np.empty((2, D, D)), np.empty((2, 4))]
     v, e, w = np.empty((2, P)), np.empty((2, D)), np.empty((2, D))
-    kernels._post_init(0, *bufs, K0inv, p.M, S0inv, ldS0, p.nu, lgd)
-    ref = [kernels._post_add(0, Y, X, t, *bufs, v, e, w, lgd) for t in range(30)]
+    post_init(0, *bufs, prior.K0_inv, prior.M0, prior.S0_inv, prior.logdet_S0, prior.nu0, lgd)
+    ref = [post_add(0, Y, X, t, *bufs, v, e, w, lgd) for t in range(30)]
     # paired form: candidate 1 gets the same pairs; predictives must agree step by step
-    KK, MM, SS, scal = np.empty((P, 2 * P)), np.empty((P, 2 * D)), np.empty((D, 2 * D)), np.empty((2, 4))
-    v2, e2, w2 = np.empty(2 * P), np.empty(2 * D), np.empty(2 * D)
-    kernels._pair_init(KK, MM, SS, scal, K0inv, p.M, S0inv, ldS0, p.nu, lgd)
-    got = [kernels._pair_add(1, Y, X, t, KK, MM, SS, scal, v2, e2, w2, lgd) for t in range(30)]
+    pair = split_merge.PairedPosterior(
+        K_inv=np.empty((P, 2 * P)), M_T=np.empty((P, 2 * D)), S_inv=np.empty((D, 2 * D)), scal=np.empty((2, 4)),
+        v=np.empty(2 * P), e=np.empty(2 * D), w=np.empty(2 * D))
+    KK, MM, SS, scal = pair.K_inv, pair.M_T, pair.S_inv, pair.scal
+    split_merge.pair_init(pair, prior)
+    got = [split_merge.pair_add(1, Y, X, t, pair, lgd) for t in range(30)]
     np.testing.assert_allclose(got, ref, rtol=1e-10)
     assert sum(got) == pytest.approx(mniw.log_marginal(p, mniw.suff_stats(Y, X)), rel=1e-9)
     # block refresh of candidate 0 from statistics equals 30 rank-one steps of candidate 1
     st = mniw.suff_stats(Y, X)
     Sxx, Syx, Syy = np.zeros((2, P, P)), np.zeros((2, D, P)), np.zeros((2, D, D))
     Sxx[0], Syx[0], Syy[0] = st.Sxx, st.Syx, st.Syy
-    w_ = [np.empty((P, P)), np.empty((P, P)), np.empty((D, P)), np.empty((D, D)), np.empty((P, P)),
-          np.empty((D, D)), np.empty((D, D))]
-    kernels._pair_from_stats(0, Sxx, Syx, Syy, 30.0, p.K, p.M @ p.K, p.M @ p.K @ p.M.T, p.S, p.nu, lgd,
-                             KK, MM, SS, scal, *w_)
+    work = split_merge.PosteriorWork(
+        KN=np.empty((P, P)), LK=np.empty((P, P)), LK_inv=np.empty((P, P)), MN=np.empty((D, P)),
+        SN=np.empty((D, D)), LS=np.empty((D, D)), LS_inv=np.empty((D, D)))
+    split_merge.pair_from_stats(0, Sxx, Syx, Syy, 30.0, prior, pair, work)
     np.testing.assert_allclose(KK[:, :P], KK[:, P:], rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(MM[:, :D], MM[:, D:], rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(SS[:, :D], SS[:, D:], rtol=1e-8, atol=1e-10)
@@ -168,6 +175,6 @@ def test_z_draw_on_exponentiated_likelihoods_matches_log_domain_sampler():
     for _ in range(200):
         u = rng.random(T)
         loc = np.empty(T, np.int64)
-        moves._backward_sample_lik(E, trans, u, loc)
-        same += np.array_equal(own[loc], kernels.backward_sample(ll, eta, own, u))
+        hmm.backward_sample(E, trans, u, loc)
+        same += np.array_equal(own[loc], backward_sample_from_loglik(ll, eta, own, u))
     assert same >= 198  # identical up to rounding at a draw boundary

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from scipy.special import gammaln
 
-from services.segmenter.bparhmm import SamplerConfig, fit, kernels, linalg_jit, mniw, moves
+from services.segmenter.bparhmm import SamplerConfig, anchors, fit, joint, linalg_jit, mniw
 from services.segmenter.bparhmm.sampler import Sampler, build_ar_data
 from services.segmenter.bparhmm.synthetic import ar_switching_set
+from tests.segmenter.reference_hmm import ar_loglik
 
 
 @pytest.fixture(scope="module")
@@ -26,15 +27,15 @@ def test_incremental_loglik_and_caches_stay_exact(data):
         L = np.linalg.cholesky(st.Sigma)
         L_inv = np.linalg.inv(L)
         logdet = 2 * np.log(np.diagonal(L, axis1=1, axis2=2)).sum(1)
-        np.testing.assert_allclose(s._L_inv[:K], L_inv, rtol=1e-7, atol=1e-9)
-        np.testing.assert_allclose(s._logdet[:K], logdet, rtol=1e-9, atol=1e-9)
-        ref = kernels.ar_loglik(data.Y, data.X, st.A, L_inv, logdet)
+        np.testing.assert_allclose(s.buffers.L_inv[:K], L_inv, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(s.buffers.logdet_sigma[:K], logdet, rtol=1e-9, atol=1e-9)
+        ref = ar_loglik(data.Y, data.X, st.A, L_inv, logdet)
         np.testing.assert_allclose(s.ll, ref, rtol=1e-7, atol=1e-7)
         # z only uses owned features, every sequence owns one, unused slots are clear
         for i in range(data.n_seq):
             assert st.F[i].any()
             assert np.all(st.F[i, np.unique(st.z[data.seq(i)])])
-        assert not s._F[:, K:].any()
+        assert not s.buffers.F[:, K:].any()
         assert np.all(st.F.any(axis=0) | st.frozen)
 
 
@@ -49,7 +50,7 @@ def test_joint_log_prob_matches_numpy_reference(data):
     ref = (np.sum(m > 0) * math.log(st.gamma * st.c) - st.gamma * H
            + np.sum(gammaln(m[m > 0]) + gammaln(N - m[m > 0] + st.c) - gammaln(N + st.c)))
     for i in range(data.n_seq):
-        ref += kernels.seq_log_pz(st.z[data.seq(i)], int(st.F[i].sum()), st.alpha, st.kappa)
+        ref += joint.seq_log_pz(st.z[data.seq(i)], int(st.F[i].sum()), st.alpha, st.kappa)
     for k in range(s.K):
         sel = st.z == k
         if sel.any():
@@ -72,21 +73,19 @@ def test_anchor_proposal_is_normalised_and_matches_draws():
     emb = rng.standard_normal((T, 3))
     w, u = np.empty(T), np.empty(T)
     t1 = 4
-    moves.anchor_similarity(t1, emb, 2.0, w, u)
-    q = np.array([0.0 if t == t1 else math.exp(moves.anchor_log_q(t, t1, z, w, u, 0.1)) for t in range(T)])
+    anchors.anchor_similarity(t1, emb, 2.0, w, u)
+    q = np.array([0.0 if t == t1 else math.exp(anchors.anchor_log_q(t, t1, z, w, u, 0.1)) for t in range(T)])
     assert q.sum() == pytest.approx(1.0, rel=1e-12)
     linalg_jit.seed(3)
     n = 40000
-    draws = np.bincount([moves.draw_anchor_partner(t1, z, w, u, 0.1) for _ in range(n)], minlength=T) / n
+    draws = np.bincount([anchors.draw_anchor_partner(t1, z, w, u, 0.1) for _ in range(n)], minlength=T) / n
     assert draws[t1] == 0.0
     assert np.max(np.abs(draws - q)) < 0.01
 
 
 def test_anchor_embedding_is_deterministic(data):
-    from services.segmenter.bparhmm.anchors import anchor_embedding
-
-    a, h = anchor_embedding(data.Y, data.X, data.starts, half=7, ridge=0.5, components=4, bandwidth_frac=0.1)
-    b, g = anchor_embedding(data.Y, data.X, data.starts, half=7, ridge=0.5, components=4, bandwidth_frac=0.1)
+    a, h = anchors.anchor_embedding(data.Y, data.X, data.starts, half=7, ridge=0.5, components=4, bandwidth_frac=0.1)
+    b, g = anchors.anchor_embedding(data.Y, data.X, data.starts, half=7, ridge=0.5, components=4, bandwidth_frac=0.1)
     assert a.shape == (data.Y.shape[0], 4) and h > 0
     assert np.array_equal(a, b) and h == g
 

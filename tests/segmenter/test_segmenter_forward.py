@@ -1,4 +1,4 @@
-"""Compiled HMM passes against naive enumeration on tiny inputs."""
+"""Compiled HMM passes and the reference kernels against naive enumeration and scipy on tiny inputs."""
 
 import itertools
 import math
@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.special import gammaln, logsumexp
 
-from services.segmenter.bparhmm import kernels
+from services.segmenter.bparhmm import hmm, joint
+from tests.segmenter.reference_hmm import ar_loglik, backward_sample_from_loglik
 
 
 def _naive(ll, eta, own):
@@ -29,15 +30,15 @@ def test_forward_matches_enumeration():
     eta = rng.gamma(1.0, size=(4, 4)) + 3 * np.eye(4)
     own = np.array([0, 2, 3])
     logs = _naive(ll, eta, own)
-    assert kernels.forward_logml(ll, eta, own) == pytest.approx(logsumexp(list(logs.values())), rel=1e-10)
+    assert hmm.forward_logml(ll, eta, own) == pytest.approx(logsumexp(list(logs.values())), rel=1e-10)
 
 
 def test_forward_handles_huge_loglik_and_neg_inf():
     ll = np.array([[-1e4, -1e4 - 1.0], [-2e4, -np.inf]])
     eta = np.ones((2, 2))
-    v = kernels.forward_logml(ll, eta, np.array([0, 1]))
+    v = hmm.forward_logml(ll, eta, np.array([0, 1]))
     assert math.isfinite(v)
-    assert kernels.forward_logml(np.full((2, 1), -np.inf), eta[:1, :1], np.array([0])) == -np.inf
+    assert hmm.forward_logml(np.full((2, 1), -np.inf), eta[:1, :1], np.array([0])) == -np.inf
 
 
 def test_backward_sampling_matches_exact_posterior():
@@ -53,7 +54,7 @@ def test_backward_sampling_matches_exact_posterior():
     u = rng.random((n, T))
     counts = {}
     for r in range(n):
-        key = tuple(kernels.backward_sample(ll, eta, own, u[r]))
+        key = tuple(backward_sample_from_loglik(ll, eta, own, u[r]))
         counts[key] = counts.get(key, 0) + 1
     emp = np.array([counts.get(p, 0) / n for p in paths])
     assert np.max(np.abs(emp - exact)) < 0.015
@@ -70,7 +71,7 @@ def test_seq_log_pz_matches_dirichlet_multinomial():
         for k in set(nxt):
             b = alpha + (kappa if k == j else 0.0)
             ref += gammaln(b + nxt.count(k)) - gammaln(b)
-    assert kernels.seq_log_pz(z, own_count, alpha, kappa) == pytest.approx(ref, rel=1e-12)
+    assert joint.seq_log_pz(z, own_count, alpha, kappa) == pytest.approx(ref, rel=1e-12)
 
 
 def test_ar_loglik_matches_gaussian():
@@ -82,6 +83,6 @@ def test_ar_loglik_matches_gaussian():
     A = rng.standard_normal((1, D, P))
     S = np.array([[1.0, 0.3], [0.3, 0.5]])
     L = np.linalg.cholesky(S)
-    out = kernels.ar_loglik(Y, X, A, np.linalg.inv(L)[None], np.array([np.linalg.slogdet(S)[1]]))
+    out = ar_loglik(Y, X, A, np.linalg.inv(L)[None], np.array([np.linalg.slogdet(S)[1]]))
     ref = [multivariate_normal(A[0] @ X[t], S).logpdf(Y[t]) for t in range(T)]
     np.testing.assert_allclose(out[:, 0], ref, rtol=1e-10)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy.stats import invwishart, matrix_normal
 
-from services.segmenter.bparhmm import kernels, mniw
+from services.segmenter.bparhmm import linalg_jit, mniw, split_merge
+from tests.segmenter.reference_predictive import post_add, post_init
 
 
 def _prior(D, P, rng):
@@ -68,16 +69,16 @@ def test_compiled_logml_and_rank_one_predictives_agree():
     p = _prior(D, P, rng)
     Y, X = _data(D, P, 12, rng)
     st = mniw.suff_stats(Y, X)
-    const0 = 0.5 * D * mniw.logdet_pd(p.K) + 0.5 * p.nu * mniw.logdet_pd(p.S) - kernels.lmvgamma(0.5 * p.nu, D)
+    const0 = 0.5 * D * mniw.logdet_pd(p.K) + 0.5 * p.nu * mniw.logdet_pd(p.S) - linalg_jit.lmvgamma(0.5 * p.nu, D)
     args = (p.K, p.M @ p.K, p.M @ p.K @ p.M.T, p.S, p.nu, const0, np.empty((P, P)), np.empty((P, D)), np.empty((D, D)))
-    compiled = kernels.logml(st.Sxx, st.Syx, st.Syy, float(st.n), *args)
+    compiled = linalg_jit.logml_stats(st.Sxx, st.Syx, st.Syy, float(st.n), *args)
     assert compiled == pytest.approx(mniw.log_marginal(p, st), rel=1e-10)
     # chain rule: the sum of sequential rank-one predictives is the marginal likelihood
     Kinv = np.empty((2, P, P)); M = np.empty((2, D, P)); Sinv = np.empty((2, D, D)); scal = np.empty((2, 4))
-    lgd = kernels.predictive_table(p.nu, D, Y.shape[0] + 1)
-    kernels._post_init(0, Kinv, M, Sinv, scal, np.linalg.inv(p.K), p.M, np.linalg.inv(p.S), mniw.logdet_pd(p.S), p.nu, lgd)
+    lgd = split_merge.predictive_table(p.nu, D, Y.shape[0] + 1)
+    post_init(0, Kinv, M, Sinv, scal, np.linalg.inv(p.K), p.M, np.linalg.inv(p.S), mniw.logdet_pd(p.S), p.nu, lgd)
     v, e, w = np.empty((2, P)), np.empty((2, D)), np.empty((2, D))
-    total = sum(kernels._post_add(0, Y, X, t, Kinv, M, Sinv, scal, v, e, w, lgd) for t in range(Y.shape[0]))
+    total = sum(post_add(0, Y, X, t, Kinv, M, Sinv, scal, v, e, w, lgd) for t in range(Y.shape[0]))
     assert total == pytest.approx(mniw.log_marginal(p, st), rel=1e-9)
     post = mniw.posterior(p, st)
     np.testing.assert_allclose(M[0], post.M, rtol=1e-8, atol=1e-10)

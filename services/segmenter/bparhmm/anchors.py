@@ -1,26 +1,31 @@
-"""Data-driven split-merge anchors (Hughes, Fox, Sudderth 2012): the window embedding.
+"""Data-driven split-merge anchors (Hughes, Fox, Sudderth 2012): the window embedding and
+the partner proposal.
 
 The first anchor t1 is uniform over all AR steps; the second is chosen from the similarity of
-its data window to t1's (moves.draw_anchor_partner): with probability 1/2 a merge partner in
+its data window to t1's (draw_anchor_partner): with probability 1/2 a merge partner in
 another feature, proportionally to the similarity, else a split partner in t1's own feature,
 proportionally to the dissimilarity (plus a small uniform share that keeps every pair
 reachable). Because the choice depends on the current labels, its probability is evaluated
 in the current and in the proposed state and enters the Metropolis-Hastings ratio
-(moves.anchor_log_q).
+(anchor_log_q; split_merge.split_merge_moves does both).
 
-This module computes the similarity's data-only ingredients once per chain: a Gaussian
-kernel on a per-step embedding, the ridge AR estimate A_hat_t (D, P) of a window of
+The similarity's data-only ingredients are computed once per chain (anchor_embedding): a
+Gaussian kernel on a per-step embedding, the ridge AR estimate A_hat_t (D, P) of a window of
 2 * half + 1 steps centred on t (clipped to its sequence), with the channels scaled to unit
 variance, flattened and projected on its leading principal components. The kernel bandwidth
-is a fraction of the median squared distance between embeddings.
+is a fraction of the median squared distance between embeddings. The proposal functions
+are compiled (numba, ``cache=True``) and draw from numba's internal generator.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 from numba import njit
+
+from services.segmenter.bparhmm.linalg_jit import FAST
 
 logger = logging.getLogger(__name__)
 
@@ -113,3 +118,90 @@ def anchor_embedding(Y: np.ndarray, X: np.ndarray, starts: np.ndarray, *, half: 
     if not np.isfinite(med) or med <= 0.0:
         return emb, 0.0
     return emb, bandwidth_frac * med
+
+
+# ----------------------------------------------------------------------------- partner proposal
+@njit(cache=True, fastmath=FAST)
+def anchor_similarity(t1, emb, bandwidth2, w, u):
+    """Data-only similarity of every step to t1: w[t] = exp(-|emb_t - emb_t1|^2 / bandwidth2)
+    and the dissimilarity u[t] = 1 - w[t], both floored at 1e-12 (T,). emb (T, E)."""
+    T = emb.shape[0]
+    E = emb.shape[1]
+    for t in range(T):
+        s = 0.0
+        for e in range(E):
+            d = emb[t, e] - emb[t1, e]
+            s += d * d
+        v = math.exp(-s / bandwidth2)
+        w[t] = v + 1e-12
+        u[t] = (1.0 - v) + 1e-12
+
+
+@njit(cache=True)
+def _anchor_families(t1, z, w, u):
+    """Sums of w over steps in another feature than t1's (merge partners) and of u over the
+    other steps of t1's feature (split partners), with their counts."""
+    k = z[t1]
+    WM = 0.0
+    US = 0.0
+    nM = 0
+    nS = 0
+    for t in range(z.shape[0]):
+        if t == t1:
+            continue
+        if z[t] == k:
+            US += u[t]
+            nS += 1
+        else:
+            WM += w[t]
+            nM += 1
+    return WM, US, nM, nS
+
+
+@njit(cache=True)
+def _merge_share(nM, nS):
+    if nM > 0 and nS > 0:
+        return 0.5
+    return 1.0 if nM > 0 else 0.0
+
+
+@njit(cache=True)
+def anchor_log_q(t2, t1, z, w, u, uniform_mix):
+    """log q(t2 | t1, z) of the state-aware partner proposal (see draw_anchor_partner)."""
+    T = z.shape[0]
+    WM, US, nM, nS = _anchor_families(t1, z, w, u)
+    rho = _merge_share(nM, nS)
+    if z[t2] != z[t1]:
+        fam = rho * w[t2] / WM
+    else:
+        fam = (1.0 - rho) * u[t2] / US
+    return math.log(uniform_mix / (T - 1) + (1.0 - uniform_mix) * fam)
+
+
+@njit(cache=True)
+def draw_anchor_partner(t1, z, w, u, uniform_mix):
+    """Second anchor given t1 (Hughes et al. 2012, data-driven): with prob uniform_mix
+    uniform over the other steps; else, with prob 1/2 each (when both exist), a merge partner
+    in another feature drawn proportionally to its data similarity w to t1, or a split partner
+    in t1's own feature drawn proportionally to its dissimilarity u. The probability depends
+    on z, so anchor_log_q enters the acceptance ratio, evaluated in both states."""
+    T = z.shape[0]
+    if np.random.random() < uniform_mix:
+        t2 = np.random.randint(0, T - 1)
+        return t2 + 1 if t2 >= t1 else t2
+    WM, US, nM, nS = _anchor_families(t1, z, w, u)
+    rho = _merge_share(nM, nS)
+    merge = np.random.random() < rho
+    k = z[t1]
+    target = np.random.random() * (WM if merge else US)
+    acc = 0.0
+    last = -1
+    for t in range(T):
+        if t == t1:
+            continue
+        if (z[t] != k) == merge:
+            acc += w[t] if merge else u[t]
+            last = t
+            if target < acc:
+                return t
+    return last

@@ -1,10 +1,11 @@
-"""Compiled small dense linear algebra and MNIW routines (numba, ``cache=True``).
+"""Compiled small dense linear algebra, MNIW routines and AR statistics (numba, ``cache=True``).
 
 The matrices here are tiny (D, P <= a few dozen), so hand-written loops beat LAPACK calls
 through numpy. Conventions: ``L`` is always a lower Cholesky factor; functions write into
 caller-owned buffers (no allocation in the sampler's inner loops). Randomness comes from
 numba's internal generator, which the sampler seeds from the chain's numpy Generator before
-every sweep (see sampler.Sampler.sweep), so a chain stays a pure function of its seed.
+every sweep (see sampler.Sampler.sweep), so a chain stays a pure function of its seed; its
+seeding and the in-place shuffle the moves share are here too.
 
 MNIW model (see mniw.py): Sigma ~ IW(nu, S) (D, D); A | Sigma ~ MN(M, Sigma, K^-1) (D, P),
 K the (P, P) column precision.
@@ -32,6 +33,16 @@ FAST = {"reassoc", "contract"}
 def seed(value):
     """Seed numba's internal generator (per thread) with an int in [0, 2**32)."""
     np.random.seed(value)
+
+
+@njit(cache=True)
+def shuffle_prefix(a, n):
+    """Shuffle a[:n] in place (Fisher-Yates with numba's generator)."""
+    for j in range(n - 1, 0, -1):
+        r = np.random.randint(0, j + 1)
+        tmp = a[j]
+        a[j] = a[r]
+        a[r] = tmp
 
 
 @njit(cache=True)
@@ -291,3 +302,20 @@ def range_stats(Y, X, lo, hi, Sxx, Syx, Syy):
     Syy[:, :] = 0.0
     for t in range(lo, hi):
         add_point(Sxx, Syx, Syy, Y[t], X[t], 1.0)
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def add_step_to_slot(Sxx, Syx, Syy, c, Y, X, t):
+    """Add the pair (Y[t], X[t]) to statistics slot c of Sxx (C, P, P), Syx (C, D, P), Syy (C, D, D)."""
+    D = Y.shape[1]
+    P = X.shape[1]
+    for i in range(P):
+        xi = X[t, i]
+        for j in range(P):
+            Sxx[c, i, j] += xi * X[t, j]
+    for d in range(D):
+        yd = Y[t, d]
+        for i in range(P):
+            Syx[c, d, i] += yd * X[t, i]
+        for f in range(D):
+            Syy[c, d, f] += yd * Y[t, f]

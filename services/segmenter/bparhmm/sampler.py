@@ -6,12 +6,21 @@ sequential allocation and data-driven anchors (collapsed over eta and theta), et
 alpha/kappa, gamma, c, and finally compacts the feature ids. Frozen features (a skill
 library) keep their theta and are never split, merged or removed.
 
-Every move is one compiled call (services.segmenter.bparhmm.moves) working in place on
-capacity buffers: the live features are slots 0..K-1 of arrays sized Kc >= K, grown by
-doubling when a sweep could need more, so a sweep allocates nothing in Python. The per-step
-log-likelihood matrix ``ll`` (T, Kc) is updated incrementally: a birth computes one new
-column, a split copies one, compaction moves columns, and the theta move recomputes only the
-columns of the features it resampled.
+Every move is one compiled call working in place on capacity buffers: the live features are
+slots 0..K-1 of arrays sized Kc >= K, grown by doubling when a sweep could need more, so a
+sweep allocates nothing in Python. The moves take their inputs as the typed bundles of
+``bundles.py`` (data, prior, state, hyperparameters, scratch, settings) and live by topic:
+
+- ``feature_moves.py``: shared-feature flips, unique-feature birth/death (F, z summed out);
+- ``gibbs_moves.py``: z, eta and theta from their conditionals;
+- ``split_merge.py``: split-merge with sequential allocation; anchors in ``anchors.py``;
+- ``joint.py``: the collapsed joint log p(F, z, y) the chain keeps its best sample by;
+- ``hmm.py``: the HMM passes they share (AR likelihoods, forward filtering, backward sampling).
+
+The per-step log-likelihood matrix ``ll`` (T, Kc) is updated incrementally: a birth computes
+one new column, a split copies one, compaction moves columns, and the theta move recomputes
+only the columns of the features it resampled. The alpha/kappa, gamma and c moves run here,
+in Python.
 
 Randomness: the chain's numpy Generator is the only seed. Before each sweep it draws the
 seed of numba's internal generator, which the compiled moves use, so a chain is a pure
@@ -29,7 +38,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.segmenter.bparhmm import anchors, kernels, linalg_jit, mniw, moves
+from services.segmenter.bparhmm import (
+    anchors,
+    feature_moves,
+    gibbs_moves,
+    hmm,
+    joint,
+    linalg_jit,
+    mniw,
+    split_merge,
+)
+from services.segmenter.bparhmm.bundles import (
+    ARSteps,
+    BirthSettings,
+    EmissionPrior,
+    FeatureState,
+    Hyper,
+    SplitMergeSettings,
+    SweepScratch,
+)
 from services.segmenter.bparhmm.config import SamplerConfig
 from services.segmenter.errors import ConfigError, InputDataError
 
@@ -174,6 +201,28 @@ def _log_gamma_pdf(x: float, shape: float, rate: float) -> float:
 _SEED_SPAN = 2 ** 32
 
 
+def build_emission_prior(prior: mniw.MNIW, *, n_steps: int) -> EmissionPrior:
+    """The prior in the forms the compiled moves use; the predictive table covers n_steps + 2
+    allocated steps."""
+    D = prior.dim
+    LK0 = np.ascontiguousarray(mniw.chol(prior.K))
+    LS0 = np.ascontiguousarray(mniw.chol(prior.S))
+    ldK0 = float(2.0 * np.log(np.diag(LK0)).sum())
+    ldS0 = float(2.0 * np.log(np.diag(LS0)).sum())
+    nu0 = float(prior.nu)
+    return EmissionPrior(
+        M0=np.ascontiguousarray(prior.M, dtype=np.float64),
+        K0=np.ascontiguousarray(prior.K, dtype=np.float64),
+        M0K0=np.ascontiguousarray(prior.M @ prior.K),
+        M0K0M0=np.ascontiguousarray(prior.M @ prior.K @ prior.M.T),
+        S0=np.ascontiguousarray(prior.S, dtype=np.float64),
+        nu0=nu0, chol_K0=LK0, logdet_K0=ldK0, chol_S0=LS0, logdet_S0=ldS0,
+        K0_inv=np.ascontiguousarray(np.linalg.inv(prior.K)),
+        S0_inv=np.ascontiguousarray(np.linalg.inv(prior.S)),
+        logml_const=0.5 * D * ldK0 + 0.5 * prior.nu * ldS0 - mniw.multigammaln(0.5 * prior.nu, D),
+        predictive_lgamma=split_merge.predictive_table(nu0, D, n_steps + 2))
+
+
 class Sampler:
     """One MCMC chain. Call `sweep()` repeatedly; read `state` and `joint_log_prob()`."""
 
@@ -184,55 +233,44 @@ class Sampler:
         self.rng = rng
         self.prior = prior if prior is not None else build_prior(config, data)
         self.n_lib = 0 if library is None else int(library.n_sequences)
-        p = self.prior
-        D, P = p.dim, p.regressors
-        self._D, self._P = D, P
-        self._M0 = np.ascontiguousarray(p.M, dtype=np.float64)
-        self._K0 = np.ascontiguousarray(p.K, dtype=np.float64)
-        self._S0 = np.ascontiguousarray(p.S, dtype=np.float64)
-        self._nu0 = float(p.nu)
-        self._M0K0 = np.ascontiguousarray(p.M @ p.K)
-        self._M0K0M0 = np.ascontiguousarray(p.M @ p.K @ p.M.T)
-        self._LK0 = np.ascontiguousarray(mniw.chol(p.K))
-        self._LS0 = np.ascontiguousarray(mniw.chol(p.S))
-        self._ldK0 = float(2.0 * np.log(np.diag(self._LK0)).sum())
-        self._ldS0 = float(2.0 * np.log(np.diag(self._LS0)).sum())
-        self._const0 = 0.5 * D * self._ldK0 + 0.5 * p.nu * self._ldS0 - mniw.multigammaln(0.5 * p.nu, D)
-        self._K0inv = np.ascontiguousarray(np.linalg.inv(p.K))
-        self._S0inv = np.ascontiguousarray(np.linalg.inv(p.S))
-        self._lgd = kernels.predictive_table(self._nu0, D, int(data.Y.shape[0]) + 2)
+        self._D, self._P = self.prior.dim, self.prior.regressors
+        self._emission_prior = build_emission_prior(self.prior, n_steps=int(data.Y.shape[0]))
         lengths = np.diff(data.starts)
-        self._seq_of = np.repeat(np.arange(data.n_seq, dtype=np.int64), lengths)
+        self._steps = ARSteps(Y=data.Y, X=data.X, starts=data.starts, is_first=data.is_first,
+                              seq_of=np.repeat(np.arange(data.n_seq, dtype=np.int64), lengths))
         if config.anchor_mode == "data" and data.Y.shape[0] > 2:
-            self._emb, self._bw2 = anchors.anchor_embedding(
+            emb, bw2 = anchors.anchor_embedding(
                 data.Y, data.X, data.starts, half=config.anchor_window_half, ridge=config.k0,
                 components=config.anchor_components, bandwidth_frac=config.anchor_bandwidth)
         else:
-            self._emb, self._bw2 = np.zeros((data.Y.shape[0], 1)), 0.0
-        self._seq_ll = np.full(data.n_seq, np.nan)
+            emb, bw2 = np.zeros((data.Y.shape[0], 1)), 0.0
+        self._split_merge_settings = SplitMergeSettings(
+            tries=int(config.split_merge_tries), data_anchors=bw2 > 0.0, anchor_embedding=emb,
+            anchor_bandwidth2=float(bw2), anchor_uniform_mix=float(config.anchor_uniform_mix))
+        lo, hi = config.birth_window_steps
+        self._birth_settings = BirthSettings(window_min_steps=int(lo), window_max_steps=int(hi),
+                                             prior_mix=float(config.birth_prior_mix))
+        self._seq_loglik = np.full(data.n_seq, np.nan)
         self._stats_fresh = False
         self.moves = MoveStats()
         self._init_state(library)
 
     # ------------------------------------------------------------------ buffers
-    def _allocate(self, cap: int) -> None:
+    def _allocate(self, cap: int, z: np.ndarray) -> None:
+        """New capacity buffers of ``cap`` feature slots (``buffers``, the statistics in the
+        scratch); z (T,) int64 is kept as it is."""
         N, T = self.data.n_seq, self.data.Y.shape[0]
         D, P = self._D, self._P
         self._cap = cap
-        self._F = np.zeros((N, cap), bool)
-        self._eta = np.ones((N, cap, cap))
-        self._A = np.zeros((cap, D, P))
-        self._Sigma = np.zeros((cap, D, D))
-        self._L_inv = np.zeros((cap, D, D))
-        self._logdet = np.zeros(cap)
-        self._frozen = np.zeros(cap, bool)
-        self._lib_counts = np.zeros(cap)
-        self._lib_index = np.full(cap, -1, np.int64)
-        self._ll = np.zeros((T, cap))
-        self._Sxx = np.zeros((cap, P, P))
-        self._Syx = np.zeros((cap, D, P))
-        self._Syy = np.zeros((cap, D, D))
-        self._cnt = np.zeros(cap)
+        #: the chain's state as capacity buffers (live slots 0..K-1), what the moves edit
+        self.buffers = FeatureState(
+            F=np.zeros((N, cap), bool), eta=np.ones((N, cap, cap)), A=np.zeros((cap, D, P)),
+            Sigma=np.zeros((cap, D, D)), L_inv=np.zeros((cap, D, D)), logdet_sigma=np.zeros(cap),
+            frozen=np.zeros(cap, bool), lib_counts=np.zeros(cap), lib_index=np.full(cap, -1, np.int64),
+            ll=np.zeros((T, cap)), z=z)
+        self._scratch = SweepScratch(
+            seq_loglik=self._seq_loglik, Sxx=np.zeros((cap, P, P)), Syx=np.zeros((cap, D, P)),
+            Syy=np.zeros((cap, D, D)), count=np.zeros(cap))
 
     def _ensure_capacity(self, need: int) -> None:
         """Grow every per-feature buffer (doubling) so that at least ``need`` slots exist."""
@@ -240,25 +278,28 @@ class Sampler:
             return
         cap = max(need, 2 * self._cap)
         K = self.K
-        old = (self._F, self._eta, self._A, self._Sigma, self._L_inv, self._logdet, self._frozen,
-               self._lib_counts, self._lib_index, self._ll)
-        self._allocate(cap)
-        F, eta, A, Sigma, L_inv, logdet, frozen, lib_counts, lib_index, ll = old
-        self._F[:, :K] = F[:, :K]
-        self._eta[:, :K, :K] = eta[:, :K, :K]
-        self._A[:K], self._Sigma[:K], self._L_inv[:K] = A[:K], Sigma[:K], L_inv[:K]
-        self._logdet[:K], self._frozen[:K] = logdet[:K], frozen[:K]
-        self._lib_counts[:K], self._lib_index[:K] = lib_counts[:K], lib_index[:K]
-        self._ll[:, :K] = ll[:, :K]
+        old = self.buffers
+        self._allocate(cap, old.z)
+        new = self.buffers
+        new.F[:, :K] = old.F[:, :K]
+        new.eta[:, :K, :K] = old.eta[:, :K, :K]
+        for name in ("A", "Sigma", "L_inv", "logdet_sigma", "frozen", "lib_counts", "lib_index"):
+            getattr(new, name)[:K] = getattr(old, name)[:K]
+        new.ll[:, :K] = old.ll[:, :K]
+
+    @property
+    def z(self) -> np.ndarray:
+        """(T,) int64 feature id of every AR step (the buffer itself)."""
+        return self.buffers.z
 
     @property
     def state(self) -> ChainState:
         """The live state as views into the buffers (use ``.copy()`` to keep it)."""
-        K = self.K
+        K, b = self.K, self.buffers
         return ChainState(
-            F=self._F[:, :K], eta=self._eta[:, :K, :K], A=self._A[:K], Sigma=self._Sigma[:K],
-            frozen=self._frozen[:K], lib_counts=self._lib_counts[:K], lib_index=self._lib_index[:K],
-            z=self.z, alpha=self.alpha, kappa=self.kappa, gamma=self.gamma, c=self.c)
+            F=b.F[:, :K], eta=b.eta[:, :K, :K], A=b.A[:K], Sigma=b.Sigma[:K],
+            frozen=b.frozen[:K], lib_counts=b.lib_counts[:K], lib_index=b.lib_index[:K],
+            z=b.z, alpha=self.alpha, kappa=self.kappa, gamma=self.gamma, c=self.c)
 
     @property
     def n_all(self) -> int:
@@ -267,7 +308,12 @@ class Sampler:
     @property
     def ll(self) -> np.ndarray:
         """(T, K) per-step AR log-likelihood of every live feature."""
-        return self._ll[:, : self.K]
+        return self.buffers.ll[:, : self.K]
+
+    def _hyper(self, *, c: float | None = None) -> Hyper:
+        """The hyperparameters as the compiled moves take them (``c`` replaces the current c)."""
+        return Hyper(alpha=float(self.alpha), kappa=float(self.kappa), gamma=float(self.gamma),
+                     c=float(self.c if c is None else c), ibp_rows=float(self.n_all))
 
     def _seed_numba(self) -> None:
         linalg_jit.seed(int(self.rng.integers(_SEED_SPAN)))
@@ -278,8 +324,9 @@ class Sampler:
         N = data.n_seq
         L = 0 if library is None else len(library.ids)
         K = L + cfg.init_features
-        self._allocate(max(16, 2 * (K + N + cfg.split_merge_tries)))
-        z = np.empty(data.Y.shape[0], np.int64)
+        self._allocate(max(16, 2 * (K + N + cfg.split_merge_tries)), np.empty(data.Y.shape[0], np.int64))
+        b = self.buffers
+        z = b.z
         for i in range(N):
             sl = data.seq(i)
             n = sl.stop - sl.start
@@ -288,22 +335,21 @@ class Sampler:
                 length = int(rng.geometric(1.0 / cfg.init_block_steps))
                 z[sl.start + t: sl.start + t + length] = L + int(rng.integers(cfg.init_features))
                 t += length
-        self.z = z
         self.K = K
         self.alpha, self.kappa, self.gamma, self.c = cfg.alpha, cfg.kappa, cfg.gamma, cfg.c
-        self._F[:, :K] = True
+        b.F[:, :K] = True
         if L:
-            self._A[:L] = library.A
-            self._Sigma[:L] = library.Sigma
+            b.A[:L] = library.A
+            b.Sigma[:L] = library.Sigma
             for k in range(L):
                 Lk = mniw.chol(library.Sigma[k])
-                self._L_inv[k] = np.linalg.inv(Lk)
-                self._logdet[k] = 2.0 * np.log(np.diag(Lk)).sum()
-            self._frozen[:L] = True
-            self._lib_counts[:L] = library.usage
-            self._lib_index[:L] = np.arange(L)
-            moves.refresh_loglik(data.Y, data.X, self._A, self._L_inv, self._logdet, self._ll,
-                                 0, L, 0, data.Y.shape[0])
+                b.L_inv[k] = np.linalg.inv(Lk)
+                b.logdet_sigma[k] = 2.0 * np.log(np.diag(Lk)).sum()
+            b.frozen[:L] = True
+            b.lib_counts[:L] = library.usage
+            b.lib_index[:L] = np.arange(L)
+            hmm.refresh_loglik(data.Y, data.X, b.A, b.L_inv, b.logdet_sigma, b.ll,
+                               k_lo=0, k_hi=L, t_lo=0, t_hi=data.Y.shape[0])
         self._seed_numba()
         self._theta()
         self._sample_eta()
@@ -320,20 +366,21 @@ class Sampler:
         T = self.data.Y.shape[0]
         if z.shape != (T,) or z.dtype.kind not in "iu" or (T and z.min() < 0):
             raise ConfigError(f"labels must be {T} non-negative integers, one per AR step")
-        if self._frozen[: self.K].any():
+        if self.buffers.frozen[: self.K].any():
             raise ConfigError("start_from_labels does not combine with frozen library skills")
         _, dense = np.unique(z, return_inverse=True)
         K = int(dense.max()) + 1 if T else 0
         self._ensure_sweep_capacity(K)
-        self.z = dense.astype(np.int64)
+        b = self.buffers
+        b.z[:] = dense
         self.K = K
-        self._F[:] = False
+        b.F[:] = False
         for i in range(self.data.n_seq):
-            self._F[i, np.unique(self.z[self.data.seq(i)])] = True
-        self._frozen[:] = False
-        self._lib_counts[:] = 0.0
-        self._lib_index[:] = -1
-        self._seq_ll[:] = np.nan
+            b.F[i, np.unique(b.z[self.data.seq(i)])] = True
+        b.frozen[:] = False
+        b.lib_counts[:] = 0.0
+        b.lib_index[:] = -1
+        self._seq_loglik[:] = np.nan
         self._seed_numba()
         self._theta()
         self._sample_eta()
@@ -363,23 +410,21 @@ class Sampler:
         self._seed_numba()
         self._stats_fresh = False
         self._ensure_sweep_capacity(self.K)
-        self._seq_ll[:] = np.nan
+        self._seq_loglik[:] = np.nan
 
     def _ensure_sweep_capacity(self, K: int) -> None:
         """Room for one sweep from K features: a birth per sequence and a split per try."""
         self._ensure_capacity(K + self.data.n_seq + self.cfg.split_merge_tries + 1)
 
     def _sample_shared(self) -> None:
-        data = self.data
-        acc, prop = moves.shared_moves(self._ll, data.starts, self._eta, self._F, self.K,
-                                       self._lib_counts, self.n_all + self.c - 1.0, self._seq_ll)
+        acc, prop = feature_moves.shared_moves(self._steps, self.buffers, self.K, self._hyper(), self._scratch)
         self.moves.add("shared", acc, prop)
 
     def _sample_z(self) -> None:
-        moves.z_moves(self._ll, self.data.starts, self._eta, self._F, self.K, self.z)
+        gibbs_moves.z_moves(self._steps, self.buffers, self.K)
 
     def _sample_eta(self) -> None:
-        moves.eta_moves(self.z, self.data.starts, self._F, self.K, self._eta, self.alpha, self.kappa)
+        gibbs_moves.eta_moves(self._steps, self.buffers, self.K, self._hyper())
 
     def _sample_hyper(self) -> None:
         cfg = self.cfg
@@ -391,47 +436,32 @@ class Sampler:
             self._sample_c()
 
     def _unique(self) -> None:
-        cfg, data = self.cfg, self.data
-        lo, hi = cfg.birth_window_steps
-        K, ba, bp, da, dp = moves.unique_moves(
-            data.Y, data.X, data.starts, self._ll, self._eta, self._F, self._A, self._Sigma,
-            self._L_inv, self._logdet, self._frozen, self._lib_counts, self._lib_index, self.K,
-            float(self.n_all), self.gamma, self.c, self.alpha, self.kappa, self._seq_ll, int(lo), int(hi),
-            float(cfg.birth_prior_mix), self._M0, self._K0, self._M0K0, self._M0K0M0, self._S0,
-            self._nu0, self._LK0, self._ldK0, self._LS0, self._ldS0)
+        K, ba, bp, da, dp = feature_moves.unique_moves(
+            self._steps, self._emission_prior, self.buffers, self.K, self._hyper(), self._scratch,
+            self._birth_settings)
         self.K = int(K)
         self.moves.add("birth", ba, bp)
         self.moves.add("death", da, dp)
 
     def _split_merge(self) -> None:
-        cfg, data = self.cfg, self.data
-        K, sa, sp, ma, mp = moves.split_merge_moves(
-            data.Y, data.X, data.starts, data.is_first, self._seq_of, self.z, self._F, self.K,
-            self._frozen, self._lib_counts, self._lib_index, self._A, self._Sigma, self._L_inv,
-            self._logdet, self._ll, self._eta, float(self.n_all), self.alpha, self.kappa, self.gamma,
-            self.c, int(cfg.split_merge_tries), self._bw2 > 0.0, self._emb, float(self._bw2), float(cfg.anchor_uniform_mix),
-            self._K0, self._M0K0, self._M0K0M0, self._S0, self._nu0, self._const0, self._K0inv,
-            self._M0, self._S0inv, self._ldS0, self._lgd)
+        K, sa, sp, ma, mp = split_merge.split_merge_moves(
+            self._steps, self._emission_prior, self.buffers, self.K, self._hyper(), self._split_merge_settings)
         self.K = int(K)
         self.moves.add("split", sa, sp)
         self.moves.add("merge", ma, mp)
 
     def _theta(self) -> None:
-        data = self.data
-        moves.theta_moves(data.Y, data.X, self.z, self.K, self._frozen, self._A, self._Sigma,
-                          self._L_inv, self._logdet, self._ll, self._Sxx, self._Syx, self._Syy,
-                          self._cnt, self._K0, self._M0K0, self._M0K0M0, self._S0, self._nu0)
+        gibbs_moves.theta_moves(self._steps, self._emission_prior, self.buffers, self.K, self._scratch)
         self._stats_fresh = True  # the statistics buffers now describe the current z
 
     # ------------------------------------------------------------------ hyperparameters
     def log_p_features(self, *, c: float | None = None) -> float:
         """log p(F) of the unordered feature set under the two-parameter IBP (library rows included)."""
-        return float(moves.log_p_features(self._F, self.K, self._lib_counts, self.n_all, self.gamma,
-                                          self.c if c is None else c))
+        return float(joint.log_p_features(self.buffers, self.K, self._hyper(c=c)))
 
     def _sample_alpha_kappa(self) -> None:
         cfg, rng = self.cfg, self.rng
-        sd, nd, so, no = moves.eta_log_sums(self._F, self.K, self._eta)
+        sd, nd, so, no = gibbs_moves.eta_log_sums(self.buffers, self.K)
 
         def log_target(alpha: float, kappa: float) -> float:
             return ((alpha + kappa - 1) * sd - nd * math.lgamma(alpha + kappa)
@@ -456,7 +486,7 @@ class Sampler:
                 setattr(self, which, prop)
 
     def _k_plus(self) -> int:
-        m = self._F[:, : self.K].sum(axis=0) + self._lib_counts[: self.K]
+        m = self.buffers.F[:, : self.K].sum(axis=0) + self.buffers.lib_counts[: self.K]
         return int(np.sum(m > 0))
 
     def _sample_gamma(self) -> None:
@@ -477,34 +507,32 @@ class Sampler:
     # ------------------------------------------------------------------ bookkeeping
     def _compact(self) -> None:
         """Drop features nobody owns (frozen ones stay) and renumber the ids densely."""
-        K = self.K
-        keep = self._F[:, :K].any(axis=0) | self._frozen[:K]
+        K, b, s = self.K, self.buffers, self._scratch
+        keep = b.F[:, :K].any(axis=0) | b.frozen[:K]
         if keep.all():
             return
         idx = np.flatnonzero(keep)
         n = idx.shape[0]
         remap = np.full(K, -1, np.int64)
         remap[idx] = np.arange(n)
-        self.z[:] = remap[self.z]
-        self._F[:, :n] = self._F[:, idx]
-        self._F[:, n:K] = False
-        self._eta[:, :n, :n] = self._eta[:, idx][:, :, idx]
-        for buf in (self._A, self._Sigma, self._L_inv, self._logdet, self._frozen, self._lib_counts,
-                    self._lib_index, self._Sxx, self._Syx, self._Syy, self._cnt):
+        b.z[:] = remap[b.z]
+        b.F[:, :n] = b.F[:, idx]
+        b.F[:, n:K] = False
+        b.eta[:, :n, :n] = b.eta[:, idx][:, :, idx]
+        for buf in (b.A, b.Sigma, b.L_inv, b.logdet_sigma, b.frozen, b.lib_counts, b.lib_index,
+                    s.Sxx, s.Syx, s.Syy, s.count):
             buf[:n] = buf[idx]
-        self._ll[:, :n] = self._ll[:, idx]
+        b.ll[:, :n] = b.ll[:, idx]
         self.K = n
 
     def joint_log_prob(self) -> float:
         """Collapsed log p(F, z, y, alpha, kappa, gamma, c): eta and theta integrated out,
         frozen features scored with their fixed theta; hyperparameters held fixed contribute
         no prior term. Label-permutation invariant."""
-        cfg, data = self.cfg, self.data
-        total = float(moves.collapsed_log_prob(
-            data.Y, data.X, data.starts, self.z, self._F, self.K, self._frozen, self._lib_counts,
-            self._ll, float(self.n_all), self.alpha, self.kappa, self.gamma, self.c, self._Sxx,
-            self._Syx, self._Syy, self._cnt, self._stats_fresh, self._K0, self._M0K0, self._M0K0M0, self._S0,
-            self._nu0, self._const0))
+        cfg = self.cfg
+        total = float(joint.collapsed_log_prob(
+            self._steps, self._emission_prior, self.buffers, self.K, self._hyper(), self._scratch,
+            self._stats_fresh))
         # a hyperparameter held fixed (its move off, or 0, where its MH never moves) is a
         # constant, not a random variable: no prior term (kappa = 0 has no Gamma density).
         # One sum, in this order, so that results stay bit-identical with earlier recordings.
