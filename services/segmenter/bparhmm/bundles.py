@@ -6,25 +6,31 @@ or the subset of it that it reads, always in this order:
 - ``data`` (:class:`ARSteps`): the stacked AR steps of all sequences, fixed for a chain.
 - ``prior`` (:class:`EmissionPrior`): the MNIW emission prior in the forms the moves use,
   fixed for a chain.
-- ``state`` (:class:`FeatureState`): the chain's capacity buffers, edited in place. Only
+- ``state`` (:class:`ChainBuffers`): the chain's capacity buffers, edited in place. Only
   the first ``K`` feature slots are live; a move that adds features (birth, split) writes
   slot ``K`` and returns the new count, so the caller guarantees Kc >= K + (features one call
   can add). ``K`` is passed beside the bundle because a NamedTuple is immutable.
-- ``hyper`` (:class:`Hyper`): the scalar hyperparameters, read only (the sampler updates
-  them in Python between moves).
+- ``hyper`` (:class:`Hyperparameters`): the scalar hyperparameters, read only (the sampler
+  updates them in Python between moves).
 - ``scratch`` (:class:`SweepScratch`): caller-owned work buffers that carry results from
   one move to the next within a sweep (per-sequence log-likelihoods, per-feature statistics).
   Short-lived temporaries of one call (a few (D, D) or (T,) arrays) stay local to the move.
 - ``settings`` (:class:`BirthSettings`, :class:`SplitMergeSettings`): the move's knobs.
 
 Why NamedTuples: numba compiles them as plain structs (field access is free, no boxing in
-the loops) and, unlike jitclass instances, functions taking them can be cached on disk
-(``cache=True``); the classes live at module level so the cache can name them. A bundle's
-type is part of a compiled signature: keep field dtypes and layouts fixed (C-contiguous
-float64 arrays unless a field says otherwise, Python floats / ints for scalars), or numba
-compiles another specialisation. Compiled functions take positional-or-keyword parameters
-only (numba 0.68 cannot bind a call from compiled code to keyword-only parameters); call
-sites name the arguments a reader could not tell apart, e.g. ``refresh_loglik(..., k_lo=k,
+the loops), and functions taking them are cached on disk (``cache=True``) like functions
+taking arrays. Functions taking jitclass instances are not: the instance type carries the
+class's id, which differs in every process, so each process would compile them again (and
+add one more cache file). Structured arrays cannot hold arrays of different shapes.
+
+The cache index pickles the bundle classes by module and name, so they live at module level;
+after renaming or moving one, numba fails to load the stale index (AttributeError, not a
+cache miss): delete the ``*.nbi`` / ``*.nbc`` files in ``__pycache__`` then. A bundle's type
+is part of a compiled signature: keep field dtypes and layouts fixed (C-contiguous float64
+arrays unless a field says otherwise, Python floats / ints for scalars), or numba compiles
+another specialisation. Compiled functions take positional-or-keyword parameters only
+(numba 0.68 cannot bind a call from compiled code to keyword-only parameters); call sites
+name the arguments a reader could not tell apart, e.g. ``refresh_loglik(..., k_lo=k,
 k_hi=j, t_lo=0, t_hi=T)``.
 
 Shapes: N sequences, T stacked AR steps, D output dims, P regressors, Kc feature capacity,
@@ -85,7 +91,7 @@ class EmissionPrior(NamedTuple):
     predictive_lgamma: np.ndarray
 
 
-class FeatureState(NamedTuple):
+class ChainBuffers(NamedTuple):
     """The chain's state as capacity buffers (live feature slots 0..K-1), edited in place."""
 
     #: (N, Kc) bool: sequence i owns feature k
@@ -112,8 +118,8 @@ class FeatureState(NamedTuple):
     z: np.ndarray
 
 
-class Hyper(NamedTuple):
-    """Scalar hyperparameters (floats)."""
+class Hyperparameters(NamedTuple):
+    """The scalar hyperparameters (floats) and the IBP's row count."""
 
     #: transition concentration
     alpha: float

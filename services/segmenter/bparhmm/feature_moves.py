@@ -3,7 +3,7 @@ features and reversible-jump birth/death of unique ones, both with z summed out 
 pass (docs/algorithms.md section 3, sweep steps 1 and 2).
 
 Each move runs over all sequences in one compiled call and edits ``state``
-(bundles.FeatureState, live slots 0..K-1) in place; a birth writes slot K, so the caller
+(bundles.ChainBuffers, live slots 0..K-1) in place; a birth writes slot K, so the caller
 guarantees Kc >= K + N. Randomness: numba's internal generator, seeded by the sampler before
 every sweep.
 """

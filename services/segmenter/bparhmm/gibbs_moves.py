@@ -3,7 +3,7 @@ exact conditionals, plus the eta sums the alpha/kappa MH (in sampler.py) needs a
 prior draws of a new feature's transition weights (birth and split use them).
 
 Each move runs over all sequences in one compiled call and edits ``state``
-(bundles.FeatureState, live slots 0..K-1) in place. Randomness: numba's internal generator,
+(bundles.ChainBuffers, live slots 0..K-1) in place. Randomness: numba's internal generator,
 seeded by the sampler before every sweep.
 """
 

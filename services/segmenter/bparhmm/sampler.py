@@ -51,9 +51,9 @@ from services.segmenter.bparhmm import (
 from services.segmenter.bparhmm.bundles import (
     ARSteps,
     BirthSettings,
+    ChainBuffers,
     EmissionPrior,
-    FeatureState,
-    Hyper,
+    Hyperparameters,
     SplitMergeSettings,
     SweepScratch,
 )
@@ -263,7 +263,7 @@ class Sampler:
         D, P = self._D, self._P
         self._cap = cap
         #: the chain's state as capacity buffers (live slots 0..K-1), what the moves edit
-        self.buffers = FeatureState(
+        self.buffers = ChainBuffers(
             F=np.zeros((N, cap), bool), eta=np.ones((N, cap, cap)), A=np.zeros((cap, D, P)),
             Sigma=np.zeros((cap, D, D)), L_inv=np.zeros((cap, D, D)), logdet_sigma=np.zeros(cap),
             frozen=np.zeros(cap, bool), lib_counts=np.zeros(cap), lib_index=np.full(cap, -1, np.int64),
@@ -310,10 +310,10 @@ class Sampler:
         """(T, K) per-step AR log-likelihood of every live feature."""
         return self.buffers.ll[:, : self.K]
 
-    def _hyper(self, *, c: float | None = None) -> Hyper:
+    def _hyper(self, *, c: float | None = None) -> Hyperparameters:
         """The hyperparameters as the compiled moves take them (``c`` replaces the current c)."""
-        return Hyper(alpha=float(self.alpha), kappa=float(self.kappa), gamma=float(self.gamma),
-                     c=float(self.c if c is None else c), ibp_rows=float(self.n_all))
+        return Hyperparameters(alpha=float(self.alpha), kappa=float(self.kappa), gamma=float(self.gamma),
+                               c=float(self.c if c is None else c), ibp_rows=float(self.n_all))
 
     def _seed_numba(self) -> None:
         linalg_jit.seed(int(self.rng.integers(_SEED_SPAN)))
@@ -417,7 +417,8 @@ class Sampler:
         self._ensure_capacity(K + self.data.n_seq + self.cfg.split_merge_tries + 1)
 
     def _sample_shared(self) -> None:
-        acc, prop = feature_moves.shared_moves(self._steps, self.buffers, self.K, self._hyper(), self._scratch)
+        acc, prop = feature_moves.shared_moves(self._steps, self.buffers, self.K, self._hyper(),
+                                               self._scratch)
         self.moves.add("shared", acc, prop)
 
     def _sample_z(self) -> None:
@@ -445,7 +446,8 @@ class Sampler:
 
     def _split_merge(self) -> None:
         K, sa, sp, ma, mp = split_merge.split_merge_moves(
-            self._steps, self._emission_prior, self.buffers, self.K, self._hyper(), self._split_merge_settings)
+            self._steps, self._emission_prior, self.buffers, self.K, self._hyper(),
+            self._split_merge_settings)
         self.K = int(K)
         self.moves.add("split", sa, sp)
         self.moves.add("merge", ma, mp)

@@ -297,9 +297,9 @@ def pair_add(c, Y, X, t, pair, lgd):
 def sequential_allocation(data, prior, hyper, plan):
     """Sequential allocation of the steps of one feature into two (Hughes et al. 2012).
 
-    data (bundles.ARSteps), prior (bundles.EmissionPrior), hyper (bundles.Hyper: alpha and
-    kappa weigh the sticky transition counts), plan (AllocationPlan: the steps, options and
-    anchors; plan.labels receives the allocation). The proposal uses exact MNIW predictives,
+    data (bundles.ARSteps), prior (bundles.EmissionPrior), hyper (bundles.Hyperparameters:
+    alpha and kappa weigh the sticky transition counts), plan (AllocationPlan: the steps,
+    options and anchors; plan.labels receives the allocation). The proposal uses exact MNIW predictives,
     updated by rank-one steps after every step.
     Returns (log q, options (S,), logml a, logml b, logml merged).
     """
@@ -441,7 +441,7 @@ def sequential_allocation(data, prior, hyper, plan):
 @njit(cache=True)
 def split_merge_moves(data, prior, state, K, hyper, settings):
     """Split-merge with sequential allocation (Hughes et al. 2012), ``settings.tries``
-    proposals, editing state (bundles.FeatureState) in place.
+    proposals, editing state (bundles.ChainBuffers) in place.
 
     Anchors: t1 uniform; t2 from draw_anchor_partner when settings.data_anchors (its proposal
     probability, which depends on z, enters the ratio for both directions), else uniform
