@@ -2,24 +2,25 @@
 # `lfd up` runs the same services as local processes from this file (tools/launcher.py):
 # the commands, dependencies, health check and stop grace periods below are the single
 # source of truth. Only the network variables (LFD_ROUTER, LFD_ROUTER_LISTEN) differ
-# locally, where everything binds to loopback.
+# locally, where everything binds to loopback. LFD_LOGS (default ./logs) is the folder the
+# recordings land in, LFD_ROUTER_PORT (default 7447) the router's port on the host.
 name: lfd
 
 x-lfd-base: &lfd-base
+  # one image for every service, built once (by the router's `build`), local: never pulled
   image: lfd:latest
-  build:
-    context: .
-    dockerfile: deploy/Dockerfile
+  pull_policy: never
   working_dir: /app
   environment:
     LFD_ROUTER: tcp/router:7447
     LFD_SESSION: ${LFD_SESSION:-default}
     LFD_LOG_DIR: /app/logs
   volumes:
-    - ./logs:/app/logs
+    - ${LFD_LOGS:-./logs}:/app/logs
   stop_signal: SIGTERM
   stop_grace_period: 10s
-  restart: "no"
+  # `lfd up` restarts a crashed service as docker does (tools/supervisor.py: backoff 1-30 s)
+  restart: on-failure
 
 x-lfd-service: &lfd-service
   <<: *lfd-base
@@ -30,16 +31,23 @@ x-lfd-service: &lfd-service
 services:
   router:
     <<: *lfd-base
+    build:
+      context: .
+      dockerfile: deploy/Dockerfile
+      args:
+        # without a registry: deploy/base-image.sh, then LFD_BASE_IMAGE=lfd-base:bookworm
+        BASE: ${LFD_BASE_IMAGE:-python:3.11-slim-bookworm}
     command: ["python", "-m", "services.router"]
     environment:
       LFD_ROUTER: tcp/127.0.0.1:7447
       LFD_ROUTER_LISTEN: tcp/0.0.0.0:7447
     ports:
-      - "127.0.0.1:7447:7447"
+      - "127.0.0.1:${LFD_ROUTER_PORT:-7447}:7447"
     healthcheck:
       test: ["CMD", "python", "-m", "services.router", "--check"]
       interval: 2s
-      timeout: 5s
+      # a Python start and a Zenoh session: seconds on a loaded machine (5 s was not enough at load 25)
+      timeout: 20s
       retries: 15
       start_period: 2s
 
@@ -51,8 +59,9 @@ services:
 
   viewer:
     <<: *lfd-service
-    # Writes logs/<session>.rrd; `--serve` for the web viewer, `--viewer-url` for a native one.
-    command: ["python", "-m", "services.viewer", "--no-images"]
+    # Writes logs/<session>.rrd (open it with `rerun logs/<session>.rrd`); `--serve` for the
+    # web viewer, `--viewer-url` for a native one, `--no-images` for a smaller file.
+    command: ["python", "-m", "services.viewer"]
 
   simulator:
     <<: *lfd-service

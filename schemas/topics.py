@@ -20,6 +20,9 @@ ALIVE_PREFIX = f"{PREFIX}/alive"
 #: Per-process control queryables: ``lfd/v1/ctl/<service>/<name>``.
 CONTROL_PREFIX = f"{PREFIX}/ctl"
 
+#: Payloads above this size are refused unread and counted (a topic may allow more), bytes.
+DEFAULT_MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
+
 #: Every process of the stack, in start order.
 SERVICES: tuple[str, ...] = (
     "router",
@@ -45,6 +48,9 @@ class Topic:
     producers: tuple[str, ...]
     consumers: tuple[str, ...]
     description: str
+    #: a larger payload on this key is refused before parsing, and counted
+    max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES
+    since: str = "1.0"  #: the wire contract version that added the topic (a recording made before cannot hold it)
 
     @property
     def schema_name(self) -> str:
@@ -70,7 +76,9 @@ TELEOP_EVENT = Topic(
     ("segmenter", "planner", "executor"),
     "demonstration boundaries, arm switches, stop, corrections",
 )
-HEAD_IMAGE = Topic(_k("camera", "head"), m.CameraImage, ("simulator",), ("perception",), "head RGB-D frames, compressed")
+HEAD_IMAGE = Topic(
+    _k("camera", "head"), m.CameraImage, ("simulator",), ("perception",), "head RGB-D frames, compressed", 32 * 1024 * 1024
+)
 OBJECT_POSES = Topic(
     _k("perception", "objects"), m.ObjectPoses, ("perception",), ("segmenter", "planner"), "object poses from fiducials"
 )
@@ -88,6 +96,14 @@ SEGMENTATION = Topic(
 TASK_FSA = Topic(_k("planner", "fsa"), m.TaskFSA, ("planner",), (), "the learned task automaton")
 SKILL_REQUEST = Topic(_k("planner", "skill_request"), m.SkillRequest, ("planner",), ("executor", "segmenter"), "run this skill")
 PLANNER_STATUS = Topic(_k("planner", "status"), m.PlannerStatus, ("planner",), ("segmenter",), "planner state")
+PLANNER_DECISION = Topic(
+    _k("planner", "decision"),
+    m.PlannerDecision,
+    ("planner",),
+    (),
+    "every sequencing decision of a replay: node, candidates, distances, choice",
+    since="1.2",
+)
 DMP_PLAN = Topic(_k("executor", "plan"), m.DmpPlan, ("executor",), (), "the DMP plan being executed")
 EXECUTOR_STATUS = Topic(_k("executor", "status"), m.ExecutorStatus, ("executor",), ("planner",), "executor state")
 LOG = Topic(
@@ -96,6 +112,18 @@ LOG = Topic(
     ("simulator", "perception", "segmenter", "planner", "executor", "teleop", "recorder"),
     (),
     "warnings and errors of every process",
+)
+
+PRESENCE = Topic(
+    _k("bus", "presence"),
+    m.Presence,
+    ("router",),
+    ("planner",),
+    "a process joined or left the bus (its liveliness token, as a router saw it)",
+    since="1.2",
+)
+RECORDING_GAP = Topic(
+    _k("recorder", "gap"), m.RecordingGap, ("recorder",), (), "where the recording may miss messages (written by the recorder)", since="1.2"
 )
 
 TOPICS: tuple[Topic, ...] = (
@@ -115,9 +143,12 @@ TOPICS: tuple[Topic, ...] = (
     TASK_FSA,
     SKILL_REQUEST,
     PLANNER_STATUS,
+    PLANNER_DECISION,
     DMP_PLAN,
     EXECUTOR_STATUS,
     LOG,
+    PRESENCE,
+    RECORDING_GAP,
 )
 
 BY_KEY: dict[str, Topic] = {t.key: t for t in TOPICS}

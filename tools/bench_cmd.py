@@ -13,10 +13,13 @@ import sys
 #: benchmark name -> module
 BENCHMARKS: dict[str, str] = {
     "bus": "tools.bench_bus",
+    "load": "tools.bench_load",
     "sim": "tools.bench_sim",
     "perception": "tools.bench_perception",
     "segment": "tools.bench_segment",
     "dmp": "tools.bench_dmp",
+    "fsa": "tools.bench_fsa",
+    "skills": "tools.bench_skills",
 }
 
 

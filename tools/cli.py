@@ -27,13 +27,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("tools.record_cmd", "run the MCAP recorder alone"),
     "inspect": ("tools.inspect_cmd", "print topics, counts, rates and time range of an MCAP file"),
     "replay": ("tools.replay_cmd", "publish a recorded MCAP session back onto the bus"),
+    "view": ("tools.view_cmd", "draw a recorded session into a Rerun recording (.rrd; open it with `rerun FILE.rrd`)"),
     "teleop": ("tools.teleop_cmd", "send joystick, stop and correction events"),
     "teach": ("tools.teach_cmd", "run a scripted teacher against the running stack"),
     "markers": ("tools.markers_cmd", "write the simulated tasks' marker map for perception"),
     "segment": ("tools.segment_cmd", "segment demonstrations offline with the BP-AR-HMM"),
     "dmp": ("tools.dmp_cmd", "DMP utilities (`lfd dmp reproduce`)"),
+    "fsa": ("tools.fsa_cmd", "the task's finite-state automaton offline (`lfd fsa build`)"),
     "experiment": ("tools.experiment_cmd", "run a full learning experiment on the real stack"),
-    "bench": ("tools.bench_cmd", "benchmarks that print JSON (`lfd bench bus|sim|segment|dmp|perception`)"),
+    "bench": ("tools.bench_cmd", "benchmarks that print JSON (`lfd bench bus|load|sim|segment|dmp|perception|fsa|skills`)"),
     "demo": ("tools.demo_cmd", "the main job: start the stack, teach, learn, replay (what `make demo` runs)"),
 }
 

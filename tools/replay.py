@@ -19,9 +19,9 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from schemas.base import fields_since
+from schemas.base import fields_since, version_tuple
 from schemas.topics import BY_KEY, TOPICS, Topic, consumed_by, topic
-from services.recorder.mcap_io import RecordedMessage
+from services.recording import RecordedMessage
 
 
 class ReplayError(RuntimeError):
@@ -62,7 +62,7 @@ def build_items(messages: Sequence[RecordedMessage], selected: Sequence[Topic], 
     """The messages of ``selected`` topics in log order, from ``start_s`` seconds of sim time
     after the earliest selected stamp on.
 
-    ``messages`` must be in log order (as :func:`~services.recorder.mcap_io.read_recording`
+    ``messages`` must be in log order (as :func:`~services.recording.reader.read_recording`
     returns them). With ``start_s > 0`` replay begins at the first message (in log order)
     whose stamp reaches the start time; everything after it is replayed, so the order is kept.
     """
@@ -186,6 +186,18 @@ def not_recorded_fields(topics: Sequence[Topic], recorded_version: str | None) -
         return {t.key: f for t in topics if (f := fields_since(t.model, recorded_version))}
     except ValueError:
         return {}
+
+
+def topics_after(topics: Sequence[Topic], recorded_version: str | None) -> list[Topic]:
+    """The topics added to the wire contract after ``recorded_version`` (``Topic.since``): a
+    recording made before them cannot hold them, so they are not compared."""
+    if recorded_version is None:
+        return []
+    try:
+        recorded = version_tuple(recorded_version)
+        return [t for t in topics if version_tuple(t.since) > recorded]
+    except ValueError:
+        return []
 
 
 def diff_values(recorded: Any, replayed: Any, path: str = "") -> Iterator[tuple[str, Any, Any]]:

@@ -42,14 +42,13 @@ def load_demonstrations(path: str | Path) -> list:
     """Demonstrations of a recorded session: the recorded ones, else assembled from its inputs."""
     from schemas import messages as m
     from schemas import topics as T
-    from services.recorder.errors import RecorderError
-    from services.recorder.mcap_io import read_recording
+    from services.recording import RecordingError, read_recording
     from services.segmenter.assembly import DemoAssembler
     from services.segmenter.errors import InputDataError
 
     try:
         recording = read_recording(Path(path))
-    except (RecorderError, OSError) as exc:
+    except (RecordingError, OSError) as exc:
         raise InputDataError(f"{path}: {exc}") from None
     wanted = {T.DEMONSTRATION.key} | {t.key for t in T.consumed_by("segmenter")}
     decoded = []
@@ -197,7 +196,8 @@ def _run_sessions(args: argparse.Namespace) -> int:
         config = sampler_config(service.sampler.model_dump(), args.settings, order=args.order,
                                 iterations=args.iters, chains=args.chains, workers=args.workers)
         seg = segment_demonstrations(demos, sampler=config, preprocess=service.preprocess, frames=service.frames,
-                                     min_segment_samples=service.min_segment_samples, seed=args.seed)
+                                     min_segment_samples=service.min_segment_samples, seed=args.seed,
+                                     chain_choice=service.chain_choice)
     except SegmenterError as exc:
         print(f"lfd segment: {exc}", file=sys.stderr)
         return 2
@@ -241,7 +241,7 @@ def _load_phases(path: str) -> tuple[dict, dict[str, str]]:
 
     try:
         doc = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputDataError(f"{path}: cannot read the experiment result ({exc})") from None
     if not isinstance(doc, dict) or "phases" not in doc:
         raise InputDataError(f"{path}: no 'phases' (written by lfd experiment since the skills were scored offline)")

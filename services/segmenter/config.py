@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from services.bus.config import BusConfig
@@ -34,6 +36,36 @@ class PreprocessConfig(BaseModel):
         ),
     )
     min_stream_steps: int = Field(default=3, ge=1, description="single-arm stretches shorter than this after cleaning are dropped")
+    orientation: Literal["quaternion", "rotation_vector"] = Field(
+        default="rotation_vector",
+        description=(
+            "how the tool's orientation enters the segmentation: 'rotation_vector' (3 channels, rad, torso frame): the "
+            "rotation from the arm's orientation at the demonstration's start, unwrapped along time, so a turn about "
+            "one axis is one channel growing linearly, however far it turns; 'quaternion': the raw components (4)"
+        ),
+    )
+    orientation_floor_rad: float = Field(
+        default=0.02, ge=0,
+        description=(
+            "rotation-vector features: principal axes of the arm's pooled rotation vectors whose standard deviation is "
+            "below this (rad) carry only the tracking's jitter and are left out (a channel of noise adds no information "
+            "but enlarges every skill's AR model; two such channels of 1 mrad made a constructed set of two skills one); "
+            "0 keeps all three"
+        ),
+    )
+    normalisation: Literal["first_difference", "rigid_body"] = Field(
+        default="first_difference",
+        description=(
+            "'first_difference' (the paper's): every channel scaled to unit first-difference variance, pooled over the "
+            "arm's streams (a channel that barely moves is scaled up to the others); 'rigid_body': the position "
+            "channels share one scale (their pooled RMS first difference) and a rotation counts as the displacement it "
+            "causes at orientation_lever_m from the tool frame, on the same scale; the gripper keeps its own"
+        ),
+    )
+    orientation_lever_m: float = Field(
+        default=0.1, gt=0,
+        description="'rigid_body': a rotation of 1 rad weighs as much as a translation of this many metres (a gripper's length)",
+    )
 
 
 class SegmenterConfig(BaseModel):
@@ -47,5 +79,14 @@ class SegmenterConfig(BaseModel):
     preprocess: PreprocessConfig = Field(default_factory=PreprocessConfig)
     frames: FrameConfig = Field(default_factory=FrameConfig)
     min_segment_samples: int = Field(default=3, ge=1, description="shorter runs are absorbed into a neighbouring skill")
+    chain_choice: Literal["framed", "log_prob"] = Field(
+        default="framed",
+        description=(
+            "which of the chains is kept: 'framed', the one whose segments have a coordinate frame for the largest share of "
+            "the samples, the highest joint log probability among those (a skill takes place in a frame, paper 3.2.3, and "
+            "Algorithm 1 replays only fully framed demonstrations; the joint log probability sees the motion, not the "
+            "objects); 'log_prob', the highest joint log probability (the paper's)"
+        ),
+    )
     seed: int = Field(default=0, description="run seed when a request gives none; logged with the result")
     progress_steps: int = Field(default=10, ge=1, description="progress messages per segmentation (deterministic points)")

@@ -7,7 +7,9 @@ executor, segmenter, planner) as local processes with the simulator in lockstep
 change what happens in it; runs the experiment's body against it through one
 :class:`Harness`; takes the stack down (also on Ctrl-C / SIGTERM, and when the body fails)
 and writes ``<out>/result.json`` with whatever the body had filled in. Everything goes
-through the bus and is recorded; the result names the MCAP file.
+through the bus and is recorded; the result names the MCAP file. Beside it go the session
+drawn for Rerun (``session.rrd``), the automaton's picture (``fsa.png``) and ``report.md``
+(:mod:`tools.session_report`).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from services.bus.node import Inbox
 from services.teleop.client import TeleopClient, TeleopError
 from tools.launcher import REPO_ROOT
 from tools.local_bus import free_loopback_port
+from tools.session_report import write_session_outputs
 from tools.skill_recognition import Phase, phases_from_steps, phases_to_json
 
 log = logging.getLogger("experiment")
@@ -73,38 +76,91 @@ def trial_record(config: str, success: bool | None, detail: str, **extra) -> dic
 
 
 class Harness:
-    """The experimenter's view of the bus: one teleop client and ordered inboxes."""
+    """The experimenter's view of the bus: one teleop client and ordered inboxes.
 
-    def __init__(self, client: TeleopClient) -> None:
+    Nothing waits for ever: a wait on the stack's messages gives up (:class:`ExperimentError`)
+    after ``quiet_s`` without any, and as soon as a service of the stack has been gone from
+    the bus (the router's Presence) for ``recover_s`` without coming back (its supervisor
+    restarts it within seconds)."""
+
+    def __init__(self, client: TeleopClient, *, quiet_s: float = 180.0, recover_s: float = 120.0) -> None:
         self.client = client
         self.world = client.node.inbox([T.ROBOT_STATE, T.GROUND_TRUTH, T.OBJECT_POSES])
         self.results = client.node.inbox([T.SEGMENTATION, T.SEGMENTER_PROGRESS, T.PLANNER_STATUS, T.ROBOT_STATE, T.GROUND_TRUTH])
         self.demonstrations = client.node.inbox([T.DEMONSTRATION])
         self.stop = threading.Event()
         self.assembled: dict[str, m.Demonstration] = {}
+        self.quiet_s, self.recover_s = quiet_s, recover_s
+        #: service -> when (monotonic) it left the bus, while it is gone
+        self.lost: dict[str, float] = {}
+        self._lost_lock = threading.Lock()
+        client.node.subscribe(T.PRESENCE, self._on_presence)
+
+    def _on_presence(self, _topic: T.Topic, presence: m.Presence) -> None:  # type: ignore[override]
+        if presence.service not in T.SERVICES:
+            return
+        with self._lost_lock:
+            if presence.alive:
+                if self.lost.pop(presence.service, None) is not None:
+                    print(f"  {presence.service} is back on the bus", file=sys.stderr)
+            elif presence.service not in self.lost:
+                self.lost[presence.service] = time.monotonic()
+                print(f"  {presence.service} left the bus ({presence.service}/{presence.instance})", file=sys.stderr)
+
+    def check_stack(self) -> None:
+        """Raise when a service of the stack has been gone for longer than ``recover_s``."""
+        now = time.monotonic()
+        with self._lost_lock:
+            gone = [(s, now - t) for s, t in self.lost.items() if now - t > self.recover_s]
+        if gone:
+            raise ExperimentError(", ".join(f"the {s} left the bus {age:.0f} s ago and is not back" for s, age in gone))
+
+    def _messages(self, inbox: Inbox, what: str):  # noqa: ANN202 - a generator of (topic, message)
+        """``inbox``'s messages in order, until the caller stops taking them; ExperimentError
+        after ``quiet_s`` without one, or when a service is gone for good."""
+        heard = time.monotonic()
+        while not self.stop.is_set():
+            item = inbox.get(1.0)
+            self.check_stack()
+            if item is None:
+                if time.monotonic() - heard > self.quiet_s:
+                    raise ExperimentError(f"{what}: nothing from the stack for {self.quiet_s:.0f} s")
+                continue
+            heard = time.monotonic()
+            inbox.done()
+            yield item
+        raise ExperimentError(f"{what}: stopped")
 
     @staticmethod
     def _drain(inbox: Inbox) -> None:
         while inbox.get(0) is not None:
             inbox.done()
 
-    def segment(self, *, chains: int, iters: int, seed: int, timeout_s: float) -> m.Segmentation:
-        """Ask the segmenter to segment every demonstration so far; its progress goes to stderr."""
+    def segment(self, *, chains: int, iters: int, seed: int, timeout_s: float, demo_ids: list[str] | None = None,
+                library_demo_ids: list[str] | None = None) -> m.Segmentation:
+        """Ask the segmenter to segment every demonstration so far (or ``demo_ids``; against the
+        skill library of ``library_demo_ids``' segmentation when given); its progress goes to stderr."""
+        from tools.progress import SegmenterProgressBar
+
         self._drain(self.results)
-        request = self.client.segment(chains=chains, iterations=iters, seed=seed)
+        request = self.client.segment(chains=chains, iterations=iters, seed=seed, demo_ids=demo_ids, library_demo_ids=library_demo_ids)
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            item = self.results.get(1.0)
-            if item is None:
-                continue
-            self.results.done()
-            msg = item[1]
-            if isinstance(msg, m.SegmenterProgress) and msg.request_id == request.request_id:
-                print(f"  segmenter: {msg.phase} {msg.iteration}/{msg.total_iterations} {msg.detail}", file=sys.stderr)
-                if msg.phase == "failed":
-                    raise ExperimentError(f"segmentation failed: {msg.detail}")
-            elif isinstance(msg, m.Segmentation) and msg.request_id == request.request_id:
-                return msg
+        bar = SegmenterProgressBar()
+        try:
+            while time.monotonic() < deadline:
+                item = self.results.get(1.0)
+                if item is None:
+                    continue
+                self.results.done()
+                msg = item[1]
+                if isinstance(msg, m.SegmenterProgress) and msg.request_id == request.request_id:
+                    bar.update(msg)
+                    if msg.phase == "failed":
+                        raise ExperimentError(f"segmentation failed: {msg.detail}")
+                elif isinstance(msg, m.Segmentation) and msg.request_id == request.request_id:
+                    return msg
+        finally:
+            bar.close()
         raise ExperimentError(f"no segmentation after {timeout_s:.0f} s")
 
     def assembled_demonstrations(self) -> dict[str, m.Demonstration]:
@@ -123,19 +179,27 @@ class Harness:
         self._drain(self.world)
         self.client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=task, config=config))
         watch = ResetWatch(task=task, config=config, settle_s=settle_s)
-        for _topic, msg in self.world.messages(self.stop, poll_s=10.0, drain_on_stop=False):
+        for _topic, msg in self._messages(self.world, "after a reset"):
             watch.feed(msg)
             if watch.perceived_ns is not None:
                 return watch.perceived_ns
         raise ExperimentError("the simulator went quiet after a reset")
 
-    def replay(self, task: str, *, timeout_s: float, settle_s: float = 1.0) -> tuple[bool | None, str]:
-        """Ask the planner to perform the task; the predicate ``settle_s`` after it ends."""
+    def replay(self, task: str, *, timeout_s: float, settle_s: float = 1.0, method: m.SequencingMethod | None = None) -> tuple[bool | None, str]:
+        """Ask the planner to perform the task (sequenced by ``method``, None: the planner's
+        default); the predicate ``settle_s`` after it ends."""
         self._drain(self.results)
-        event = self.client.event("replay_task", task=task)
+        event = self.client.event("replay_task", task=task, method=method)
         end_ns = None
         detail = ""
-        for _topic, msg in self.results.messages(self.stop, poll_s=10.0, drain_on_stop=False):
+        last_ns = event.stamp_ns
+        for _topic, msg in self._messages(self.results, "during a replay"):
+            if isinstance(msg, m.RobotState):
+                if msg.stamp_ns < last_ns:  # sim time went back: a new simulator, the trial's world is gone
+                    return False, f"the simulator restarted mid-trial (sim time went back from {last_ns * 1e-9:.2f} s to {msg.stamp_ns * 1e-9:.2f} s)"
+                last_ns = msg.stamp_ns
+            if isinstance(msg, m.PlannerStatus) and msg.state == "failed" and "left the bus" in msg.detail:
+                return False, f"failed: {msg.detail}"  # the world it left behind says nothing about the skills
             if isinstance(msg, m.PlannerStatus) and msg.stamp_ns >= event.stamp_ns:
                 if msg.state in ("done", "failed", "stopped"):
                     end_ns, detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
@@ -165,7 +229,9 @@ class Harness:
                 raise ExperimentError(f"the teacher failed its demonstration in {name}")
             steps = teacher.segments
             phases[teacher.demo_id] = phases_from_steps(
-                [(stamp, steps[k].skill if k < len(steps) else "") for stamp, k in outcome.step_starts], outcome.end_ns or 0
+                [(stamp, steps[k].skill if k < len(steps) else "", steps[k].arm if k < len(steps) else None)
+                 for stamp, k in outcome.step_starts],
+                outcome.end_ns or 0,
             )
             result["phases"] = {**result.get("phases", {}), **phases_to_json({teacher.demo_id: phases[teacher.demo_id]})}
         return phases
@@ -194,6 +260,7 @@ def run_experiment(name: str, args: argparse.Namespace, body: Body, *, stack: li
         return 2
     out_dir = (args.out or REPO_ROOT / "logs" / "experiments" / f"{name}-seed{args.seed}").resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
+    args.out_dir = out_dir  # where the body writes files of its own
     session = f"{name}-seed{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     os.environ.setdefault("LFD_SIM_MODE", "lockstep")
@@ -219,11 +286,12 @@ def run_experiment(name: str, args: argparse.Namespace, body: Body, *, stack: li
     result["mcap"] = str(out_dir / f"{session}.mcap")
     if "segmentation" in result:
         result["figure"] = str(plot_segmentation(result["segmentation"], out_dir / "segmentation.png"))
+    write_session_outputs(out_dir, result)  # session.rrd, fsa.png, report.md
     text = json.dumps(result, indent=1)
     (out_dir / "result.json").write_text(text)
     if args.json:
         args.json.write_text(text)
-    summary = ("experiment", "seed", "successes", "trials", "all_segments_framed", "mcap", "figure", "error")
+    summary = ("experiment", "seed", "successes", "trials", "all_segments_framed", "mcap", "figure", "rrd", "report", "error")
     print(json.dumps({k: result.get(k) for k in summary}, indent=1))
     if interrupted is not None:
         raise interrupted
