@@ -79,10 +79,9 @@ def _lfd_segment_entries(doc: dict) -> list[dict]:
 
 def read_session(path: Path) -> tuple[m.Segmentation | None, list[m.Demonstration]]:
     """The last recorded segmentation and every recorded demonstration of a session MCAP."""
-    from services.recorder.mcap_io import read_recording
-
     from schemas import topics as T
     from services.recorder.errors import RecorderError
+    from services.recording import read_recording
 
     try:
         recording = read_recording(path)

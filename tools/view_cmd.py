@@ -54,10 +54,10 @@ def write_rrd(
 ) -> ViewResult:
     """Draw the recorded session ``files`` into ``out``; raises McapReadError on an unreadable file."""
     from pydantic import ValidationError
-    from services.recorder.mcap_io import SESSION_METADATA, read_recording
     from tqdm import tqdm
 
     from schemas.topics import BY_KEY
+    from services.recording import SESSION_METADATA, read_recording
     from services.viewer.draw import DRAWN_TOPICS
     from services.viewer.scene import DEFAULT_MARKER_MAP, DEFAULT_OBJECT_SHAPES
     from services.viewer.session import SessionView, make_drawer, saving_recording

@@ -104,7 +104,7 @@ def test_the_stack_runs_in_containers_and_records_a_demonstration(tmp_path, reco
         engine.stop()
     assert down.returncode == 0, down.stderr
 
-    from services.recorder.mcap_io import read_recording
+    from services.recording import read_recording
 
     mcap = logs / f"{session}.mcap"
     recording = read_recording(mcap)

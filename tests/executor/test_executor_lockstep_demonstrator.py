@@ -8,8 +8,8 @@ import pytest
 from robot.kinematics import Pr2Kinematics
 from schemas import messages as m
 from schemas import topics as T
-from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig, TeleopTrackingConfig
+from services.executor.core import ExecutorCore
 from services.executor.skill_config import SkillConfig
 from services.simulator.core import SimulatorCore
 from sim.world import World

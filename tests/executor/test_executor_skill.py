@@ -15,8 +15,8 @@ from robot.model import ARM_JOINTS
 from schemas import messages as m
 from schemas.conversions import matrix_from_pose, pose_from_matrix
 from schemas.geometry import Pose
-from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig
+from services.executor.core import ExecutorCore
 from services.executor.dmp import shift_goal_pose
 from services.executor.skill import SkillRefused, SkillRunner, check_plan_excursion, plan_skill
 from services.executor.skill_config import SkillConfig, SkillSafetyConfig

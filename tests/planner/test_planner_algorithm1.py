@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from schemas import messages as m
 from robot.transforms import xyz_quat_to_matrix
+from schemas import messages as m
 from schemas.conversions import matrix_from_pose
 from services.executor.skill import skill_goal
 from services.executor.skill_config import SkillSafetyConfig

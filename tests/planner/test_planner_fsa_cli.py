@@ -11,8 +11,8 @@ import pytest
 
 from schemas import messages as m
 from schemas import topics as T
-from services.recorder.mcap_io import SessionWriter
 from services.recorder.pipeline import channel_specs
+from services.recording import SessionWriter
 from tests.planner.fsa_scenes import at, demo, segmentation
 from tools.cli import main
 

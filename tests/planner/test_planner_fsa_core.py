@@ -19,6 +19,7 @@ from tests.planner.fsa_scenes import demo as _demo
 from tests.planner.fsa_scenes import objects as _objects
 from tests.planner.fsa_scenes import state as _state
 
+
 def _of(outputs, model):
     return [msg for _t, msg in outputs if isinstance(msg, model)]
 

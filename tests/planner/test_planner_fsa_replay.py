@@ -10,9 +10,9 @@ from pathlib import Path
 
 from schemas import messages as m
 from schemas import topics as T
-from services.recorder.mcap_io import SessionWriter
-from services.recorder.pipeline import channel_specs
 from services.planner.replay import PlannerCore
+from services.recorder.pipeline import channel_specs
+from services.recording import SessionWriter
 from tests.planner.fsa_scenes import BLOCK, HOME, FakeExecutor, at, demo, objects, segmentation, state
 
 REPO_ROOT = Path(__file__).resolve().parents[2]

@@ -15,8 +15,8 @@ from scipy.spatial.transform import Rotation
 from schemas import messages as m
 from schemas import topics as T
 from schemas.conversions import matrix_from_pose, pose_from_matrix
-from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig
+from services.executor.core import ExecutorCore
 from services.executor.skill_config import SkillConfig
 from services.planner.replay import PlannerCore
 

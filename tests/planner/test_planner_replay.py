@@ -8,8 +8,8 @@ import pytest
 from schemas import messages as m
 from schemas import topics as T
 from schemas.conversions import matrix_from_pose
-from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig
+from services.executor.core import ExecutorCore
 from services.executor.skill_config import SkillConfig
 from services.planner.config import ReplayConfig
 from services.planner.replay import PlannerCore

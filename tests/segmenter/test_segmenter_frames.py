@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from services.segmenter.errors import InputDataError
 from services.segmenter.config import FrameConfig
+from services.segmenter.errors import InputDataError
 from services.segmenter.frames import assign_frames, points_in_frames
 
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from robot.transforms import quaternion_angles_rad
-from services.segmenter.errors import InputDataError
 from services.segmenter.config import PreprocessConfig
+from services.segmenter.errors import InputDataError
 from services.segmenter.preprocess import (
     fit_normaliser,
     idle_mask,

@@ -28,8 +28,8 @@ from schemas import messages as m
 from schemas import topics as T
 from services.bus.config import BusConfig
 from services.bus.node import Node, decode, live_processes
-from services.executor.core import ExecutorCore
 from services.executor.config import ExecutorConfig
+from services.executor.core import ExecutorCore
 from services.executor.skill_config import SkillConfig
 from services.simulator.core import SimulatorCore
 from sim.world import HOME_ARM_RAD, World

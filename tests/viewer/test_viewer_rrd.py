@@ -23,7 +23,7 @@ from schemas import topics as T
 from schemas.conversions import matrix_from_pose
 from services.bus.config import BusConfig
 from services.bus.node import Node, query_stats
-from services.recorder.mcap_io import read_recording
+from services.recording import read_recording
 from services.viewer.draw import RUNNING_COLOUR
 from services.viewer.robot import WORLD_FRAME, RobotModel
 from tests.viewer.rrd_readback import Rrd

@@ -10,7 +10,7 @@ import cv2
 
 from schemas import messages as m
 from schemas import topics as T
-from services.recorder.mcap_io import read_recording
+from services.recording import read_recording
 from tests.viewer.rrd_readback import Rrd
 from tests.viewer.test_viewer_rrd import SESSION_FILE
 from tools.session_report import write_report, write_session_outputs

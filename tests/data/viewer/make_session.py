@@ -32,7 +32,7 @@ REPO = HERE.parents[2]
 sys.path.insert(0, str(REPO))
 
 from schemas import topics as T  # noqa: E402
-from services.recorder.mcap_io import ChannelSpec, SessionWriter, read_recording  # noqa: E402
+from services.recording import ChannelSpec, SessionWriter, read_recording  # noqa: E402
 
 OUT_NAME = "pick-place-short"
 #: topic -> keep one message per this many ns of sim time (None: drop the topic)
