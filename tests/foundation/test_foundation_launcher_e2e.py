@@ -48,7 +48,8 @@ def test_up_record_down(tmp_path):
     assert all(r.finished and r.intact for r in rec.reports)
     notes = [json.loads(msg.data)["note"] for msg in rec.messages if msg.topic == T.TELEOP_EVENT.key]
     assert notes == [f"n{i}" for i in range(300)]
-    assert {msg.topic for msg in rec.messages} == {T.TELEOP_EVENT.key, T.LOG.key}
+    # besides the events: log lines, and the router's presence reports of the processes joining
+    assert {msg.topic for msg in rec.messages} - {T.LOG.key, T.PRESENCE.key} == {T.TELEOP_EVENT.key}
     assert sum(msg.topic == T.LOG.key and json.loads(msg.data)["logger"] == "probe" for msg in rec.messages) == probes
     assert [r.metadata[SESSION_METADATA]["session_id"] for r in rec.reports] == ["e2e"]
     # the viewer drew every event, in order, on the sim-time timeline
