@@ -47,6 +47,20 @@ def xyz_quat_to_matrix(values) -> np.ndarray:
     return out
 
 
+def quaternions_to_matrices(quat_xyzw) -> np.ndarray:
+    """(..., 4) quaternions ``[x, y, z, w]`` (any norm, either sign) -> (..., 3, 3) rotations,
+    in one batched call; :class:`TransformError` for a zero or non-finite quaternion."""
+    q = np.asarray(quat_xyzw, dtype=float)
+    if q.shape[-1:] != (4,):
+        raise TransformError(f"expected quaternions of shape (..., 4), got {q.shape}")
+    flat = q.reshape(-1, 4)
+    if not np.all(np.isfinite(flat)) or np.any(np.linalg.norm(flat, axis=1) < 1e-9):
+        raise TransformError("not a rotation: a zero or non-finite quaternion")
+    if flat.shape[0] == 0:
+        return np.zeros((*q.shape[:-1], 3, 3))
+    return Rotation.from_quat(flat).as_matrix().reshape(*q.shape[:-1], 3, 3)
+
+
 def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     """(4, 4) from a (3, 3) rotation and a (3,) translation."""
     out = np.eye(4)

@@ -11,7 +11,7 @@ from schemas import messages as m
 from services.planner.errors import FsaError
 from services.planner.fsa.classifier import NearestNeighbour, choose_exemplar, exemplar_observations, transition_classifiers
 from services.planner.fsa.construction import END, START, fsa_from_segmentation
-from services.planner.fsa.observation import FeatureConfig, FeatureSpace, Observation, common_objects, rotation_matrix
+from services.planner.fsa.observation import FeatureConfig, FeatureSpace, Observation, common_objects, rotation_matrices
 
 HOME = np.array([0.5, 0.2, 0.0, 0.0, 0.0, 0.0, 1.0, 0.08])
 BLOCK = np.array([0.6, 0.0, -0.2, 0.0, 0.0, 0.0, 1.0])
@@ -45,7 +45,7 @@ def test_feature_space_units_and_quaternion_sign():
     with pytest.raises(FsaError, match="block"):
         space.features(Observation(left=HOME, right=HOME, objects={}))
     for q in Rotation.random(20, random_state=3).as_quat():
-        np.testing.assert_allclose(rotation_matrix(3.0 * q), Rotation.from_quat(q).as_matrix(), atol=1e-12)
+        np.testing.assert_allclose(rotation_matrices(3.0 * q), Rotation.from_quat(q).as_matrix(), atol=1e-12)
 
 
 def test_nearest_neighbour_labels_distances_and_ties():

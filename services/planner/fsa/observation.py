@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from robot.errors import TransformError
+from robot.transforms import quaternions_to_matrices
 from schemas import messages as m
 from services.planner.errors import FsaError
 
@@ -80,24 +82,11 @@ def live_observation(state: m.RobotState, objects: m.ObjectPoses | None) -> Obse
 
 def rotation_matrices(quat_xyzw: np.ndarray) -> np.ndarray:
     """(..., 3, 3) the rotations of quaternions (..., 4) ``[x, y, z, w]`` (any norm, either sign);
-    :class:`FsaError` for a zero or non-finite one. (scipy's ``Rotation`` costs 0.3 ms a call.)"""
-    q = np.asarray(quat_xyzw, dtype=float)
-    # one norm per quaternion, as np.linalg.norm of that vector: bit for bit what a scalar version gives
-    norm = np.array([np.linalg.norm(v) for v in q.reshape(-1, 4)]).reshape(*q.shape[:-1], 1)
-    if not np.all(np.isfinite(norm)) or np.any(norm < 1e-9):
-        raise FsaError("an observed orientation is not a rotation (zero or non-finite quaternion)")
-    x, y, z, w = np.moveaxis(q / norm, -1, 0)
-    rows = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
-
-
-def rotation_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    """(3, 3) the rotation of one quaternion (see :func:`rotation_matrices`)."""
-    return rotation_matrices(np.asarray(quat_xyzw, dtype=float)[None])[0]
+    :class:`FsaError` for a zero or non-finite one (:func:`robot.transforms.quaternions_to_matrices`)."""
+    try:
+        return quaternions_to_matrices(quat_xyzw)
+    except TransformError as exc:
+        raise FsaError(f"an observed orientation is {exc}") from None
 
 
 @dataclass(frozen=True)
