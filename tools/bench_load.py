@@ -146,6 +146,11 @@ def sample_messages() -> dict[str, Callable[[int], m.Message]]:
         T.SKILL_REQUEST.key: lambda s: m.SkillRequest(
             stamp_ns=s, request_id=f"q{s}", arm="left", skill="left/0", exemplar=ref, times_s=[0.1 * i for i in range(120)], trajectory=_trajectory(120), frame="red_block", frame_pose_at_demo_start=_pose(), frame_pose_now=_pose()
         ),
+        T.PLANNER_DECISION.key: lambda s: m.PlannerDecision(
+            stamp_ns=s, fsa_id="f", method="fsa-split", replay_id="p", step=0, node_id="start", rule="nearest-neighbour",
+            candidates=[m.DecisionCandidate(node_id="s0", distance=0.2), m.DecisionCandidate(node_id="s1", distance=0.9)],
+            chosen="s0", exemplar=ref, exemplar_distance=0.1, exemplar_candidates=2, request_id=f"q{s}", features=[0.1] * 40,
+        ),
         T.PLANNER_STATUS.key: lambda s: m.PlannerStatus(stamp_ns=s, state="running", fsa_id="f", node_id="s0", detail="skill 1/3"),
         T.DMP_PLAN.key: lambda s: m.DmpPlan(stamp_ns=s, request_id="q", arm="left", dt_s=0.01, trajectory=_trajectory(1200), converged=True),
         T.EXECUTOR_STATUS.key: lambda s: m.ExecutorStatus(stamp_ns=s, state="executing", request_id="q", arm="left", progress=0.5),
