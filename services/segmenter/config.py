@@ -37,11 +37,13 @@ class PreprocessConfig(BaseModel):
     )
     min_stream_steps: int = Field(default=3, ge=1, description="single-arm stretches shorter than this after cleaning are dropped")
     orientation: Literal["quaternion", "rotation_vector"] = Field(
-        default="rotation_vector",
+        default="quaternion",
         description=(
             "how the tool's orientation enters the segmentation: 'rotation_vector' (3 channels, rad, torso frame): the "
             "rotation from the arm's orientation at the demonstration's start, unwrapped along time, so a turn about "
-            "one axis is one channel growing linearly, however far it turns; 'quaternion': the raw components (4)"
+            "one axis is one channel growing linearly, however far it turns; 'quaternion' (the default): the raw "
+            "components (4). 'rotation_vector' recognises more of pick-place's phases (docs/algorithms.md section 2), "
+            "but puts a short pause label between every two skills, which the FSA cannot yet tell apart (same section)"
         ),
     )
     orientation_floor_rad: float = Field(
@@ -80,7 +82,7 @@ class SegmenterConfig(BaseModel):
     frames: FrameConfig = Field(default_factory=FrameConfig)
     min_segment_samples: int = Field(default=3, ge=1, description="shorter runs are absorbed into a neighbouring skill")
     chain_choice: Literal["framed", "log_prob"] = Field(
-        default="framed",
+        default="log_prob",
         description=(
             "which of the chains is kept: 'framed', the one whose segments have a coordinate frame for the largest share of "
             "the samples, the highest joint log probability among those (a skill takes place in a frame, paper 3.2.3, and "

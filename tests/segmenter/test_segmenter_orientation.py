@@ -75,13 +75,14 @@ def test_features_are_position_rotation_gripper():
     v[:, 7] = 0.04
     reference = v[0].copy()
     reference[3:7] = _quat([0, 0, 1], -0.2)
-    f = segmentation_features(v, reference)
+    rv = PreprocessConfig(orientation="rotation_vector")
+    f = segmentation_features(v, reference, rv)
     assert f.shape == (T, 7)
     np.testing.assert_array_equal(f[:, :3], v[:, :3])
     np.testing.assert_allclose(f[:, 5], 0.2 + 0.1 * np.arange(T), atol=1e-12)
     np.testing.assert_array_equal(f[:, 6], v[:, 7])
     np.testing.assert_array_equal(segmentation_features(v, reference, PreprocessConfig(orientation="quaternion")), v)
-    np.testing.assert_allclose(segmentation_features(v, None)[:, 5], 0.1 * np.arange(T), atol=1e-12)  # the first sample
+    np.testing.assert_allclose(segmentation_features(v, None, rv)[:, 5], 0.1 * np.arange(T), atol=1e-12)  # the first sample
 
 
 def test_rigid_body_normalisation_by_hand():
@@ -92,11 +93,11 @@ def test_rigid_body_normalisation_by_hand():
     sd = np.diff(f, axis=0).std(axis=0)
     np.testing.assert_allclose(sd[[0, 1, 2]], np.array([0.01, 0.03, 0.02]) * np.sqrt(35 / 12))
     position = np.sqrt(np.mean(sd[:3] ** 2))
-    n = fit_normaliser([f], shared=normaliser_groups(PreprocessConfig(normalisation="rigid_body", orientation_lever_m=0.1), 7))
+    n = fit_normaliser([f], shared=normaliser_groups(PreprocessConfig(orientation="rotation_vector", normalisation="rigid_body", orientation_lever_m=0.1), 7))
     np.testing.assert_allclose(n.scale[:3], position)
     np.testing.assert_allclose(n.scale[3:6], position / 0.1)
     np.testing.assert_allclose(n.scale[6], sd[6])
-    paper = fit_normaliser([f], shared=normaliser_groups(PreprocessConfig(normalisation="first_difference"), 7))
+    paper = fit_normaliser([f], shared=normaliser_groups(PreprocessConfig(orientation="rotation_vector", normalisation="first_difference"), 7))
     np.testing.assert_allclose(paper.scale[[0, 1, 2, 5, 6]], sd[[0, 1, 2, 5, 6]])
     assert paper.scale[3] == paper.scale[4] == 1.0  # constant channels keep scale 1
 
@@ -112,11 +113,12 @@ def test_only_the_rotation_components_that_move_are_kept():
     np.testing.assert_allclose(basis[:, 0], [0, 0, 1], atol=1e-2)
     assert rotation_basis([r], floor_rad=0.0).shape == (3, 3)
     f = np.column_stack([np.zeros((50, 3)), r, np.zeros(50)])
-    P = feature_projection([f], PreprocessConfig(orientation_floor_rad=0.02))
+    P = feature_projection([f], PreprocessConfig(orientation="rotation_vector", orientation_floor_rad=0.02))
     assert P.shape == (7, 5)
     np.testing.assert_allclose((f @ P)[:, 3], r @ basis[:, 0])
     np.testing.assert_allclose((f @ P)[:, [0, 1, 2, 4]], f[:, [0, 1, 2, 6]])
-    assert feature_projection([f], PreprocessConfig(orientation_floor_rad=0.0)) is None
+    assert feature_projection([f], PreprocessConfig(orientation="rotation_vector", orientation_floor_rad=0.0)) is None
+    assert feature_projection([f], PreprocessConfig(orientation="quaternion")) is None
 
 
 def test_the_pipeline_turns_8d_samples_into_position_yaw_gripper():
@@ -128,11 +130,11 @@ def test_the_pipeline_turns_8d_samples_into_position_yaw_gripper():
     left[:, 3:7] = np.stack([_quat([0, 0, 1], 0.05 * k) for k in range(T)])
     left[:, 7] = 0.04
     right = left.copy()
-    out = preprocess_demonstrations([(st, left, right, np.array(["left"] * T))])
+    out = preprocess_demonstrations([(st, left, right, np.array(["left"] * T))], PreprocessConfig(orientation="rotation_vector"))
     seq = out["left"].sequences[0]
     assert seq.shape == (T, 5), "position, the one rotation axis that moves (yaw), gripper"
     # the yaw channel grows linearly (after smoothing, away from the ends)
     yaw = out["left"].normaliser.invert(seq)[:, 3]
     np.testing.assert_allclose(np.diff(yaw[5:-5]), 0.05, atol=1e-6)
-    all_three = preprocess_demonstrations([(st, left, right, np.array(["left"] * T))], PreprocessConfig(orientation_floor_rad=0))
+    all_three = preprocess_demonstrations([(st, left, right, np.array(["left"] * T))], PreprocessConfig(orientation="rotation_vector", orientation_floor_rad=0))
     assert all_three["left"].sequences[0].shape == (T, 7)
