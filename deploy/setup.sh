@@ -30,7 +30,7 @@ RUNTIME_ONLY=0
 DEPS_ONLY=0
 WITH_WARMUP=1
 #: packages of the lock only the tests need
-TEST_ONLY='^(pytest|iniconfig|pluggy|compose-go)=='
+TEST_ONLY='^(pytest|iniconfig|pluggy|compose-go|jsonschema|jsonschema-specifications|referencing|rpds-py)=='
 for arg in "$@"; do
   case "$arg" in
     --bench) WITH_BENCH=1 ;;

@@ -3,7 +3,8 @@
 * File names: ``<dir>/<session>.mcap``, then ``<session>.001.mcap``, ... as the writer rotates.
 * Encodings: schema encoding ``jsonschema`` (each model's ``model_json_schema()``), message
   encoding ``json`` (the payload bytes exactly as they travelled on the bus).
-* Channels: one per topic-table key, then (optionally) the Foxglove pose channels; every one
+* Channels: one per topic-table key, then (optionally) the Foxglove channels, whose JSON
+  Schemas are derived from ``foxglove-sdk``'s (:mod:`schemas.foxglove_jsonschema`); every one
   is registered when a file is opened.
 * Metadata records, written outside any chunk: ``lfd.session`` (session id, wire-contract
   version, file index) and ``lfd.channels`` (channel id -> topic and schema), so a reader can
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from schemas import foxglove
+from schemas.foxglove_jsonschema import json_schema
 from schemas.topics import TOPICS
 
 #: the 8 bytes every MCAP file starts (and, when finished, ends) with
@@ -44,7 +46,7 @@ def channel_specs(*, with_foxglove: bool) -> list[ChannelSpec]:
     specs = [ChannelSpec(t.key, t.schema_name, t.model.model_json_schema()) for t in TOPICS]
     if with_foxglove:
         specs.extend(
-            ChannelSpec(channel, schema_name, foxglove.SCHEMAS[schema_name].model_json_schema())
+            ChannelSpec(channel, schema_name, json_schema(schema_name))
             for channel, schema_name in foxglove.FOXGLOVE_CHANNELS.items()
         )
     return specs
