@@ -37,7 +37,8 @@ def add_recorder_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, metavar="DIR", help="output folder (default $LFD_LOG_DIR or ./logs)")
     parser.add_argument("--rotate-mb", type=float, metavar="MB", help="rotate files above this size (default 512)")
     parser.add_argument("--flush-s", type=float, metavar="S", help=f"flush period, at most {FLUSH_PERIOD_MAX_S:g} s (default 0.5)")
-    parser.add_argument("--no-foxglove", action="store_true", help="do not write the Foxglove pose channels")
+    parser.add_argument("--no-foxglove", action="store_true", help="do not write the Foxglove channels")
+    parser.add_argument("--object-shapes", type=Path, metavar="FILE", help="object boxes for the Foxglove scene (default deploy/object-shapes.json)")
     add_bus_args(parser)
 
 
@@ -51,6 +52,8 @@ def config_from_args(args: argparse.Namespace) -> RecorderConfig:
         values["flush_period_s"] = args.flush_s
     if args.no_foxglove:
         values["foxglove"] = False
+    if args.object_shapes is not None:
+        values["object_shapes"] = args.object_shapes
     return RecorderConfig(**values)
 
 

@@ -13,6 +13,9 @@ from services.bus.config import BusConfig
 
 _SAFE_SESSION = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
+#: the object shapes a deployment ships (relative to the working directory): `lfd markers --shapes`
+DEFAULT_OBJECT_SHAPES = Path("deploy") / "object-shapes.json"
+
 #: the longest flush period allowed, s: the recorder's promise that a SIGKILL loses at most
 #: about the last second of what was published
 FLUSH_PERIOD_MAX_S = 1.0
@@ -47,7 +50,12 @@ class RecorderConfig(BaseModel):
     )
     foxglove: bool = Field(
         default=True,
-        description="also write tool poses and object poses under Foxglove's well-known schemas (extra channels)",
+        description="also write Foxglove's well-known messages (poses, camera, scene, logs) on extra channels",
+    )
+    object_shapes: Path | None = Field(
+        default=None,
+        description="object boxes for the Foxglove scene (`lfd markers --shapes`); None: "
+        f"{DEFAULT_OBJECT_SHAPES} when it exists, else objects are drawn as grey cubes",
     )
 
     @field_validator("bus")

@@ -22,8 +22,9 @@ import zenoh
 from schemas import messages as m
 from schemas.topics import ALIVE_PREFIX, ALL_TOPICS, BY_KEY, RECORDING_GAP, Topic
 from services.bus.node import Node, encode
-from services.recorder.config import RecorderConfig
+from services.recorder.config import DEFAULT_OBJECT_SHAPES, RecorderConfig
 from services.recorder.errors import RecorderError
+from services.recorder.foxglove_scene import Shapes, ShapesError
 from services.recorder.pipeline import RecordPipeline
 from services.recording.layout import MAGIC, session_file_path
 from services.recording.writer import LogTimeAssigner, SessionWriter
@@ -161,8 +162,9 @@ def run(cfg: RecorderConfig, stop: threading.Event, *, clock_ns: Callable[[], in
         failure.append(exc)
         stop.set()
 
+    shapes = _shapes(cfg)  # before joining the bus: a bad shapes file stops the recorder at once
     with Node("recorder", cfg.bus) as node:
-        pipeline = RecordPipeline(with_foxglove=cfg.foxglove, invalid=node.invalid)
+        pipeline = RecordPipeline(with_foxglove=cfg.foxglove, invalid=node.invalid, shapes=shapes)
         samples = SampleQueue()
         node.track_inbox(samples)
         writer = SessionWriter(
@@ -261,6 +263,21 @@ def run(cfg: RecorderConfig, stop: threading.Event, *, clock_ns: Callable[[], in
             ", ".join(str(p) for p in paths),
         )
     return paths
+
+
+def _shapes(cfg: RecorderConfig) -> Shapes:
+    """The object shapes of the Foxglove scene: a named file must load; the default may be absent."""
+    if not cfg.foxglove:
+        return Shapes()
+    try:
+        if cfg.object_shapes is not None:
+            return Shapes.load(cfg.object_shapes)
+        if DEFAULT_OBJECT_SHAPES.exists():
+            return Shapes.load(DEFAULT_OBJECT_SHAPES)
+    except ShapesError as exc:
+        raise RecorderError(str(exc)) from exc
+    log.warning("no %s here: the Foxglove scene draws objects as grey cubes (--object-shapes FILE)", DEFAULT_OBJECT_SHAPES)
+    return Shapes()
 
 
 def _earlier_part(writer: SessionWriter) -> tuple[Path, bool] | None:

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+from schemas import foxglove
 from schemas import topics as T
 from schemas.messages import TeleopEvent
 from services.bus import BusConfig, Node, live_processes
@@ -48,7 +49,7 @@ def test_up_record_down(tmp_path):
     assert all(r.finished and r.intact for r in rec.reports)
     notes = [json.loads(msg.data)["note"] for msg in rec.messages if msg.topic == T.TELEOP_EVENT.key]
     assert notes == [f"n{i}" for i in range(300)]
-    assert {msg.topic for msg in rec.messages} == {T.TELEOP_EVENT.key, T.LOG.key}
+    assert {msg.topic for msg in rec.messages} == {T.TELEOP_EVENT.key, T.LOG.key, foxglove.LOG_CHANNEL}  # log lines also as foxglove.Log
     assert sum(msg.topic == T.LOG.key and json.loads(msg.data)["logger"] == "probe" for msg in rec.messages) == probes
     assert [r.metadata[SESSION_METADATA]["session_id"] for r in rec.reports] == ["e2e"]
     # the viewer drew every event, in order, on the sim-time timeline

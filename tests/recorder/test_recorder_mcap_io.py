@@ -283,6 +283,8 @@ def test_pipeline_derives_foxglove_poses_and_transforms():
         objects=[ObjectPose(name="red_block", torso_from_object=Pose.from_list([1, 2, 3, 0, 0, 0, 1])), ObjectPose(name="unseen")],
     )
     records = pipe.handle(T.OBJECT_POSES, poses.model_dump_json().encode())
-    assert len(records) == 2
+    assert [r.channel for r in records] == [T.OBJECT_POSES.key, foxglove.OBJECTS_TF_CHANNEL, foxglove.OBJECTS_SCENE_CHANNEL]
     tf = foxglove.FrameTransform.model_validate_json(records[1].data)
     assert tf.child_frame_id == "red_block" and tf.translation.y == 2.0
+    scene = foxglove.SceneUpdate.model_validate_json(records[2].data)
+    assert [e.id for e in scene.entities] == ["objects/red_block"] and [d.id for d in scene.deletions] == ["objects/unseen"]
