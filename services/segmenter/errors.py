@@ -21,3 +21,8 @@ class LibraryError(SegmenterError):
 
 class SegmentationCancelled(SegmenterError):
     """A segmentation was stopped before it finished (the service is shutting down)."""
+
+
+class ClusterError(SegmenterError):
+    """The chains could not run on the configured Dask cluster (unreachable scheduler, no
+    workers, workers without this project or with other versions of it)."""

@@ -4,7 +4,7 @@ Chain j's generator is ``np.random.default_rng(np.random.SeedSequence(seed).spaw
 and a chain depends on nothing else (the compiled moves draw from numba's generator, which the
 sampler reseeds from the chain's Generator before every sweep), so the result is bit-for-bit
 identical for the same seed whatever the number of worker processes (1 runs the chains in
-this process). Worker processes load (or compile) every numba kernel in their initializer
+this process), and whether they run here or on a Dask cluster (dask_chains.py). Worker processes load (or compile) every numba kernel in their initializer
 (sampler.warmup), so no chain's time includes it.
 """
 
@@ -111,8 +111,13 @@ def _worker(args) -> ChainOutput:
 def run_chains(sequences: list[np.ndarray], config: SamplerConfig, seed: int, *,
                library: FrozenSkills | None = None, progress: ProgressFn | None = None,
                mp_context: str = "spawn") -> list[ChainOutput]:
-    """Run ``config.chains`` chains, in ``config.workers`` processes; outputs ordered by index."""
+    """Run ``config.chains`` chains, in ``config.workers`` processes, or as tasks on a Dask
+    cluster (``config.executor = "dask"``: bparhmm/dask_chains.py); outputs ordered by index."""
     seeds = chain_seeds(seed, config.chains)
+    if config.executor == "dask":
+        from services.segmenter.bparhmm.dask_chains import run_chains_on_dask  # only then is distributed imported
+
+        return run_chains_on_dask(sequences, config, seeds, library=library, progress=progress)
     workers = config.workers or min(config.chains, os.cpu_count() or 1)
     workers = max(1, min(workers, config.chains))
     if workers == 1:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class SamplerConfig(BaseModel):
@@ -98,6 +98,14 @@ class SamplerConfig(BaseModel):
     chains: int = Field(10, ge=1, description="Independent chains; the best joint log prob wins.")
     workers: int | None = Field(None, ge=1, description=(
         "Worker processes (None: min(chains, CPU count)). Results do not depend on it."))
+    executor: Literal["local", "dask"] = Field("local", description=(
+        "Where the chains run: 'local', in `workers` processes of this machine; 'dask', one task "
+        "per chain on the Dask distributed cluster at `dask_scheduler` (bparhmm/dask_chains.py, "
+        "docs/cluster.md). Results do not depend on it."))
+    dask_scheduler: str | None = Field(None, description=(
+        "Address of the Dask scheduler when executor = 'dask', e.g. 'tcp://host-c:8786'."))
+    dask_connect_timeout_s: float = Field(10.0, gt=0, description=(
+        "executor = 'dask': seconds to reach the scheduler and find a worker before failing."))
     trace_every: int = Field(1, ge=1, description="Record the joint log prob every this many sweeps.")
     keep: Literal["best", "last"] = Field("best", description=(
         "Which sample of a chain represents it: the one with the highest joint log prob seen "
@@ -106,6 +114,13 @@ class SamplerConfig(BaseModel):
     checkpoints: tuple[int, ...] = Field((), description=(
         "Sweeps at which every chain records its kept sample (labels and joint log prob) for "
         "convergence studies; see ChainTrace.checkpoints."))
+
+
+    @model_validator(mode="after")
+    def _scheduler_given(self) -> SamplerConfig:
+        if self.executor == "dask" and not self.dask_scheduler:
+            raise ValueError("executor 'dask' needs dask_scheduler, the scheduler's address (e.g. tcp://host:8786)")
+        return self
 
 
 def ar_regressors(dim: int, order: int, intercept: bool) -> int:
