@@ -2,13 +2,18 @@
 
 One thread takes the inbox in bus order (robot state, object poses, teleop events, segment
 requests) and publishes what the core emits; a stop (SIGINT / SIGTERM) cancels a running
-segmentation, which is reported failed.
+segmentation, which is reported failed. ``--executor dask --dask-scheduler tcp://HOST:8786``
+(or ``$LFD_SEGMENTER_EXECUTOR`` / ``$LFD_DASK_SCHEDULER``) runs the chains on a Dask cluster
+instead of local processes, with the same results (docs/cluster.md).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
+
+from pydantic import ValidationError
 
 from schemas import messages as m
 from schemas import topics as T
@@ -17,6 +22,7 @@ from services.bus.errors import BusError
 from services.bus.journal import Journal
 from services.bus.node import Node
 from services.bus.signals import stop_on_signals
+from services.segmenter.bparhmm.config import SamplerConfig
 from services.segmenter.config import SegmenterConfig
 from services.segmenter.service import SegmenterCore
 
@@ -94,11 +100,23 @@ if __name__ == "__main__":
     cfg = SegmenterConfig()
     parser.add_argument("--chains", type=int, default=cfg.sampler.chains, help="chains when a request gives none")
     parser.add_argument("--iters", type=int, default=cfg.sampler.iterations, help="sweeps per chain when a request gives none")
+    parser.add_argument("--executor", choices=("local", "dask"), default=os.environ.get("LFD_SEGMENTER_EXECUTOR") or "local",
+                        help="where the chains run: local processes, or a Dask cluster (docs/cluster.md); "
+                             "default $LFD_SEGMENTER_EXECUTOR or local")
+    parser.add_argument("--dask-scheduler", metavar="ADDRESS", default=os.environ.get("LFD_DASK_SCHEDULER") or None,
+                        help="the Dask scheduler, e.g. tcp://host-c:8786 (default $LFD_DASK_SCHEDULER)")
     args = parser.parse_args()
     setup_logging(args)
     cfg.bus = bus_config_from_args(args)
     cfg.seed = args.seed
-    cfg.sampler = cfg.sampler.model_copy(update={"chains": args.chains, "iterations": args.iters})
+    try:
+        cfg.sampler = SamplerConfig.model_validate(
+            cfg.sampler.model_dump() | {"chains": args.chains, "iterations": args.iters, "executor": args.executor,
+                                        "dask_scheduler": args.dask_scheduler})
+    except ValidationError as exc:
+        parser.error("; ".join(e["msg"] for e in exc.errors()))
+    if cfg.sampler.executor == "dask":
+        log.info("chains run on the Dask cluster at %s (docs/cluster.md)", cfg.sampler.dask_scheduler)
     try:
         main(cfg)
     except BusError as exc:
