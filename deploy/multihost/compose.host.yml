@@ -37,5 +37,13 @@ services:
     <<: *host
   segmenter:
     <<: *host
+    # the chains on a Dask cluster (docs/cluster.md) when these are set in the shell
+    environment:
+      LFD_ROUTER: tls/localhost:7447
+      LFD_TLS_DIR: /etc/lfd/tls
+      LFD_SESSION: ${LFD_SESSION:-default}
+      LFD_LOG_DIR: /app/logs
+      LFD_SEGMENTER_EXECUTOR: ${LFD_SEGMENTER_EXECUTOR:-local}
+      LFD_DASK_SCHEDULER: ${LFD_DASK_SCHEDULER:-}
   planner:
     <<: *host
