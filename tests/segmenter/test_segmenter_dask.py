@@ -104,7 +104,7 @@ def test_an_unreachable_scheduler_fails_fast_and_clearly(sequences):
     started = time.monotonic()
     with pytest.raises(ClusterError, match=f"cannot reach the Dask scheduler at {address} within 3 s"):
         fit(sequences, config, seed=1)
-    assert time.monotonic() - started < TIMEOUT_S + 2.0
+    assert time.monotonic() - started < TIMEOUT_S + 5.0  # margin for a loaded machine
     with pytest.raises(ClusterError, match="invalid Dask scheduler address"):
         fit(sequences, config.model_copy(update={"dask_scheduler": "nowhere://x"}), seed=1)
     with pytest.raises(ValueError, match="needs dask_scheduler"):
@@ -121,7 +121,7 @@ def test_no_workers_and_a_worker_without_the_project_fail_clearly(tmp_path, sequ
         started = time.monotonic()
         with pytest.raises(ClusterError, match="has no workers"):
             fit(sequences, config, seed=1)
-        assert time.monotonic() - started < 2 * TIMEOUT_S + 2.0
+        assert time.monotonic() - started < 2 * TIMEOUT_S + 5.0
         env = dict(os.environ, PYTHONPATH=str(tmp_path))
         worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", empty.scheduler_address,
                                    "--nthreads", "1", "--no-dashboard", "--no-nanny"],

@@ -8,8 +8,9 @@ same numerical stack and CPU target: that is checked before any chain is submitt
 (:func:`worker_environment`). docs/cluster.md says how to set a cluster up.
 
 Progress: a chain's task logs ``(chain, sweeps done, sweeps per chain)`` as a Dask event
-(``Worker.log_event``) every time a local chain would report; this client subscribes to the
-run's topic and calls ``progress`` from the calling thread, as the local executor does.
+(``Worker.log_event``, tagged with its run) every time a local chain would report; this
+client subscribes to the topic and calls ``progress`` from the calling thread, as the local
+executor does.
 Cancellation: when ``progress`` raises (the segmenter is stopping) or anything else
 interrupts the run, the run's :class:`distributed.Event` is set, which every chain checks at
 its progress points and stops at, and the futures are cancelled.
@@ -41,6 +42,9 @@ logger = logging.getLogger(__name__)
 _PACKAGES = ("numpy", "numba", "llvmlite", "scipy")
 #: how long (s) the client waits for the inbox before looking again (no busy wait; Ctrl-C works)
 _POLL_S = 1.0
+#: the Dask event topic of every run's progress, ``[run id, chain, sweeps done, sweeps per chain]``
+#: (one topic: the scheduler keeps a bounded log per topic, which a topic per run would grow)
+PROGRESS_TOPIC = "lfd-chain-progress"
 
 
 class ChainStopped(Exception):
@@ -71,7 +75,7 @@ def worker_environment() -> dict[str, str]:
 
 
 def _chain_task(payload: tuple[list[np.ndarray], FrozenSkills | None], config: SamplerConfig,
-                seed_seq: np.random.SeedSequence, index: int, topic: str, stop_name: str) -> ChainOutput:
+                seed_seq: np.random.SeedSequence, index: int, run_id: str, stop_name: str) -> ChainOutput:
     """One chain on a worker: :func:`run_chain`, reporting progress as Dask events."""
     from distributed import Event, get_worker
 
@@ -80,7 +84,7 @@ def _chain_task(payload: tuple[list[np.ndarray], FrozenSkills | None], config: S
     stop = Event(stop_name)
 
     def progress(chain: int, done: int, total: int) -> None:
-        worker.log_event(topic, [chain, done, total])
+        worker.log_event(PROGRESS_TOPIC, [run_id, chain, done, total])
         if stop.is_set():
             raise ChainStopped(f"chain {chain} stopped at sweep {done}: its run was cancelled")
 
@@ -88,9 +92,10 @@ def _chain_task(payload: tuple[list[np.ndarray], FrozenSkills | None], config: S
 
 
 def connect(config: SamplerConfig):
-    """A :class:`distributed.Client` of the configured scheduler with at least one worker,
-    the scheduler and every worker checked (:func:`check_scheduler`, :func:`check_workers`); ClusterError within about
-    ``dask_connect_timeout_s`` (twice that at most: connecting, then waiting for a worker)."""
+    """A :class:`distributed.Client` of the configured scheduler with at least one worker, the
+    scheduler and every worker checked (:func:`check_scheduler`, :func:`check_workers`).
+    ClusterError within ``dask_connect_timeout_s`` for an unreachable scheduler, twice that for
+    one without workers (connecting, then waiting for a worker)."""
     try:
         from distributed import Client
     except ImportError as exc:
@@ -167,13 +172,17 @@ def run_chains_on_dask(sequences: list[np.ndarray], config: SamplerConfig, seeds
 def _run(client, sequences, config: SamplerConfig, seeds, library, progress: ProgressFn | None) -> list[ChainOutput]:
     from distributed import Event
 
-    run_id = client.id
-    topic = f"lfd-chain-progress-{run_id}"
+    run_id = client.id  # one client per run
     stop = Event(f"lfd-chain-stop-{run_id}", client=client)
     inbox: queue.SimpleQueue = queue.SimpleQueue()
-    client.subscribe_topic(topic, lambda event: inbox.put(("progress", event[1])))
+
+    def on_event(event) -> None:  # (scheduler time, message), on the client's event loop
+        if event[1][0] == run_id:
+            inbox.put(("progress", tuple(event[1][1:])))
+
+    client.subscribe_topic(PROGRESS_TOPIC, on_event)
     [payload] = client.scatter([(sequences, library)], hash=False)
-    futures = [client.submit(_chain_task, payload, config, s, j, topic, stop.name, key=f"lfd-chain-{j}-{run_id}", pure=False)
+    futures = [client.submit(_chain_task, payload, config, s, j, run_id, stop.name, key=f"lfd-chain-{j}-{run_id}", pure=False)
                for j, s in enumerate(seeds)]
     for f in futures:
         f.add_done_callback(lambda f: inbox.put(("done", f)))
@@ -200,9 +209,9 @@ def _run(client, sequences, config: SamplerConfig, seeds, library, progress: Pro
         raise
     finally:
         try:
-            client.unsubscribe_topic(topic)
+            client.unsubscribe_topic(PROGRESS_TOPIC)
         except Exception as exc:  # a closed connection: nothing left to unsubscribe from
-            logger.debug("unsubscribing from %s: %s", topic, exc)
+            logger.debug("unsubscribing from %s: %s", PROGRESS_TOPIC, exc)
     if progress is not None:
         # as the local executor: a chain's last event may arrive after its result
         for j in range(len(seeds)):
