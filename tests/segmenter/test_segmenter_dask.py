@@ -2,9 +2,10 @@
 
 A local cluster of two single-threaded worker processes stands in for other hosts: the same
 small segmentation run here and through it gives bit-identical labels, traces and learned
-skills (with and without a frozen library); a stopped run stops its chains on the workers;
+skills (with and without a frozen library), and the segmenter service's core emits the same
+messages; a stopped run (and a stopped service) stops its chains on the workers;
 an unreachable scheduler, a scheduler without workers and a worker without this project fail
-fast with a ClusterError, and so does a scheduler without it. Warm (the numba cache compiled), about 30 s on two shared cores.
+fast with a ClusterError, and so does a scheduler without it. Warm (the numba cache compiled): 40-70 s on two shared cores under load.
 """
 
 from __future__ import annotations
@@ -154,3 +155,43 @@ def test_a_scheduler_without_the_project_fails_clearly(tmp_path, sequences):
     finally:
         scheduler.terminate()
         scheduler.wait(timeout=30)
+
+
+def _service_run(demos, sampler_update: dict, *, stop_when_sampling: bool = False) -> list:
+    """What the segmenter service's core emits for one request over ``demos``."""
+    from schemas import messages as m
+    from services.segmenter.config import SegmenterConfig
+    from services.segmenter.service import SegmenterCore
+
+    cfg = SegmenterConfig()
+    cfg.sampler = cfg.sampler.model_copy(update=sampler_update)
+    out: list = []
+
+    def emit(_topic, msg) -> None:
+        out.append(msg)
+        if stop_when_sampling and isinstance(msg, m.SegmenterProgress) and msg.phase == "sampling":
+            core.stop.set()  # as SIGTERM does
+
+    core = SegmenterCore(cfg, emit=emit)
+    core.demos = list(demos)
+    core.segment(m.SegmentRequest(stamp_ns=0, request_id="r1", seed=5))
+    return out
+
+
+def test_the_segmenter_service_gives_the_same_messages_and_stops_its_chains(cluster):
+    from tests.segmenter.test_segmenter_pipeline import _demo
+
+    rng = np.random.default_rng(3)
+    demos = [_demo(k, rng) for k in range(3)]
+    dask = {"executor": "dask", "dask_scheduler": cluster.scheduler_address}
+    local = _service_run(demos, {"chains": 2, "iterations": 20, "workers": 1})
+    remote = _service_run(demos, {"chains": 2, "iterations": 20, **dask})
+    assert local[-1].phase == "done"
+    assert [msg.model_dump() for msg in remote] == [msg.model_dump() for msg in local]  # progress, segmentation, done
+    started = time.monotonic()
+    stopped = _service_run(demos, {"chains": 2, "iterations": 5000, **dask}, stop_when_sampling=True)
+    assert stopped[-1].phase == "failed" and "cancelled" in stopped[-1].detail
+    assert time.monotonic() - started < 20.0
+    started = time.monotonic()  # its chains have left the workers
+    fit([np.cumsum(np.random.default_rng(0).normal(size=(60, 2)), axis=0)], _on(cluster, SamplerConfig(chains=2, iterations=5)), seed=1)
+    assert time.monotonic() - started < 20.0
