@@ -5,7 +5,8 @@ small segmentation run here and through it gives bit-identical labels, traces an
 skills (with and without a frozen library), and the segmenter service's core emits the same
 messages; a stopped run (and a stopped service) stops its chains on the workers;
 an unreachable scheduler, a scheduler without workers and a worker without this project fail
-fast with a ClusterError, and so does a scheduler without it. Warm (the numba cache compiled): 40-70 s on two shared cores under load.
+fast with a ClusterError, and so does a scheduler without it. Warm (the numba cache
+compiled): 40-70 s on two shared cores under load.
 """
 
 from __future__ import annotations
