@@ -129,10 +129,15 @@ def run_chains(sequences: list[np.ndarray], config: SamplerConfig, seed: int, *,
                                 initargs=(q,)) as pool:
         futures = [pool.submit(_worker, (sequences, config, s, j, library)) for j, s in enumerate(seeds)]
         pending = set(futures)
+        latest = dict.fromkeys(range(config.chains), 0)  # sweeps each chain last reported
         try:
             while pending:
                 done, pending = cf.wait(pending, timeout=0.2)
-                _drain(q, progress)
+                if not _drain(q, progress, latest) and progress is not None:
+                    # nothing new (the workers are still starting, or compiling on a first run):
+                    # repeat a chain's last report, so a caller stopping (its progress raises)
+                    # is not kept waiting until the first real one
+                    progress(0, latest[0], config.iterations)
                 for f in done:
                     out = f.result()
                     outputs[out.index] = out
@@ -143,7 +148,7 @@ def run_chains(sequences: list[np.ndarray], config: SamplerConfig, seed: int, *,
             for child in ctx.active_children():
                 child.terminate()
             raise
-        _drain(q, progress)
+        _drain(q, progress, latest)
     if progress is not None:
         # A worker's last report can still be in its queue's feeder when its result arrives;
         # report every chain's end from here, so the sequence of reports never depends on it.
@@ -152,11 +157,16 @@ def run_chains(sequences: list[np.ndarray], config: SamplerConfig, seed: int, *,
     return [outputs[j] for j in range(config.chains)]
 
 
-def _drain(q, progress: ProgressFn | None) -> None:
+def _drain(q, progress: ProgressFn | None, latest: dict[int, int]) -> bool:
+    """Pass the workers' queued reports on; whether there were any."""
+    any_item = False
     while True:
         try:
             item = q.get_nowait()
         except queue.Empty:
-            return
+            return any_item
+        any_item = True
+        index, done, _total = item
+        latest[index] = max(latest[index], done)
         if progress is not None:
             progress(*item)
