@@ -159,6 +159,9 @@ SequencingMethod = Literal["sequence", "asm", "fsa-basic", "fsa-split", "fsa-ic"
 
 
 class TeleopEvent(Message):
+    #: the sender's random id: runs of the same session differ in it
+    WALL_CLOCK_FIELDS: ClassVar[frozenset[str]] = frozenset({"event_id"})
+
     kind: TeleopEventKind
     arm: Arm | None = None
     task: str | None = None
@@ -170,6 +173,29 @@ class TeleopEvent(Message):
         description="replay_task: how to sequence the skills; None: the planner's configured default",
         json_schema_extra={"since": "1.2"},
     )
+    event_id: str = Field(
+        default="",
+        description="chosen by the sender; the acknowledgements (TeleopAck) of the event carry it back. Empty: nobody waits for them",
+        json_schema_extra={"since": "1.2"},
+    )
+
+
+class TeleopAck(Message):
+    """A service's answer to a teleop event it acts on (``schemas.topics.TELEOP_ACTORS``):
+    accepted, or refused with the reason. Stamped with the event's sim time."""
+
+    event_id: str = Field(description="the event's ``event_id`` (empty when its sender gave none)")
+    kind: TeleopEventKind = Field(description="the event's kind")
+    service: str = Field(description="the service answering")
+    accepted: bool = Field(description="False: the event was refused or ignored; ``detail`` says why")
+    detail: str = Field(default="", description="what the service did with the event, or why it did nothing")
+    demo_id: str | None = Field(default=None, description="the demonstration (recording) the event concerns, when the service keeps one")
+
+    @classmethod
+    def answer(cls, event: TeleopEvent, service: str, *, accepted: bool, detail: str, demo_id: str | None = None) -> TeleopAck:
+        """``service``'s answer to ``event``."""
+        return cls(stamp_ns=event.stamp_ns, event_id=event.event_id, kind=event.kind, service=service, accepted=accepted,
+                   detail=detail, demo_id=demo_id)
 
 
 # --------------------------------------------------------------------------- sim control

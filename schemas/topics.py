@@ -76,6 +76,24 @@ TELEOP_EVENT = Topic(
     ("segmenter", "planner", "executor"),
     "demonstration boundaries, arm switches, stop, corrections",
 )
+TELEOP_ACK = Topic(
+    _k("teleop", "ack"),
+    m.TeleopAck,
+    ("segmenter", "planner", "executor"),
+    ("teleop",),
+    "each acting service's answer to a teleop event: accepted, or refused and why",
+    since="1.2",
+)
+#: Who acts on each teleop event kind, so answers it with a TeleopAck (a TELEOP_ACK producer
+#: each); `lfd teleop` waits for their answers.
+TELEOP_ACTORS: dict[str, tuple[str, ...]] = {
+    "demo_start": ("segmenter", "executor"),
+    "demo_end": ("segmenter", "executor"),
+    "arm_switch": ("segmenter",),
+    "stop": ("executor", "planner", "segmenter"),
+    "resume": ("executor",),
+    "replay_task": ("planner", "segmenter"),
+}
 HEAD_IMAGE = Topic(
     _k("camera", "head"), m.CameraImage, ("simulator",), ("perception",), "head RGB-D frames, compressed", 32 * 1024 * 1024
 )
@@ -133,6 +151,7 @@ TOPICS: tuple[Topic, ...] = (
     JOINT_COMMAND,
     EE_TARGET,
     TELEOP_EVENT,
+    TELEOP_ACK,
     HEAD_IMAGE,
     OBJECT_POSES,
     GROUND_TRUTH,

@@ -48,6 +48,7 @@ NOMINAL_RATE_HZ: dict[str, float] = {
     T.JOINT_COMMAND.key: 100.0,
     T.EE_TARGET.key: 100.0,
     T.TELEOP_EVENT.key: 0.5,
+    T.TELEOP_ACK.key: 1.0,
     T.HEAD_IMAGE.key: 5.0,
     T.OBJECT_POSES.key: 5.0,
     T.GROUND_TRUTH.key: 5.0,
@@ -111,6 +112,7 @@ def sample_messages() -> dict[str, Callable[[int], m.Message]]:
         T.JOINT_COMMAND.key: lambda s: m.JointCommand(stamp_ns=s, joint_names=_ARM_JOINTS, joint_positions_rad=[0.1] * 17, left_gripper_opening_m=0.04, source="skill"),
         T.EE_TARGET.key: lambda s: m.EndEffectorTarget(stamp_ns=s, arm="left", torso_from_tool=_pose(), gripper_opening_m=0.04),
         T.TELEOP_EVENT.key: lambda s: m.TeleopEvent(stamp_ns=s, kind="stop", note="bench"),
+        T.TELEOP_ACK.key: lambda s: m.TeleopAck(stamp_ns=s, event_id="e1", kind="stop", service="executor", accepted=True, detail="stopped"),
         T.HEAD_IMAGE.key: lambda s: _image(s, rng),
         T.OBJECT_POSES.key: lambda s: m.ObjectPoses(
             stamp_ns=s, objects=[m.ObjectPose(name=f"o{i}", torso_from_object=_pose(), visible=True, last_seen_ns=s, confidence=0.9, marker_ids=[i]) for i in range(3)]

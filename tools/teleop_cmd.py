@@ -13,15 +13,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-import termios
-import tty
 import typing
 
 from schemas.messages import ARMS, SequencingMethod, SimControl, TeleopEventKind
 from services.bus.cli import add_bus_args, bus_config_from_args
 from services.bus.errors import BusError
+from services.teleop.acks import no_answer
 from services.teleop.client import TeleopClient, TeleopError
-from services.teleop.jog import EVENT_KEYS, KEY_HELP, KEYMAP, JogError, jog_pose
+from services.teleop.jog import JogError, jog_pose
+from tools.teleop_keys import run_keys
 
 EVENT_KINDS = typing.get_args(TeleopEventKind)
 METHODS = typing.get_args(SequencingMethod)
@@ -39,6 +39,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     ev.add_argument("--correction", action="store_true", help="flag the event as starting/being a correction")
     ev.add_argument("--note", default="")
     ev.add_argument("--method", choices=METHODS, help="replay_task: how the planner sequences the skills (default: its own)")
+    ev.add_argument("--ack-timeout", type=float, default=5.0,
+                    help="seconds to wait for the acknowledgements of the services that act on the event (default %(default)s)")
 
     jog = sub.add_parser("jog", help="move one tool relative to its measured pose")
     jog.add_argument("--arm", choices=ARMS, required=True)
@@ -66,6 +68,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     keys.add_argument("--step", type=float, default=0.01, help="metres per key press")
     keys.add_argument("--step-rad", type=float, default=0.05, help="radians per key press")
     keys.add_argument("--gripper-step", type=float, default=0.01, help="metres per key press")
+    keys.add_argument("--ack-timeout", type=float, default=3.0, help="seconds after which an unanswered event is shown as such")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -86,7 +89,14 @@ def _event(client: TeleopClient, args: argparse.Namespace) -> int:
     msg = client.event(args.kind, arm=args.arm, task=args.task, demo_id=args.demo_id, is_correction=args.correction, note=args.note,
                        method=args.method)
     print(f"sent {msg.kind} at {msg.stamp_ns / 1e9:.3f} s")
-    return 0
+    got = client.wait_for_acks(msg, args.ack_timeout)
+    for ack in got.answers.values():
+        print(f"  {ack.service}: {'ok' if ack.accepted else 'REFUSED'}, {ack.detail}")
+    if got.missing:
+        print(f"lfd teleop: {no_answer(got, args.ack_timeout)}", file=sys.stderr)
+    if got.refused:
+        print(f"lfd teleop: {msg.kind} refused by {' and '.join(a.service for a in got.refused)}", file=sys.stderr)
+    return 1 if got.refused or not got.answers else 0
 
 
 def _jog(client: TeleopClient, args: argparse.Namespace) -> int:
@@ -121,52 +131,7 @@ def _segment(client: TeleopClient, args: argparse.Namespace) -> int:
 
 
 def _keys(client: TeleopClient, args: argparse.Namespace) -> int:
-    if not sys.stdin.isatty():
-        print("lfd teleop keys: needs a terminal", file=sys.stderr)
-        return 2
-    arm = args.arm
-    # Zenoh drops puts sent before a subscriber matches: a key pressed at once must not be lost
-    client.wait_for_consumers(3.0)
-    client.wait_for_target_consumers(3.0)
-    print(KEY_HELP)
-    print(f"arm: {arm}")
-    fd = sys.stdin.fileno()
-    saved = termios.tcgetattr(fd)
-    try:
-        tty.setcbreak(fd)
-        while True:
-            key = sys.stdin.read(1)
-            if key == "q":
-                return 0
-            if key in EVENT_KEYS:
-                kind = EVENT_KEYS[key]
-                if kind == "arm_switch":
-                    arm = "right" if arm == "left" else "left"
-                if kind == "stop+correction":
-                    client.event("stop", arm=arm, is_correction=True)
-                    client.event("demo_start", arm=arm, is_correction=True)
-                    print("\rSTOP; correction started")
-                else:
-                    client.event(kind, arm=arm)  # type: ignore[arg-type]
-                    print(f"\r{kind} ({arm})")
-                continue
-            if key in KEYMAP:
-                dxyz, drpy, grip = KEYMAP[key]
-                state = client.robot_state()
-                arm_state = getattr(state, arm)
-                try:
-                    pose = jog_pose(
-                        arm_state.torso_from_tool,
-                        dxyz_m=tuple(v * args.step for v in dxyz),  # type: ignore[arg-type]
-                        drpy_rad=tuple(v * args.step_rad for v in drpy),  # type: ignore[arg-type]
-                    )
-                except JogError as exc:
-                    print(f"\r{exc}")
-                    continue
-                gripper = max(0.0, arm_state.gripper_opening_m + grip * args.gripper_step)
-                client.target(arm, pose, gripper, stamp_ns=state.stamp_ns)
-    finally:
-        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+    return run_keys(client, args)
 
 
 ACTIONS = {"event": _event, "jog": _jog, "sim": _sim, "segment": _segment, "keys": _keys}

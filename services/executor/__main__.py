@@ -15,6 +15,7 @@ from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
 from services.bus.serve import serve
 from services.bus.signals import stop_on_signals
+from services.executor.acks import with_acks
 from services.executor.config import ExecutorConfig
 from services.executor.core import ExecutorCore
 
@@ -24,7 +25,7 @@ log = logging.getLogger("executor")
 def main(cfg: ExecutorConfig) -> None:
     stop = stop_on_signals()
     core = ExecutorCore(Pr2Kinematics(), cfg, cfg.skill)
-    serve("executor", cfg.bus, core.handle, stop=stop)
+    serve("executor", cfg.bus, with_acks(core), stop=stop)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from services.bus.errors import BusError
 from services.bus.journal import Journal
 from services.bus.serve import serve
 from services.bus.signals import stop_on_signals
+from services.planner.acks import with_acks
 from services.planner.config import PlannerConfig, ReplayConfig
 from services.planner.replay import PlannerCore
 
@@ -54,7 +55,7 @@ def main(cfg: PlannerConfig) -> None:
     serve(
         "planner",
         cfg.bus,
-        core.handle,
+        with_acks(core),
         stop=stop,
         on_start=lambda: lost_replay(journal),
         after_each=after_each if journal.enabled else None,

@@ -17,6 +17,7 @@ from services.bus.errors import BusError
 from services.bus.journal import Journal
 from services.bus.node import Node
 from services.bus.signals import stop_on_signals
+from services.segmenter.acks import Recording, acknowledge
 from services.segmenter.config import SegmenterConfig
 from services.segmenter.service import SegmenterCore
 
@@ -60,7 +61,7 @@ def main(cfg: SegmenterConfig) -> None:
     journal = Journal("segmenter")
     kept = Journalled(journal) if journal.enabled else None
     with Node("segmenter", cfg.bus) as node:
-        publishers = {t.key: node.publisher(t) for t in (T.DEMONSTRATION, T.SEGMENTER_PROGRESS, T.SEGMENTATION)}
+        publishers = {t.key: node.publisher(t) for t in (T.DEMONSTRATION, T.SEGMENTER_PROGRESS, T.SEGMENTATION, T.TELEOP_ACK)}
 
         def emit(topic: T.Topic, msg: m.Message) -> None:
             publishers[topic.key].publish(msg)
@@ -83,7 +84,10 @@ def main(cfg: SegmenterConfig) -> None:
         for _topic, msg in inbox.messages(stop):
             if kept is not None:
                 kept.saw(msg)
+            before = Recording.of(core.assembler) if isinstance(msg, m.TeleopEvent) else None
             core.handle(msg)
+            if before is not None and (ack := acknowledge(msg, before, core.assembler)) is not None:  # type: ignore[arg-type]
+                emit(T.TELEOP_ACK, ack)
     log.info("segmenter stopped")
 
 

@@ -103,6 +103,11 @@ class DemoAssembler:
         return self._open is not None
 
     @property
+    def open_demo(self) -> _Demo | None:
+        """The recording under way (a demonstration, or a replay's, tentative), read-only."""
+        return self._open
+
+    @property
     def pending(self) -> bool:
         """A finished demonstration is waiting for perception to catch up."""
         return bool(self._closing)

@@ -7,7 +7,9 @@ topic, so its messages line up with the simulator's state in a recording.
 from __future__ import annotations
 
 import threading
+import time
 import uuid
+from collections.abc import Callable
 
 from schemas import topics as T
 from schemas.geometry import Pose
@@ -15,6 +17,7 @@ from schemas.messages import (
     Arm,
     Clock,
     EndEffectorTarget,
+    ExecutorStatus,
     RobotState,
     SegmentRequest,
     SequencingMethod,
@@ -24,6 +27,7 @@ from schemas.messages import (
 )
 from services.bus.config import BusConfig
 from services.bus.node import Node
+from services.teleop.acks import AckBook, Sent
 
 
 class TeleopError(RuntimeError):
@@ -33,8 +37,11 @@ class TeleopError(RuntimeError):
 class TeleopClient:
     """Publishers for events, end-effector targets, sim control and segment requests."""
 
-    def __init__(self, cfg: BusConfig | None = None, *, service: str = "teleop") -> None:
+    def __init__(self, cfg: BusConfig | None = None, *, service: str = "teleop", clock_s: Callable[[], float] = time.monotonic) -> None:
         self.node = Node(service, cfg)
+        #: events sent and their acknowledgements; ``clock_s`` times them (the terminal's clock, not sim time)
+        self.acks = AckBook()
+        self._clock_s = clock_s
         self._events = self.node.publisher(T.TELEOP_EVENT)
         self._targets = self.node.publisher(T.EE_TARGET)
         self._control = self.node.publisher(T.SIM_CONTROL)
@@ -46,6 +53,9 @@ class TeleopClient:
         self._state_seen = threading.Event()
         self.node.subscribe(T.CLOCK, self._on_clock)
         self.node.subscribe(T.ROBOT_STATE, self._on_state)
+        self._executor: ExecutorStatus | None = None
+        self.node.subscribe(T.TELEOP_ACK, lambda _t, ack: self.acks.answer(ack))  # type: ignore[arg-type]
+        self.node.subscribe(T.EXECUTOR_STATUS, self._on_executor)
 
     # ---------------------------------------------------------------- inputs
     def _on_clock(self, _topic: T.Topic, msg: Clock) -> None:  # type: ignore[override]
@@ -57,6 +67,22 @@ class TeleopClient:
         with self._lock:
             self._state = msg
         self._state_seen.set()
+
+    def _on_executor(self, _topic: T.Topic, msg: ExecutorStatus) -> None:  # type: ignore[override]
+        with self._lock:
+            self._executor = msg
+
+    @property
+    def executor_status(self) -> ExecutorStatus | None:
+        """The executor's latest status (a refused target says why), if any was seen."""
+        with self._lock:
+            return self._executor
+
+    @property
+    def latest_state(self) -> RobotState | None:
+        """The latest robot state seen, without waiting."""
+        with self._lock:
+            return self._state
 
     @property
     def now_ns(self) -> int:
@@ -94,8 +120,18 @@ class TeleopClient:
             is_correction=is_correction,
             note=note,
             method=method,
+            event_id=uuid.uuid4().hex[:12],
         )
+        self.acks.sent(msg, self._clock_s())  # before the put: an answer may come back at once
         return self._events.publish(msg)  # type: ignore[return-value]
+
+    def wait_for_acks(self, event: TeleopEvent, timeout_s: float = 5.0) -> Sent:
+        """Block until every service that acts on ``event`` (``schemas.topics.TELEOP_ACTORS``)
+        acknowledged it, or ``timeout_s``; the event with the answers it got."""
+        entry = self.acks.entry(event.event_id)
+        if entry is None:
+            raise TeleopError(f"event {event.event_id!r} was not sent by this client")
+        return self.acks.wait(entry, timeout_s)
 
     def target(self, arm: Arm, torso_from_tool: Pose, gripper_opening_m: float, *, stamp_ns: int | None = None) -> EndEffectorTarget:
         msg = EndEffectorTarget(

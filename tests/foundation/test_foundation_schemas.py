@@ -85,3 +85,15 @@ def test_schemas_dump_cli(tmp_path):
     assert len(table["topics"]) == len(TOPICS)
     for row in table["topics"]:
         assert (tmp_path / row["schema"]).exists()
+
+
+def test_every_teleop_event_kind_has_its_acknowledging_services():
+    import typing
+
+    from schemas.topics import TELEOP_ACK, TELEOP_ACTORS, TELEOP_EVENT
+
+    assert set(TELEOP_ACTORS) == set(typing.get_args(m.TeleopEventKind))
+    for kind, services in TELEOP_ACTORS.items():
+        assert services and set(services) <= set(TELEOP_EVENT.consumers), kind
+    assert {s for services in TELEOP_ACTORS.values() for s in services} == set(TELEOP_ACK.producers)
+    assert TELEOP_ACK.since == "1.2" and m.TeleopEvent.model_fields["event_id"].json_schema_extra == {"since": "1.2"}

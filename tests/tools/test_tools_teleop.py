@@ -32,15 +32,21 @@ PERIOD_NS = 10_000_000
 
 class _Bus:
     """The test's side of the bus: a fake simulator publishing clock and robot state until
-    closed, and one queue per topic the teleop commands publish."""
+    closed, one queue per topic the teleop commands publish, and the services that act on
+    events: each of ``answering`` acknowledges the events it acts on (refusing the kinds in
+    ``refusing``)."""
 
-    def __init__(self, endpoint: str) -> None:
+    def __init__(self, endpoint: str, answering: tuple[str, ...] = ("segmenter", "planner", "executor"),
+                 refusing: frozenset[str] = frozenset()) -> None:
         self.node = Node("test-teleop-peer", BusConfig(connect=[endpoint]))
         self.received: dict[str, queue.Queue] = {}
+        self.answering, self.refusing = answering, refusing
+        self.acks = self.node.publisher(T.TELEOP_ACK)
         for topic in (T.TELEOP_EVENT, T.EE_TARGET, T.SIM_CONTROL, T.SEGMENT_REQUEST):
             q: queue.Queue = queue.Queue()
             self.received[topic.key] = q
             self.node.subscribe(topic, lambda _t, msg, q=q: q.put(msg))
+        self.node.subscribe(T.TELEOP_EVENT, lambda _t, ev: self._answer(ev))
         self.clock = self.node.publisher(T.CLOCK)
         self.state = self.node.publisher(T.ROBOT_STATE)
         self.stamps: set[int] = set()
@@ -58,6 +64,13 @@ class _Bus:
                                             left=m.ArmState(torso_from_tool=TOOL, gripper_opening_m=0.04),
                                             right=m.ArmState(torso_from_tool=OTHER, gripper_opening_m=0.0)))
             self._stop.wait(0.02)
+
+    def _answer(self, event: m.TeleopEvent) -> None:
+        for service in T.TELEOP_ACTORS[event.kind]:
+            if service in self.answering:
+                refused = event.kind in self.refusing
+                self.acks.publish(m.TeleopAck.answer(event, service, accepted=not refused,
+                                                     detail=f"{service} says no" if refused else f"{service} did {event.kind}"))
 
     def next(self, topic: T.Topic, timeout_s: float = 20.0) -> m.Message:
         try:
@@ -92,11 +105,45 @@ def test_event_arrives_with_its_fields_and_the_sim_time(bus, router_endpoint, ca
     ev = bus.next(T.TELEOP_EVENT)
     assert (ev.kind, ev.arm, ev.task, ev.demo_id, ev.is_correction, ev.note) == ("demo_start", "right", "pick-place", "d7", True, "again")
     assert ev.stamp_ns in bus.stamps, "stamped with a sim time the clock published"
-    assert f"sent demo_start at {ev.stamp_ns / 1e9:.3f} s" in capsys.readouterr().out
+    assert len(ev.event_id) == 12
+    out = capsys.readouterr().out
+    assert f"sent demo_start at {ev.stamp_ns / 1e9:.3f} s" in out
+    assert "segmenter: ok, segmenter did demo_start" in out and "executor: ok, executor did demo_start" in out
     assert _teleop(router_endpoint, "event", "stop") == 0
     ev = bus.next(T.TELEOP_EVENT)
     assert (ev.kind, ev.arm, ev.is_correction, ev.note) == ("stop", None, False, "")
     bus.nothing_more()
+
+
+@pytest.mark.parametrize("answering", [(), ("executor",)])
+def test_an_event_nobody_answers_fails_after_the_timeout_naming_who_should_have(router_endpoint, answering, capsys):
+    peer = _Bus(router_endpoint, answering=answering)
+    try:
+        t0 = time.monotonic()
+        code = _teleop(router_endpoint, "event", "stop", "--ack-timeout", "1.5")
+        waited_s = time.monotonic() - t0
+        assert peer.next(T.TELEOP_EVENT).kind == "stop"
+    finally:
+        peer.close()
+    err = capsys.readouterr().err
+    assert waited_s >= 1.5
+    if not answering:
+        assert code == 1
+        assert "nobody acknowledged stop within 1.5 s: executor and planner and segmenter act on it" in err
+    else:  # some answered: the others are named, and the event counts as sent
+        assert code == 0
+        assert "no answer to stop from planner and segmenter within 1.5 s" in err
+
+
+def test_a_refused_event_fails_with_the_reason(router_endpoint, capsys):
+    peer = _Bus(router_endpoint, refusing=frozenset({"demo_end"}))
+    try:
+        assert _teleop(router_endpoint, "event", "demo_end") == 1
+    finally:
+        peer.close()
+    captured = capsys.readouterr()
+    assert "segmenter: REFUSED, segmenter says no" in captured.out
+    assert "demo_end refused by segmenter and executor" in captured.err
 
 
 def test_jog_moves_the_measured_pose(bus, router_endpoint, capsys):
@@ -149,7 +196,9 @@ def test_keys_mode_sends_jogs_and_events_from_a_terminal(bus, router_endpoint, m
         deadline = time.monotonic() + 60.0  # until the command has put the terminal in cbreak mode
         while time.monotonic() < deadline and termios.tcgetattr(slave)[3] & termios.ICANON:
             time.sleep(0.02)
-        os.write(master, keys.encode())
+        for key in keys:  # one at a time: each gets its screen
+            os.write(master, key.encode())
+            time.sleep(0.3)
 
     typist = threading.Thread(target=type_keys, daemon=True)
     typist.start()
@@ -164,7 +213,7 @@ def test_keys_mode_sends_jogs_and_events_from_a_terminal(bus, router_endpoint, m
     np.testing.assert_allclose(jog.torso_from_tool.position.as_list(), [0.51, 0.2, 0.1], atol=1e-12)
     grip = bus.next(T.EE_TARGET)
     assert grip.arm == "left" and grip.gripper_opening_m == pytest.approx(0.05)
-    np.testing.assert_allclose(grip.torso_from_tool.as_list(), TOOL.as_list(), atol=1e-12)
+    np.testing.assert_allclose(grip.torso_from_tool.as_list(), jog.torso_from_tool.as_list(), atol=1e-12), "jogs add up"
     events = [bus.next(T.TELEOP_EVENT) for _ in range(5)]
     assert [(e.kind, e.arm, e.is_correction) for e in events] == [
         ("demo_start", "left", False), ("arm_switch", "right", False),
@@ -172,7 +221,10 @@ def test_keys_mode_sends_jogs_and_events_from_a_terminal(bus, router_endpoint, m
     assert all(e.stamp_ns in bus.stamps for e in events)
     bus.nothing_more()
     out = capsys.readouterr().out
-    assert "STOP; correction started" in out and "arm: left" in out
+    assert "x: STOP, then a correction starts" in out and "active arm: LEFT" in out and "active arm: RIGHT" in out
+    assert "measured left tool (torso frame): x +0.500 m  y +0.200 m  z +0.100 m  roll +0.0 deg" in out
+    assert "gripper (left): 0.040 m open" in out and "w: +x 1.0 cm" in out and "o: gripper +1.0 cm" in out
+    assert "planner: ok, planner did stop" in out
 
 
 def test_keys_mode_refuses_without_a_terminal(bus, router_endpoint, monkeypatch, capsys):
