@@ -105,7 +105,7 @@ class Keyboard:
     def view(self) -> View:
         target = self.targets.get(self.arm)
         return View(arm=self.arm, state=self.client.latest_state, sent=self.client.acks.recent(), now_s=time.monotonic(),
-                    ack_timeout_s=self.args.ack_timeout, executor=self.client.executor_status,
+                    ack_timeout_s=self.args.ack_timeout, executor=self.client.executor_status, objects=self.client.objects,
                     target=target[0] if target else None, last=self.last, help=KEY_HELP)
 
 
@@ -117,6 +117,7 @@ def run_keys(client: TeleopClient, args: argparse.Namespace) -> int:
     # Zenoh drops puts sent before a subscriber matches: a key pressed at once must not be lost
     client.wait_for_consumers(3.0)
     client.wait_for_target_consumers(3.0)
+    client.robot_state(10.0)  # nothing to jog without it: a clear error (is the simulator running?) rather than a dead screen
     board = Keyboard(client, args)
     saved = termios.tcgetattr(fd)
     try:

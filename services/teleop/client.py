@@ -18,6 +18,7 @@ from schemas.messages import (
     Clock,
     EndEffectorTarget,
     ExecutorStatus,
+    ObjectPoses,
     RobotState,
     SegmentRequest,
     SequencingMethod,
@@ -56,6 +57,8 @@ class TeleopClient:
         self._executor: ExecutorStatus | None = None
         self.node.subscribe(T.TELEOP_ACK, lambda _t, ack: self.acks.answer(ack))  # type: ignore[arg-type]
         self.node.subscribe(T.EXECUTOR_STATUS, self._on_executor)
+        self._objects: ObjectPoses | None = None
+        self.node.subscribe(T.OBJECT_POSES, self._on_objects)
 
     # ---------------------------------------------------------------- inputs
     def _on_clock(self, _topic: T.Topic, msg: Clock) -> None:  # type: ignore[override]
@@ -71,6 +74,16 @@ class TeleopClient:
     def _on_executor(self, _topic: T.Topic, msg: ExecutorStatus) -> None:  # type: ignore[override]
         with self._lock:
             self._executor = msg
+
+    def _on_objects(self, _topic: T.Topic, msg: ObjectPoses) -> None:  # type: ignore[override]
+        with self._lock:
+            self._objects = msg
+
+    @property
+    def objects(self) -> ObjectPoses | None:
+        """Perception's latest object poses, if any were seen."""
+        with self._lock:
+            return self._objects
 
     @property
     def executor_status(self) -> ExecutorStatus | None:

@@ -30,9 +30,13 @@ def demo_state(sent: list[Sent]) -> str:
     state = "none (b starts one)"
     for entry in sent:
         ack = entry.answers.get("segmenter")
-        if ack is None or not ack.accepted or ack.demo_id is None:
+        if ack is None or ack.demo_id is None:
             continue
         ev = entry.event
+        if not ack.accepted:
+            if ev.kind == "demo_end":  # it ended, and was too short to keep
+                state = f"{ack.demo_id}: discarded ({ack.detail})"
+            continue
         state = {
             "demo_start": f"{ack.demo_id}: recording{' a correction' if ev.is_correction else ''} (e ends it)",
             "replay_task": f"{ack.demo_id}: recording the replay (x corrects it)",
@@ -67,6 +71,7 @@ class View:
     now_s: float
     ack_timeout_s: float
     executor: m.ExecutorStatus | None = None
+    objects: m.ObjectPoses | None = None  #: perception's latest
     target: Pose | None = None  #: the last jog target of the active arm
     last: str = ""  #: what the last key did
     help: str = ""
@@ -84,6 +89,16 @@ def render(view: View) -> str:
         if view.target is not None:
             lead_m = float(np.linalg.norm(np.subtract(view.target.position.as_list(), arm_state.torso_from_tool.position.as_list())))
             lines.append(f"target   {arm} tool (torso frame): {pose_text(view.target)}  ({lead_m * 100:.1f} cm ahead)")
+    if view.objects is not None:
+        tool = np.array(getattr(view.state, arm).torso_from_tool.position.as_list()) if view.state is not None else None
+        for obj in view.objects.objects:
+            if obj.torso_from_object is None:
+                lines.append(f"object {obj.name}: never seen by perception")
+                continue
+            p = np.array(obj.torso_from_object.position.as_list())
+            seen = "" if obj.visible or obj.last_seen_ns is None else f" (not seen since {obj.last_seen_ns * 1e-9:.1f} s)"
+            offset = "" if tool is None else "   tool - object: " + "  ".join(f"d{a} {v * 100:+.1f} cm" for a, v in zip("xyz", tool - p))
+            lines.append(f"object {obj.name}: x {p[0]:+.3f} m  y {p[1]:+.3f} m  z {p[2]:+.3f} m{offset}{seen}")
     lines.append(f"demonstration: {demo_state(view.sent)}")
     if view.executor is not None:
         ex = view.executor
