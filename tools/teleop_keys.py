@@ -21,6 +21,7 @@ import tty
 
 import numpy as np
 
+from robot.model import GRIPPER_OPENING_MAX_M
 from schemas.geometry import Pose
 from services.teleop.client import TeleopClient
 from services.teleop.jog import EVENT_KEYS, KEY_HELP, KEYMAP, JogError, jog_pose
@@ -28,6 +29,8 @@ from services.teleop.screen import CLEAR, View, render
 
 #: a jog target is not sent when it would be further than this from the measured tool, m
 MAX_LEAD_M = 0.05
+#: how long to wait for the first robot state, s
+STATE_WAIT_S = 30.0
 #: seconds between redraws when nothing happens
 REDRAW_S = 0.2
 AXES = ("x", "y", "z")
@@ -97,7 +100,7 @@ class Keyboard:
         if lead_m > MAX_LEAD_M:
             self.last = f"{key}: waiting for the arm (the target would be {lead_m * 100:.1f} cm ahead of it)"
             return
-        gripper = max(0.0, base_gripper + grip * self.args.gripper_step)
+        gripper = min(max(0.0, base_gripper + grip * self.args.gripper_step), GRIPPER_OPENING_MAX_M)
         self.client.target(self.arm, pose, gripper, stamp_ns=state.stamp_ns)
         self.targets[self.arm] = (pose, gripper)
         self.last = f"{key}: {key_label(key, self.args)}"
@@ -117,7 +120,9 @@ def run_keys(client: TeleopClient, args: argparse.Namespace) -> int:
     # Zenoh drops puts sent before a subscriber matches: a key pressed at once must not be lost
     client.wait_for_consumers(3.0)
     client.wait_for_target_consumers(3.0)
-    client.robot_state(10.0)  # nothing to jog without it: a clear error (is the simulator running?) rather than a dead screen
+    if client.latest_state is None:
+        print("waiting for the simulator's robot state...", flush=True)
+    client.robot_state(STATE_WAIT_S)  # nothing to jog without it: a clear error (is the simulator running?) rather than a dead screen
     board = Keyboard(client, args)
     saved = termios.tcgetattr(fd)
     try:

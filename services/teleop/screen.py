@@ -84,7 +84,9 @@ def render(view: View) -> str:
              + (f"sim time {view.state.stamp_ns * 1e-9:.3f} s" if view.state else "no robot state yet (is the simulator running?)")]
     if view.state is not None:
         arm_state = getattr(view.state, arm)
-        lines.append(f"measured {arm} tool (torso frame): {pose_text(arm_state.torso_from_tool)}")
+        pointing = Rotation.from_quat(arm_state.torso_from_tool.orientation.as_list()).apply([1.0, 0.0, 0.0])
+        lines.append(f"measured {arm} tool (torso frame): {pose_text(arm_state.torso_from_tool)}  "
+                     f"points along ({pointing[0]:+.2f}, {pointing[1]:+.2f}, {pointing[2]:+.2f})")
         lines.append(f"gripper ({arm}): {arm_state.gripper_opening_m:.3f} m open")
         if view.target is not None:
             lead_m = float(np.linalg.norm(np.subtract(view.target.position.as_list(), arm_state.torso_from_tool.position.as_list())))

@@ -95,6 +95,9 @@ def test_keys_move_the_tool_and_the_screen_shows_the_pose_the_demonstration_and_
     node = Node("test-keys-observer", BusConfig(connect=[router_endpoint]))
     states: list = []
     node.subscribe(T.ROBOT_STATE, lambda _t, msg: states.append(msg))
+    deadline = time.monotonic() + 60.0
+    while not states and time.monotonic() < deadline:  # the simulator is up: it publishes its state
+        time.sleep(0.1)
     term = Terminal(router_endpoint)
     try:
         screen = term.wait_for(r"measured left tool", 60.0)

@@ -32,7 +32,7 @@ def test_the_screen_shows_pose_gripper_objects_demonstration_and_answers():
                 objects=m.ObjectPoses(stamp_ns=0, objects=[red, m.ObjectPose(name="green_block")]), last="w: +x 1.0 cm")
     text = render(view)
     assert "active arm: LEFT    sim time 2.500 s" in text
-    assert "measured left tool (torso frame): x +0.500 m  y +0.200 m  z +0.100 m  roll +0.0 deg  pitch +0.0 deg  yaw +0.0 deg" in text
+    assert "measured left tool (torso frame): x +0.500 m  y +0.200 m  z +0.100 m  roll +0.0 deg  pitch +0.0 deg  yaw +0.0 deg  points along (+1.00, +0.00, +0.00)" in text
     assert "gripper (left): 0.040 m open" in text
     assert "object red_block: x +0.550 m  y +0.180 m  z -0.020 m   tool - object: dx -5.0 cm  dy +2.0 cm  dz +12.0 cm" in text
     assert "object green_block: never seen by perception" in text
