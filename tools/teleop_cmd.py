@@ -6,7 +6,10 @@
     lfd teleop jog --arm left --dz 0.02 --gripper 0.08
     lfd teleop sim reset --task pick-place --config demo-1
     lfd teleop segment --chains 4 --iters 300
-    lfd teleop keys --arm left                  # interactive jog (see the key list)
+    lfd teleop keys --arm left                  # interactive jog on a live screen (tools/teleop_keys.py)
+
+An event waits (``--ack-timeout``) for the acknowledgement of every service that acts on it
+(``schemas.topics.TELEOP_ACTORS``), prints them, and exits 1 when nobody answered or one refused.
 """
 
 from __future__ import annotations

@@ -52,7 +52,7 @@ def no_answer(sent: Sent, timeout_s: float) -> str:
 class AckBook:
     """The last ``keep`` events sent and their acknowledgements."""
 
-    def __init__(self, keep: int = 16) -> None:
+    def __init__(self, keep: int = 64) -> None:
         self._sent: deque[Sent] = deque(maxlen=keep)
         self._by_id: dict[str, Sent] = {}
         self._changed = threading.Condition()
