@@ -123,7 +123,7 @@ def test_keys_move_the_tool_and_the_screen_shows_the_pose_the_demonstration_and_
         time.sleep(0.6)  # a redraw or two
         moved_screen = _measured(term.screen())
         np.testing.assert_allclose(moved_screen, moved_bus, atol=2e-3, err_msg="and the screen says so")
-        print(f"measured tool moved {np.round((moved_bus - start_bus) * 100, 2)} cm (x, y, z)")
+        print(f"measured tool moved from {np.round(start_bus, 3)} m by {np.round((moved_bus - start_bus) * 100, 2)} cm (x, y, z)")
         term.press("e")
         screen = term.wait_for(r"segmenter: ok, demo-\d+ ended: published once perception has caught up")
         assert "executor: ok, demonstration over" in screen
