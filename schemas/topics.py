@@ -51,6 +51,9 @@ class Topic:
     #: a larger payload on this key is refused before parsing, and counted
     max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES
     since: str = "1.0"  #: the wire contract version that added the topic (a recording made before cannot hold it)
+    #: a put made while no subscriber matches is held this long (s) for one to appear, then
+    #: dropped: for answers to a sender whose subscription may still be reaching the publisher
+    hold_unmatched_s: float = 0.0
 
     @property
     def schema_name(self) -> str:
@@ -83,6 +86,7 @@ TELEOP_ACK = Topic(
     ("teleop",),
     "each acting service's answer to a teleop event: accepted, or refused and why",
     since="1.2",
+    hold_unmatched_s=3.0,
 )
 #: Who acts on each teleop event kind, so answers it with a TeleopAck (a TELEOP_ACK producer
 #: each); `lfd teleop` waits for their answers.

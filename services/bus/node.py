@@ -20,6 +20,7 @@ import json
 import logging
 import queue
 import threading
+import time
 import uuid
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
@@ -108,6 +109,8 @@ class TypedPublisher:
         self._lock = threading.Lock()
         #: puts made while no subscriber matched (Zenoh drops them: no route, e.g. the router is down)
         self.unmatched_puts = 0
+        #: topics with ``hold_unmatched_s``: (deadline, payload) of puts waiting for a subscriber
+        self._held: collections.deque[tuple[float, bytes]] = collections.deque()
         self._matched = threading.Event()
         self._listener = self._pub.declare_matching_listener(self._on_matching)
         if self._pub.matching_status.matching:
@@ -116,8 +119,21 @@ class TypedPublisher:
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         if status.matching:
             self._matched.set()
+            if self._held:  # not on Zenoh's callback thread
+                threading.Thread(target=self._release_held, name=f"held {self.topic.key}", daemon=True).start()
         else:
             self._matched.clear()
+
+    def _release_held(self) -> None:
+        """Send the held puts still within their time (a subscriber matches now); drop the others."""
+        with self._lock:
+            now = time.monotonic()
+            while self._held:
+                deadline, payload = self._held.popleft()
+                if deadline >= now and self._matched.is_set():
+                    self._pub.put(payload)
+                else:
+                    self.unmatched_puts += 1
 
     def publish(self, msg: Message) -> Message:
         """Stamp ``seq`` and send. Returns the message as sent."""
@@ -126,6 +142,17 @@ class TypedPublisher:
         with self._lock:
             msg.seq = self._seq
             self._seq += 1
+            if not self._matched.is_set() and self.topic.hold_unmatched_s > 0:
+                # an answer whose asker's subscription may still be on its way: held until it matches
+                now = time.monotonic()
+                while self._held and self._held[0][0] < now:
+                    self._held.popleft()
+                    self.unmatched_puts += 1
+                self._held.append((now + self.topic.hold_unmatched_s, encode(msg)))
+                if self._matched.is_set():  # matched meanwhile, and its callback saw nothing held
+                    while self._held:
+                        self._pub.put(self._held.popleft()[1])
+                return msg
             if not self._matched.is_set():
                 self.unmatched_puts += 1
             self._pub.put(encode(msg))
