@@ -80,12 +80,11 @@ def _lfd_segment_entries(doc: dict) -> list[dict]:
 def read_session(path: Path) -> tuple[m.Segmentation | None, list[m.Demonstration]]:
     """The last recorded segmentation and every recorded demonstration of a session MCAP."""
     from schemas import topics as T
-    from services.recorder.errors import RecorderError
-    from services.recording import read_recording
+    from services.recording import RecordingError, read_recording
 
     try:
         recording = read_recording(path)
-    except (RecorderError, OSError) as exc:
+    except (RecordingError, OSError) as exc:
         raise FsaInputError(f"{path}: {exc}") from None
     segmentation = None
     demos: dict[str, m.Demonstration] = {}

@@ -97,7 +97,7 @@ def write_rrd(
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.recorder.errors import McapReadError
+    from services.recording import McapReadError
 
     out = args.out or args.files[0].with_suffix(".rrd")
     try:

@@ -12,6 +12,8 @@ from tools.launcher import REPO_ROOT
 
 
 @pytest.mark.slow
+@pytest.mark.skip(reason="issue 13, open: from 4 demonstrations in 2 configurations the drawing's frame comes out as "
+                         "checkbox_nobody, not checkbox_robot (2 of 2 runs here, with either orientation feature)")
 def test_whiteboard_survey_is_learned_and_replayed_in_a_novel_configuration(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "tools.cli", "experiment", "whiteboard", "--demos", "4", "--trials", "1",

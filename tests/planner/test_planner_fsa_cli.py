@@ -11,8 +11,7 @@ import pytest
 
 from schemas import messages as m
 from schemas import topics as T
-from services.recorder.pipeline import channel_specs
-from services.recording import SessionWriter
+from services.recording import SessionWriter, channel_specs
 from tests.planner.fsa_scenes import at, demo, segmentation
 from tools.cli import main
 

@@ -11,8 +11,7 @@ from pathlib import Path
 from schemas import messages as m
 from schemas import topics as T
 from services.planner.replay import PlannerCore
-from services.recorder.pipeline import channel_specs
-from services.recording import SessionWriter
+from services.recording import SessionWriter, channel_specs
 from tests.planner.fsa_scenes import BLOCK, HOME, FakeExecutor, at, demo, objects, segmentation, state
 
 REPO_ROOT = Path(__file__).resolve().parents[2]

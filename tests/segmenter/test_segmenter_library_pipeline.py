@@ -6,12 +6,15 @@ import pytest
 
 from schemas import messages as m
 from services.segmenter.bparhmm import SamplerConfig
+from services.segmenter.config import PreprocessConfig
 from services.segmenter.library import SkillLibrary
 from services.segmenter.pipeline import segment_and_build_library, segment_demonstrations
 
 HOME = np.array([0.3, 0.4, 0.1])
 TOP_DOWN = np.array([0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5)])  # tool x down
 SAMPLER = SamplerConfig(chains=2, iterations=150, workers=1, sigma_prior="niekum", nu0_extra=4.0)
+#: the constructed skills differ in a wrist turn: the rotation-vector features (docs/algorithms.md section 2)
+PREPROCESS = PreprocessConfig(orientation="rotation_vector")
 
 
 def _smooth(n):
@@ -68,7 +71,7 @@ def _phase_skills(ds: m.DemoSegmentation, phases) -> list[tuple[int, str | None]
 def library():
     rng = np.random.default_rng(11)
     made = [_demo(k, rng) for k in range(4)]
-    seg, libraries = segment_and_build_library([d for d, _ in made], sampler=SAMPLER, seed=3)
+    seg, libraries = segment_and_build_library([d for d, _ in made], sampler=SAMPLER, preprocess=PREPROCESS, seed=3)
     return made, seg, libraries
 
 
@@ -95,7 +98,7 @@ def test_a_new_demonstration_is_recognised_skill_by_skill(library):
     made, seg, libraries = library
     expected = _phase_skills(seg.demos[0], made[0][1])
     new, phases = _demo(7, np.random.default_rng(99), name="new")
-    out = segment_demonstrations([new], sampler=SAMPLER, seed=3, libraries=libraries)
+    out = segment_demonstrations([new], sampler=SAMPLER, preprocess=PREPROCESS, seed=3, libraries=libraries)
     assert out.library_skills == {"left": len(libraries["left"].skills)}
     (ds,) = out.demos
     assert all(s.label < out.library_skills["left"] for s in ds.segments), "no new skill: every segment is a library skill"

@@ -54,7 +54,8 @@ def test_demo_runs_the_experiment_then_replays_its_recording_into_both_services(
     out = capsys.readouterr().out
     assert "demonstrations: 5, all segments framed: True" in out
     assert "replays: 2 of 3 novel configurations succeeded" in out
-    assert f"recording: {tmp_path / 's.mcap'}" in out
+    assert f"everything is in {tmp_path.resolve()}/" in out
+    assert "s.mcap: the recording (lfd inspect / lfd replay it)" in out
     assert "replay --into perception --compare: identical" in out and "replay --into segmenter --compare: identical" in out
 
 

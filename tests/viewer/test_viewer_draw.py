@@ -79,7 +79,10 @@ def test_viewer_service_records_what_it_draws(router_endpoint, tmp_path):
     rec = read_rrd(path)
     assert (rec.application_id, rec.recording_id) == ("lfd", "view-s1")
     expected = {p for _, msg in messages for p, _ in draw(msg)}
-    assert set(rec.entities) == expected
+    # besides what it drew: the robot model (the URDF's links under pr2/, its static transforms)
+    robot = {e for e in rec.entities if e in ("", "tf_static") or e == "pr2" or e.startswith("pr2/")}
+    assert any(e.startswith("pr2/visual_geometries/") for e in robot), "the PR2 model is in the view"
+    assert set(rec.entities) - robot == expected
     assert not any("never_seen" in p for p in rec.entities)
     e = rec.entities
     close = lambda got, want: np.testing.assert_allclose(np.asarray(got, float), want, atol=1e-6)  # noqa: E731 (float32 on disk)
