@@ -153,10 +153,19 @@ def executor_session(endpoint, tmp_path_factory) -> Path:
                     events.publish(TeleopEvent(stamp_ns=i * 10, kind="stop", note=f"event {i}"))
             inputs = 50
 
+            last_recorded: list[int] = []
+
             def settled() -> bool:
+                # the recorder also gets the router's presence reports (how many depends on when
+                # each process joined): at least the inputs, the executor's outputs and its ready
+                # status, and no more coming
                 ex = query_stats(node.session, "executor")
                 rec = query_stats(node.session, "recorder")
-                return bool(ex and rec and ex[0]["processed"] == inputs and rec[0]["processed"] == inputs + 2 * inputs + 1)
+                if not (ex and rec and ex[0]["processed"] == inputs and rec[0]["processed"] >= inputs + 2 * inputs + 1):
+                    return False
+                last_recorded.append(rec[0]["processed"])
+                time.sleep(0.5)
+                return len(last_recorded) >= 2 and last_recorded[-1] == last_recorded[-2]
 
             _wait(settled, "executor and recorder to process everything")
             assert ExecutorStatus.model_validate_json(statuses[-1]).detail == f"{T.CLOCK.key}#39"
@@ -183,7 +192,8 @@ def test_compare_identical_outputs_exit_0(executor_session):
     result = _compare(executor_session)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "identical" in result.stdout and f"{T.EXECUTOR_STATUS.key} 51/51" in result.stdout
-    assert "not compared (several producers): lfd/v1/log/lines" in result.stderr
+    several = f"not compared (several producers): {T.TELEOP_ACK.key}, {T.LOG.key}"
+    assert several in result.stderr
 
 
 def test_compare_different_output_exit_1_with_a_diff(executor_session):

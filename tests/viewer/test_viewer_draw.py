@@ -97,7 +97,7 @@ def test_viewer_service_records_what_it_draws(router_endpoint, tmp_path):
     close(e["world/plan/left"].values("LineStrips3D:strips"), [[[[0.1, 0.2, 0.3], [0.2, 0.2, 0.3]]]])
     assert e["events/teleop"].values("TextLog:text") == [["demo_start arm=left correction=False first"]]
     assert e["events/teleop"].sim_time_ns == [800_000_000]
-    assert e["segmentation/demo-001/left"].values("TextLog:text") == [["[0, 12) left/3@block frame=block"]]
+    # the segmentation's lanes and figure: tests/viewer/test_viewer_rrd.py (they need the demonstrations' times)
 
 
 def test_an_rrd_written_in_process_reads_back(tmp_path):
