@@ -116,10 +116,20 @@ def _stop(logs: Path, names: list[str]) -> None:
             if entries.get(name, {}).get("pid") == pid:
                 entries.pop(name, None)
         print(f"{name}: stopped")
-    # a supervisor left with nothing to supervise exits by itself
+    # a supervisor left with nothing to supervise exits by itself; one that does not (still
+    # starting a service, or its manifest gone) is stopped, so `lfd down` leaves nothing behind
     deadline = time.monotonic() + 5.0
     while any(alive(pid) and pid != os.getpid() for pid in supervisors) and time.monotonic() < deadline:
         time.sleep(0.1)
+    for pid in supervisors:
+        if pid != os.getpid() and alive(pid):
+            print(f"supervisor (pid {pid}): still running with nothing to supervise, stopping it", file=sys.stderr)
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGTERM)
+            deadline = time.monotonic() + 5.0
+            while alive(pid) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            kill_group(pid)
 
 
 def down(args: argparse.Namespace) -> int:
