@@ -11,7 +11,8 @@ from pydantic import BaseModel, ConfigDict, Field
 #: (1.1: ``Segmentation.object_poses_at_start``; 1.2: the topics ``bus/presence``,
 #: ``recorder/gap`` and ``planner/decision``, ``TeleopEvent.method``, the learned FSA's
 #: ``TaskFSA`` fields, ``SegmentRequest.library_demo_ids`` and ``Segmentation.library_skills``,
-#: ``Demonstration.correction_start_ns`` and ``correction_node``).
+#: ``Demonstration.correction_start_ns`` and ``correction_node``, ``TaskFSA.corrections`` and
+#: ``FsaEdge.corrections``).
 SCHEMA_VERSION = "1.2"
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
 

@@ -310,6 +310,23 @@ class FsaEdge(_Part):
     source: str
     target: str
     count: int = Field(ge=0)
+    corrections: int = Field(
+        default=0, ge=0, description="how many of ``count`` were made by correction demonstrations", json_schema_extra={"since": "1.2"}
+    )
+
+
+class FsaCorrection(_Part):
+    """Where one correction demonstration attaches to a learned FSA (paper 4.2.4)."""
+
+    demo_id: str
+    takeover_sample: int = Field(ge=0, description="first 10 Hz sample of the person's part (at or after correction_start_ns)")
+    attach_node: str = Field(description="the node of the segment running when the person took over ('start': none had begun)")
+    next_node: str = Field(description="the node of the correction's segment after it (the branch the correction adds)")
+    robot_nodes: list[str] = Field(default_factory=list, description="nodes of the correction's segments that began before the takeover")
+    cut_exemplar: ExemplarRef | None = Field(
+        default=None, description="the segment the takeover cut short (a transition example, never run as a skill)"
+    )
+    replay_node: str | None = Field(default=None, description="the node the planner reported running at the stop (its automaton then)")
 
 
 class FsaNodeDetail(_Part):
@@ -364,6 +381,9 @@ class TaskFSA(Message):
     )
     left_out: dict[str, str] = Field(
         default_factory=dict, description="demo_id -> why that demonstration is not part of it", json_schema_extra={"since": "1.2"}
+    )
+    corrections: list[FsaCorrection] = Field(
+        default_factory=list, description="where each correction in it attaches (fsa-ic)", json_schema_extra={"since": "1.2"}
     )
 
 

@@ -1,4 +1,4 @@
-"""`lfd fsa build INPUT... [--variant fsa-basic|fsa-split|asm] [--alpha A] --out DIR`: the task's FSA offline.
+"""`lfd fsa build INPUT... [--variant fsa-basic|fsa-split|fsa-ic|asm] [--alpha A] --out DIR`: the task's FSA offline.
 
 Builds the FSA the planner builds (docs/algorithms.md section 8) from a segmentation and,
 when they are at hand, its demonstrations. Each INPUT is one of
@@ -16,7 +16,9 @@ package, which ``deploy/setup.sh`` installs), and with demonstrations ``DIR/skil
 skill library the FSA runs (every node's exemplars with their trajectories, frames, frame
 poses at the demonstration's start, first and final observation features). Prints every
 split with its criterion. A segmentation alone gives the structure; the transition
-classifiers need the demonstrations. Exit 0 on success, 2 on bad input.
+classifiers need the demonstrations. ``fsa-ic`` keeps the corrections in (where each attaches
+is printed and its branch drawn red and dashed, docs/algorithms.md section 8.8); the other
+variants leave them out. Exit 0 on success, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from pathlib import Path
 
 from schemas import messages as m
 
-VARIANTS = ("fsa-basic", "fsa-split", "asm")
+VARIANTS = ("fsa-basic", "fsa-split", "fsa-ic", "asm")
 
 
 class FsaInputError(Exception):
@@ -196,9 +198,10 @@ def write_fsa_outputs(
     by_id = {d.demo_id: d for d in demos}
     in_segmentation = {e.demo_id for e in segmentation.demos}
     have_demos = bool(in_segmentation) and in_segmentation <= set(by_id)
-    corrections = [d.demo_id for d in demos if d.is_correction]
+    corrections = [] if variant == "fsa-ic" else [d.demo_id for d in demos if d.is_correction]
+    split = variant in ("fsa-split", "fsa-ic")
     learned = learn_fsa(
-        segmentation, by_id if have_demos else None, split=variant == "fsa-split", alpha=alpha,
+        segmentation, by_id if have_demos else None, split=split, alpha=alpha,
         min_segment_samples=min_segment_samples, exclude=corrections, require_framed=require_framed,
     )  # fmt: skip
     fsa = learned.to_message(variant=variant, fsa_id=f"{variant}:{segmentation.request_id}", stamp_ns=segmentation.stamp_ns,  # type: ignore[arg-type]
@@ -207,7 +210,8 @@ def write_fsa_outputs(
     (out_dir / "fsa.json").write_text(fsa.model_dump_json(indent=1))
     title = (
         f"{variant}: {len(learned.graph.sequences)} demonstrations, {len(fsa.nodes) - 2} nodes"
-        + (f", {len(learned.splits)} splits (alpha {alpha:g})" if variant == "fsa-split" else "")
+        + (f", {len(learned.splits)} splits (alpha {alpha:g})" if split else "")
+        + (f", {len(learned.corrections)} corrections" if learned.corrections else "")
     )
     (out_dir / "fsa.dot").write_text(to_dot(fsa, title=title))
     files = ["fsa.json", "fsa.dot"]
@@ -230,6 +234,7 @@ def write_fsa_outputs(
         "merging_nodes": [n for n in learned.graph.node_order if len(learned.graph.parents(n)) > 1],
         "splits": [{"node": s.node, "into": list(s.into), "criteria": list(s.criteria), "line": s.describe()} for s in learned.splits],
         "classifiers": sorted(learned.classifiers) if learned.classifiers is not None else None,
+        "corrections": [a.describe(learned.graph) for a in learned.corrections],
         "out_dir": str(out_dir),
         "files": files,
         "svg_problem": svg_problem,
@@ -260,6 +265,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  left out {demo_id}: {why}")
     for split in summary["splits"]:
         print(f"  split {split['line']}")
+    for line in summary["corrections"]:
+        print(f"  correction {line}")
     if summary["variant"] != "asm":
         shape = "a linear chain" if not summary["branching_nodes"] and not summary["merging_nodes"] else (
             f"branches at {', '.join(summary['branching_nodes']) or 'none'}; merges at {', '.join(summary['merging_nodes']) or 'none'}"

@@ -16,9 +16,11 @@ and time limits, so every policy gets them.
 - ``fsa-basic``: the FSA before node splitting; ``fsa-split``: after it. Transitions by the
   node's nearest-neighbour classifier (a single successor needs none), exemplars by nearest
   first observation.
-- ``fsa-ic`` (the FSA with interactive corrections) is the next step: a subclass of
-  :class:`FsaPolicy` that sets ``uses_corrections`` (corrections included in the FSA) and
-  registers itself in :data:`POLICIES`.
+- ``fsa-ic``: the FSA after node splitting with the interactive corrections in it (paper
+  4.2.4, docs/algorithms.md section 8.8): every correction demonstration, segmented with the
+  rest, is a sequence of the automaton like any demonstration; its branch leaves the node
+  where the person took over, whose classifier learns when to take it; the segment its
+  takeover cut short is never run as a skill. The other methods leave corrections out.
 """
 
 from __future__ import annotations
@@ -202,6 +204,7 @@ class _Executable:
         self.learned, self.data = learned, data
         self.seen_now: dict[str, Pose] = seen_object_poses(now.objects)
         self.starts = data.segmentation.object_poses_at_start
+        self.cut = learned.cut_exemplars
 
     def _starts(self, demo: m.Demonstration) -> dict[str, Pose]:
         # schema 1.0 segmentations did not carry them: they are the demonstration's first-seen poses
@@ -210,6 +213,8 @@ class _Executable:
     def reason(self, k: int) -> str:
         """'' when exemplar ``k`` can run now, else why not."""
         e = self.learned.graph.exemplars[k]
+        if k in self.cut:
+            return "cut short by a correction's takeover"
         demo = self.data.demos.get(e.demo_id)
         if demo is None:
             return "demonstration not received"
@@ -293,6 +298,8 @@ class FsaPolicy(Policy):
             log.info("%s: demonstration %s left out: %s", cls.method, demo_id, why)
         for s in learned.splits:
             log.info("%s split: %s", cls.method, s.describe())
+        for a in learned.corrections:
+            log.info("%s correction: %s", cls.method, a.describe(learned.graph))
         return cls(learned, data)
 
     def begin(self, now: Now, *, replay_id: str) -> PolicyRun:
@@ -309,6 +316,15 @@ class FsaBasicPolicy(FsaPolicy):
 class FsaSplitPolicy(FsaPolicy):
     method = "fsa-split"
     split = True
+
+
+@register
+class FsaIcPolicy(FsaPolicy):
+    """The FSA after node splitting, learned from the demonstrations and the corrections."""
+
+    method = "fsa-ic"
+    split = True
+    uses_corrections = True
 
 
 # --------------------------------------------------------------------------- associative skill memory

@@ -221,7 +221,10 @@ class PlannerCore:
                 f"{len(plan.requests)} skills"
             )
         fsa = policy_run.fsa
-        return f"{fsa.variant} automaton {fsa.fsa_id}: {len(fsa.nodes) - 2} nodes, {sum(e.count > 0 for e in fsa.edges)} transitions"
+        detail = f"{fsa.variant} automaton {fsa.fsa_id}: {len(fsa.nodes) - 2} nodes, {sum(e.count > 0 for e in fsa.edges)} transitions"
+        if fsa.corrections:
+            detail += f", {len(fsa.corrections)} corrections ({', '.join(f'{c.attach_node} -> {c.next_node}' for c in fsa.corrections)})"
+        return detail
 
     def _step(self, now: Now) -> list[Output]:
         """Decide at the current node and send the chosen skill (or end the replay)."""

@@ -92,3 +92,23 @@ def test_a_bad_alpha_is_refused(tmp_path: Path, alpha: str) -> None:
     _rows_, seg = _rows()
     (tmp_path / "seg.json").write_text(seg.model_dump_json())
     assert main(["fsa", "build", str(tmp_path / "seg.json"), "--alpha", alpha, "--out", str(tmp_path / "out")]) == 2
+
+
+def test_fsa_ic_keeps_the_corrections_in_and_draws_their_branch(tmp_path: Path, capsys) -> None:
+    from tests.planner.test_planner_fsa_corrections import scene
+
+    rows = scene()
+    with SessionWriter(directory=tmp_path, session_id="s", channels=channel_specs(with_foxglove=False), rotate_size_bytes=1 << 30) as writer:
+        msgs = [(T.DEMONSTRATION, d) for d, _b, _l in rows.values()] + [(T.SEGMENTATION, segmentation(rows))]
+        for k, (topic, msg) in enumerate(msgs):
+            writer.write(topic.key, msg.model_dump_json().encode(), log_time_ns=k + 1, publish_time_ns=k + 1, sequence=k)
+    assert main(["fsa", "build", str(tmp_path / "s.mcap"), "--variant", "fsa-ic", "--out", str(tmp_path / "ic")]) == 0
+    out = capsys.readouterr().out
+    assert "fsa-ic: 3 demonstrations" in out
+    assert "correction c1: the person took over at sample 13 in node left-2 (the replay's node left-2), went on to left-0" in out
+    fsa = m.TaskFSA.model_validate_json((tmp_path / "ic" / "fsa.json").read_text())
+    assert [c.attach_node for c in fsa.corrections] == ["left-2"]
+    assert 'color="#d62728"' in (tmp_path / "ic" / "fsa.dot").read_text()
+    assert main(["fsa", "build", str(tmp_path / "s.mcap"), "--variant", "fsa-split", "--out", str(tmp_path / "split")]) == 0
+    assert "correction" not in capsys.readouterr().out
+    assert 'color="#d62728"' not in (tmp_path / "split" / "fsa.dot").read_text()

@@ -120,9 +120,7 @@ def test_stop_is_remembered_where_it_came_and_refusals_have_reasons():
     stop = core.interrupted
     assert (stop.node_id, stop.request_id, stop.history, stop.method, stop.stamp_ns) == ("left-1", "replay1-1", ("left-0",), "fsa-split", 30)
 
-    out = core.handle(m.TeleopEvent(stamp_ns=40, kind="replay_task", method="fsa-ic"))
-    assert _of(out, m.PlannerStatus)[0].state == "failed" and "not available" in _of(out, m.PlannerStatus)[0].detail
-    assert "fsa-ic" not in POLICIES and {"sequence", "asm", "fsa-basic", "fsa-split"} <= set(POLICIES)
+    assert set(POLICIES) == {"sequence", "asm", "fsa-basic", "fsa-split", "fsa-ic"}
 
     blind = _core({"d1": (d1, b1, [0, 1, 2])}, observation_timeout_s=10.0)
     out = blind.handle(m.TeleopEvent(stamp_ns=5, kind="replay_task", method="fsa-split"))
@@ -132,7 +130,7 @@ def test_stop_is_remembered_where_it_came_and_refusals_have_reasons():
     assert _of(out, m.PlannerStatus)[-1].state == "failed" and "is perception running?" in _of(out, m.PlannerStatus)[-1].detail
 
 
-@pytest.mark.parametrize("method", ["asm", "fsa-basic", "fsa-split", "sequence"])
+@pytest.mark.parametrize("method", ["asm", "fsa-basic", "fsa-split", "fsa-ic", "sequence"])
 def test_every_method_performs_a_consistent_chain(method):
     rows = {}
     for demo_id, dx in (("d1", 0.0), ("d2", 0.04)):

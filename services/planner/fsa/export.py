@@ -48,9 +48,12 @@ def task_fsa(
     classifier_examples: Mapping[str, int] | None = None,
     all_transitions: bool = False,
     left_out: Mapping[str, str] | None = None,
+    corrections: Sequence[m.FsaCorrection] = (),
+    correction_counts: Mapping[tuple[str, str], int] | None = None,
 ) -> m.TaskFSA:
     """The graph as a :class:`~schemas.messages.TaskFSA`. ``all_transitions`` (the associative
-    skill memory) adds every transition the method allows, unobserved ones with count 0."""
+    skill memory) adds every transition the method allows, unobserved ones with count 0;
+    ``correction_counts``: (source, target) -> how many of an edge's transitions corrections made."""
     examples = dict(classifier_examples or {})
     nodes = [m.FsaNode(node_id=START)]
     details: dict[str, m.FsaNodeDetail] = {}
@@ -74,11 +77,13 @@ def task_fsa(
         for a in (START, *graph.node_order):
             for b in (*graph.node_order, END):
                 counts.setdefault((a, b), 0)
-    edges = [m.FsaEdge(source=a, target=b, count=c) for (a, b), c in counts.items()]
+    by_corrections = dict(correction_counts or {})
+    edges = [m.FsaEdge(source=a, target=b, count=c, corrections=by_corrections.get((a, b), 0)) for (a, b), c in counts.items()]
     return m.TaskFSA(
         stamp_ns=stamp_ns, fsa_id=fsa_id, variant=variant, nodes=nodes, edges=edges, start=START, end=END,
         segmentation_id=segmentation_id, alpha=alpha, objects=list(objects), details=details,
         splits=[split_message(s) for s in splits], demonstrations=list(graph.demo_ids), left_out=dict(left_out or {}),
+        corrections=list(corrections),
     )  # fmt: skip
 
 
@@ -89,7 +94,10 @@ def _quote(text: str) -> str:
 def to_dot(fsa: m.TaskFSA, *, title: str | None = None) -> str:
     """Graphviz DOT text of ``fsa``: one box per node (its name, frames with exemplar counts,
     classifier), start and end as circles, edges labelled with their counts (unobserved
-    transitions of the associative skill memory are left out of the drawing)."""
+    transitions of the associative skill memory are left out of the drawing). Transitions
+    only corrections made are the corrections' branches (Figure 14(b)): drawn red and
+    dashed; an edge some corrections also made says how many, and a node where a person
+    took over says who."""
     lines = [
         f"digraph {_quote(fsa.fsa_id)} {{",
         '  rankdir=TB; fontname="Helvetica";',
@@ -104,10 +112,13 @@ def to_dot(fsa: m.TaskFSA, *, title: str | None = None) -> str:
             continue
         detail = fsa.details.get(node.node_id)
         text = node.node_id
+        takers = [c.demo_id for c in fsa.corrections if c.attach_node == node.node_id]
         if detail is not None:
             text += "\\n" + ", ".join(f"{f} {n}" for f, n in detail.frames.items())
             if detail.classifier_examples:
                 text += f"\\nclassifier: {detail.classifier_examples} examples"
+            if takers:
+                text += f"\\ncorrected here: {', '.join(takers)}"
         elif node.skill:
             text += f"\\n{node.skill}" + (f" @ {node.frame}" if node.frame else "")
         text = text.replace('"', "'")
@@ -115,6 +126,12 @@ def to_dot(fsa: m.TaskFSA, *, title: str | None = None) -> str:
     for edge in fsa.edges:
         if edge.count == 0:
             continue
-        lines.append(f"  {_quote(edge.source)} -> {_quote(edge.target)} [label={_quote(str(edge.count))}];")
+        if edge.corrections == edge.count:
+            style = f'label={_quote(f"{edge.count} (correction)")}, color="#d62728", fontcolor="#d62728", style=dashed'
+        elif edge.corrections:
+            style = f"label={_quote(f'{edge.count} ({edge.corrections} by corrections)')}"
+        else:
+            style = f"label={_quote(str(edge.count))}"
+        lines.append(f"  {_quote(edge.source)} -> {_quote(edge.target)} [{style}];")
     lines.append("}")
     return "\n".join(lines) + "\n"

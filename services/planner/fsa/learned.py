@@ -3,8 +3,10 @@
 Pure logic, no I/O. :func:`learn_fsa` builds the baseline automaton from a segmentation
 (:mod:`.construction`), splits its nodes (:mod:`.splitting`, unless asked not to) and, given
 the demonstrations, computes every exemplar's first and final observation features
-(:mod:`.observation`) and trains the transition classifiers (:mod:`.classifier`). Without
-demonstrations it is the structure alone (``lfd fsa build`` of a segmentation JSON).
+(:mod:`.observation`) and trains the transition classifiers (:mod:`.classifier`); the
+corrections among them are located in the automaton (:mod:`.corrections`: where each
+attaches, the segment its takeover cut short). Without demonstrations it is the structure
+alone (``lfd fsa build`` of a segmentation JSON).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from dataclasses import dataclass, field, replace
 from schemas import messages as m
 from services.planner.fsa.classifier import ExemplarObservations, NearestNeighbour, exemplar_observations, transition_classifiers
 from services.planner.fsa.construction import FsaGraph, build_fsa, fully_framed, ordered_exemplars
+from services.planner.fsa.corrections import Attachment, attachments, correction_edges
 from services.planner.fsa.export import task_fsa
 from services.planner.fsa.observation import FeatureConfig, FeatureSpace, common_objects
 from services.planner.fsa.splitting import Split, split_nodes
@@ -33,10 +36,16 @@ class LearnedFsa:
     space: FeatureSpace | None = None
     observations: ExemplarObservations | None = None
     classifiers: Mapping[str, NearestNeighbour] | None = None
+    corrections: tuple[Attachment, ...] = ()  #: where each correction in the automaton attaches
 
     @property
     def trained(self) -> bool:
         return self.classifiers is not None
+
+    @property
+    def cut_exemplars(self) -> frozenset[int]:
+        """Exemplars a correction's takeover cut short: never run as skills."""
+        return frozenset(a.cut_exemplar for a in self.corrections if a.cut_exemplar is not None)
 
     def to_message(self, *, variant: m.SequencingMethod, fsa_id: str, stamp_ns: int, all_transitions: bool = False) -> m.TaskFSA:
         examples = {node: len(c.labels) for node, c in (self.classifiers or {}).items()}
@@ -44,6 +53,8 @@ class LearnedFsa:
             self.graph, variant=variant, fsa_id=fsa_id, stamp_ns=stamp_ns, splits=self.splits, alpha=self.alpha,
             segmentation_id=self.segmentation_id, objects=self.space.object_names if self.space else (),
             classifier_examples=examples, all_transitions=all_transitions, left_out=self.left_out,
+            corrections=[a.message(self.graph) for a in self.corrections],
+            correction_counts=correction_edges(self.graph, {a.demo_id for a in self.corrections}),
         )  # fmt: skip
 
 
@@ -74,4 +85,7 @@ def learn_fsa(
         return learned
     space = FeatureSpace(common_objects([demos[d] for d in graph.demo_ids if d in demos]), features)
     observations = exemplar_observations(graph, demos, space)
-    return replace(learned, space=space, observations=observations, classifiers=transition_classifiers(graph, observations))
+    return replace(
+        learned, space=space, observations=observations, classifiers=transition_classifiers(graph, observations),
+        corrections=attachments(graph, demos),
+    )  # fmt: skip
