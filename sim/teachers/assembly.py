@@ -134,8 +134,6 @@ class AssemblyTeacher(Teacher):
         right: Arm = "right"
         homes = {arm: np.asarray(robot.torso_from_tool[arm], dtype=float).copy() for arm in (left, right)}
         leg = self.config.pose("leg")
-        top = self.config.pose("top")
-        hole = top @ top_from_hole()
         leg_yaw = float(np.arctan2(leg[1, 2], leg[0, 2]))  # direction of the leg's free end
         segments: list[Segment] = []
 
@@ -163,6 +161,16 @@ class AssemblyTeacher(Teacher):
         else:
             pick, grasp = self._plan_pick(left, leg, yaw_rad=leg_yaw)
             segments += pick
+        return segments + self._plan_after_pick(grasp, leg, homes)
+
+    def _plan_after_pick(self, grasp: np.ndarray, leg: np.ndarray, homes: dict[Arm, np.ndarray]) -> list[Segment]:
+        """Everything after the leg is held at ``grasp`` (it lay at ``leg``): insert, hold the
+        top, the right arm screws, the left arm lets go and both return to ``homes``."""
+        left: Arm = "left"
+        right: Arm = "right"
+        top = self.config.pose("top")
+        hole = top @ top_from_hole()
+        segments: list[Segment] = []
         tool_from_tip = np.linalg.inv(grasp) @ leg @ leg_from_tip()
 
         # ---- insert the screw end

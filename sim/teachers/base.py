@@ -104,6 +104,9 @@ class Teacher(ABC):
     """A scripted demonstrator (see the module docstring)."""
 
     task: ClassVar[str]
+    #: the events (kind, is_correction) that open the teacher's run, before its first segment's:
+    #: a demonstration starts; a correction teacher stops the robot and starts a correction
+    opens_with: ClassVar[tuple[tuple[str, bool], ...]] = (("demo_start", False),)
 
     def __init__(self, config: TaskConfig, *, seed: int = 0, speed: float = 1.0) -> None:
         if config.task != self.task:
@@ -205,7 +208,8 @@ class Teacher(ABC):
             self._segments = self.plan(robot)
             if not self._segments:
                 raise TeacherError(f"{type(self).__name__} produced an empty plan")
-            out.append(self._event(stamp_ns, "demo_start", self._segments[0].arm))
+            for kind, is_correction in self.opens_with:
+                out.append(self._event(stamp_ns, kind, self._segments[0].arm, is_correction=is_correction))
             self._start_segment(stamp_ns, out)
         while True:
             seg = self._segments[self._progress.index]
