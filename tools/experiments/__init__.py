@@ -14,6 +14,7 @@ from __future__ import annotations
 EXPERIMENTS: dict[str, str] = {
     "pick-place": "tools.experiments.pick_place",
     "assembly-fsa": "tools.experiments.assembly_fsa",
+    "assembly": "tools.experiments.assembly",
     "library": "tools.experiments.library",
     "whiteboard": "tools.experiments.whiteboard",
 }

@@ -1,0 +1,117 @@
+"""`lfd experiment assembly`'s body on a stand-in harness and stand-in watched replays (no stack):
+the corrections collected, integration, the trials of every method with their families,
+paths and failure reasons, and every automaton written (fsa-ic's with the correction)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pytest
+
+from sim.teachers.assembly_corrections import Verdict
+from tests.planner.fsa_scenes import segmentation
+from tests.planner.test_planner_fsa_corrections import scene
+from tools.experiments import assembly
+from tools.experiments import watched_replay as wr
+
+
+class StubHarness:
+    def __init__(self) -> None:
+        self.rows = scene()
+        self.segmented: list = []
+        self.configs: list[str] = []
+
+    def demonstrate(self, task, names, *, teacher_seed, result):
+        result["demonstrations"] = [{"config": n} for n in names]
+        return {}
+
+    def segment(self, *, demo_ids=None, **_kw):
+        self.segmented.append(demo_ids)
+        rows = self.rows if demo_ids is not None else {k: v for k, v in self.rows.items() if k != "c1"}
+        return segmentation(rows)
+
+    def assembled_demonstrations(self):
+        return {d.demo_id: d for d, _b, _l in self.rows.values()}
+
+    def reset_and_settle(self, task, config, settle_s):
+        self.configs.append(config)
+        return 0
+
+
+def _outcome(config, method, correct):
+    family = config.params["family"]
+    if correct:
+        return wr.WatchedOutcome(success=True, detail="corrected", corrected=True, correction_id="c1", path=["left-0"],
+                                 verdict=Verdict("missed grasp", 1, "closed on nothing"))  # fmt: skip
+    if method == "asm":
+        return wr.WatchedOutcome(success=False, detail="failed: no progress: node left-1 chosen 4 times", path=["left-1"] * 4)
+    if method == "fsa-basic":
+        return wr.WatchedOutcome(success=False, detail="done: end node reached", path=["left-0", "end"])
+    if method == "fsa-split" and family == "far":
+        return wr.WatchedOutcome(success=False, detail="failed: x", verdict=Verdict("stopped short", 1, "short"), path=["left-0"])
+    return wr.WatchedOutcome(success=True, detail="done: end node reached", held=True, path=["left-0", "left-1", "end"])
+
+
+def test_body_collects_corrections_integrates_and_runs_every_method(tmp_path: Path, monkeypatch) -> None:
+    calls = []
+
+    def fake(h, config, *, decisions, method, correct, timeout_s, settle_s=1.0, teacher_seed=0):
+        calls.append((config.name, method, correct))
+        return _outcome(config, method, correct)
+
+    monkeypatch.setattr(wr, "watched_replay", fake)
+    monkeypatch.setattr(wr, "decision_inbox", lambda h: None)
+    h = StubHarness()
+    args = argparse.Namespace(demos=8, chains=1, iters=1, seed=3, out_dir=tmp_path, methods=list(assembly.METHODS), trials=10,
+                              corrections_in=["far-1", "difficult-angle-1"], perception_settle=1.0, trial_timeout=100.0)  # fmt: skip
+    result: dict = {}
+    assembly.body(h, args, result)
+
+    assert calls[:2] == [("far-1", "fsa-split", True), ("difficult-angle-1", "fsa-split", True)]
+    assert [c["config"] for c in result["corrections"]] == ["far-1", "difficult-angle-1"]
+    assert result["corrections"][0]["correction_node"] == "left-2" and result["corrections_integrated"] == ["c1", "c1"]
+    assert h.segmented[0] is None and set(h.segmented[1]) == {"d1", "d2", "c1"}, "integration segments everything anew"
+    assert isinstance(result["integration_s"], float)
+    trials = result["trial_configs"]
+    assert len(trials) == 10 and len(set(trials)) == 10
+    methods = result["methods"]
+    assert list(methods) == ["asm", "fsa-basic", "fsa-split", "fsa-ic"]
+    for method, rows in methods.items():
+        assert [r["config"] for r in rows["trial_results"]] == trials, "every method faces the same configurations"
+        assert [r["family"] for r in rows["trial_results"]] == list(assembly.FAMILY_PATTERN)
+        assert all(set(r) >= {"config", "family", "success", "assists", "path", "method"} for r in rows["trial_results"])
+    assert methods["asm"]["successes"] == 0 and {r["reason"] for r in methods["asm"]["trial_results"]} == {"a loop"}
+    assert {r["reason"] for r in methods["fsa-basic"]["trial_results"]} == {"misclassification"}
+    split = methods["fsa-split"]
+    assert split["successes"] == 7 and {r["reason"] for r in split["trial_results"] if not r["success"]} == {"out of reach"}
+    assert methods["fsa-ic"]["successes"] == 10 and len(result["trial_results"]) == 40
+    ic = result["fsa"]["fsa-ic"]
+    assert ic["corrections"] and ic["corrections"][0].startswith("c1: the person took over")
+    assert result["fsa"]["fsa-split"]["corrections"] == []
+    for method in assembly.METHODS:
+        assert (tmp_path / method / "fsa.json").exists()
+
+
+def test_trial_configurations_have_the_papers_families_and_depend_on_the_seed() -> None:
+    from sim.tasks import make_task
+
+    task = make_task("assembly")
+    names = assembly.trial_configurations(0, 10)
+    assert [task.configuration(n).params["family"] for n in names] == list(assembly.FAMILY_PATTERN)
+    assert names == assembly.trial_configurations(0, 10) and names != assembly.trial_configurations(1, 10)
+
+
+@pytest.mark.parametrize(
+    ("outcome", "reason"),
+    [
+        (wr.WatchedOutcome(success=False, detail="failed: step limit: 40 skills run"), "a loop"),
+        (wr.WatchedOutcome(success=False, detail="done: x", verdict=Verdict("missed grasp", 0, "")), "a missed grasp"),
+        (wr.WatchedOutcome(success=False, detail="failed: x", verdict=Verdict("stopped short", 0, "")), "out of reach"),
+        (wr.WatchedOutcome(success=False, detail="done: x", held=True), "a failed insertion"),
+        (wr.WatchedOutcome(success=False, detail="done: x"), "misclassification"),
+        (wr.WatchedOutcome(success=False, detail="failed: no decision at node left-1: ..."), "failed: no decision at node left-1: ..."),
+    ],
+)
+def test_failure_reasons(outcome, reason) -> None:
+    assert assembly.failure_reason(outcome) == reason
