@@ -96,7 +96,6 @@ def failure_reason(outcome) -> str:
 def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     """Demonstrate, segment, collect corrections, run the trials, integrate, run fsa-ic's trials."""
     from sim.tasks import make_task
-    from tools.experiments.watched_replay import decision_inbox, watched_replay
 
     if args.demos < 1:
         raise ExperimentError("needs at least one demonstration")
@@ -107,6 +106,8 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
     seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=3600.0)
     result.update({"segmentation": segmentation_json(seg), "segmentation_log_probability": seg.log_probability})
+    from tools.experiments.watched_replay import decision_inbox, watched_replay
+
     decisions = decision_inbox(h)
 
     # ---- corrections, where fsa-split goes wrong in the contingency configurations
