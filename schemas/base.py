@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field
 #: ``recorder/gap`` and ``planner/decision``, ``TeleopEvent.method``, the learned FSA's
 #: ``TaskFSA`` fields, ``SegmentRequest.library_demo_ids`` and ``Segmentation.library_skills``,
 #: ``Demonstration.correction_start_ns`` and ``correction_node``, the topic ``teleop/ack``
-#: (``TeleopAck``) and ``TeleopEvent.event_id``).
+#: (``TeleopAck``), ``TeleopEvent.event_id``, ``TaskFSA.corrections`` and ``FsaEdge.corrections``).
 SCHEMA_VERSION = "1.2"
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
 
