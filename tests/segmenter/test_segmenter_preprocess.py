@@ -95,8 +95,10 @@ def test_split_at_arm_switches_and_pipeline():
     parts = split_arm_streams(st, left, right, arm)
     assert [(p.arm, p.values.shape[0]) for p in parts] == [("left", 20), ("right", 25), ("left", 15)]
     np.testing.assert_array_equal(parts[1].values, right[20:45])
-    out = preprocess_demonstrations([(st, left, right, arm)])
+    out = preprocess_demonstrations([(st, left, right, arm)], PreprocessConfig(orientation="rotation_vector"))
     assert len(out["left"].sequences) == 2 and len(out["right"].sequences) == 1
     assert out["left"].sequences[0].shape[1] == 4  # position, gripper: the tool never turns
+    quaternion = preprocess_demonstrations([(st, left, right, arm)], PreprocessConfig(orientation="quaternion"))
+    assert quaternion["left"].sequences[0].shape[1] == 8  # position, the quaternion's 4 components, gripper
     with pytest.raises(InputDataError):
         split_arm_streams(st, left, right, np.array(["up"] * T))
