@@ -40,10 +40,8 @@ import numpy as np
 
 from services.segmenter.bparhmm import (
     anchors,
-    feature_moves,
-    gibbs_moves,
+    entry,
     hmm,
-    joint,
     linalg_jit,
     mniw,
     split_merge,
@@ -254,6 +252,9 @@ class Sampler:
                                              prior_mix=float(config.birth_prior_mix))
         self._seq_loglik = np.full(data.n_seq, np.nan)
         self._stats_fresh = False
+        # the fixed bundles as plain tuples too: what the compiled moves are called with (entry.py)
+        self._steps_t, self._prior_t = tuple(self._steps), tuple(self._emission_prior)
+        self._birth_t, self._split_merge_t = tuple(self._birth_settings), tuple(self._split_merge_settings)
         self.moves = MoveStats()
         self._init_state(library)
 
@@ -273,6 +274,7 @@ class Sampler:
         self._scratch = SweepScratch(
             seq_loglik=self._seq_loglik, Sxx=np.zeros((cap, P, P)), Syx=np.zeros((cap, D, P)),
             Syy=np.zeros((cap, D, D)), count=np.zeros(cap))
+        self._buffers_t, self._scratch_t = tuple(self.buffers), tuple(self._scratch)  # see entry.py
 
     def _ensure_capacity(self, need: int) -> None:
         """Grow every per-feature buffer (doubling) so that at least ``need`` slots exist."""
@@ -313,9 +315,12 @@ class Sampler:
         return self.buffers.ll[:, : self.K]
 
     def _hyper(self, *, c: float | None = None) -> Hyperparameters:
-        """The hyperparameters as the compiled moves take them (``c`` replaces the current c)."""
-        return Hyperparameters(alpha=float(self.alpha), kappa=float(self.kappa), gamma=float(self.gamma),
-                               c=float(self.c if c is None else c), ibp_rows=float(self.n_all))
+        """The hyperparameters (``c`` replaces the current c)."""
+        return Hyperparameters(*self._hyper_t(c=c))
+
+    def _hyper_t(self, *, c: float | None = None) -> tuple[float, float, float, float, float]:
+        """:meth:`_hyper` as the plain tuple the compiled moves are called with (entry.py)."""
+        return (float(self.alpha), float(self.kappa), float(self.gamma), float(self.c if c is None else c), float(self.n_all))
 
     def _seed_numba(self) -> None:
         linalg_jit.seed(int(self.rng.integers(_SEED_SPAN)))
@@ -419,15 +424,14 @@ class Sampler:
         self._ensure_capacity(K + self.data.n_seq + self.cfg.split_merge_tries + 1)
 
     def _sample_shared(self) -> None:
-        acc, prop = feature_moves.shared_moves(self._steps, self.buffers, self.K, self._hyper(),
-                                               self._scratch)
+        acc, prop = entry.shared_moves(self._steps_t, self._buffers_t, self.K, self._hyper_t(), self._scratch_t)
         self.moves.add("shared", acc, prop)
 
     def _sample_z(self) -> None:
-        gibbs_moves.z_moves(self._steps, self.buffers, self.K)
+        entry.z_moves(self._steps_t, self._buffers_t, self.K)
 
     def _sample_eta(self) -> None:
-        gibbs_moves.eta_moves(self._steps, self.buffers, self.K, self._hyper())
+        entry.eta_moves(self._steps_t, self._buffers_t, self.K, self._hyper_t())
 
     def _sample_hyper(self) -> None:
         cfg = self.cfg
@@ -439,33 +443,31 @@ class Sampler:
             self._sample_c()
 
     def _unique(self) -> None:
-        K, ba, bp, da, dp = feature_moves.unique_moves(
-            self._steps, self._emission_prior, self.buffers, self.K, self._hyper(), self._scratch,
-            self._birth_settings)
+        K, ba, bp, da, dp = entry.unique_moves(
+            self._steps_t, self._prior_t, self._buffers_t, self.K, self._hyper_t(), self._scratch_t, self._birth_t)
         self.K = int(K)
         self.moves.add("birth", ba, bp)
         self.moves.add("death", da, dp)
 
     def _split_merge(self) -> None:
-        K, sa, sp, ma, mp = split_merge.split_merge_moves(
-            self._steps, self._emission_prior, self.buffers, self.K, self._hyper(),
-            self._split_merge_settings)
+        K, sa, sp, ma, mp = entry.split_merge_moves(
+            self._steps_t, self._prior_t, self._buffers_t, self.K, self._hyper_t(), self._split_merge_t)
         self.K = int(K)
         self.moves.add("split", sa, sp)
         self.moves.add("merge", ma, mp)
 
     def _theta(self) -> None:
-        gibbs_moves.theta_moves(self._steps, self._emission_prior, self.buffers, self.K, self._scratch)
+        entry.theta_moves(self._steps_t, self._prior_t, self._buffers_t, self.K, self._scratch_t)
         self._stats_fresh = True  # the statistics buffers now describe the current z
 
     # ------------------------------------------------------------------ hyperparameters
     def log_p_features(self, *, c: float | None = None) -> float:
         """log p(F) of the unordered feature set under the two-parameter IBP (library rows included)."""
-        return float(joint.log_p_features(self.buffers, self.K, self._hyper(c=c)))
+        return float(entry.log_p_features(self._buffers_t, self.K, self._hyper_t(c=c)))
 
     def _sample_alpha_kappa(self) -> None:
         cfg, rng = self.cfg, self.rng
-        sd, nd, so, no = gibbs_moves.eta_log_sums(self.buffers, self.K)
+        sd, nd, so, no = entry.eta_log_sums(self._buffers_t, self.K)
 
         def log_target(alpha: float, kappa: float) -> float:
             return ((alpha + kappa - 1) * sd - nd * math.lgamma(alpha + kappa)
@@ -534,8 +536,8 @@ class Sampler:
         frozen features scored with their fixed theta; hyperparameters held fixed contribute
         no prior term. Label-permutation invariant."""
         cfg = self.cfg
-        total = float(joint.collapsed_log_prob(
-            self._steps, self._emission_prior, self.buffers, self.K, self._hyper(), self._scratch,
+        total = float(entry.collapsed_log_prob(
+            self._steps_t, self._prior_t, self._buffers_t, self.K, self._hyper_t(), self._scratch_t,
             self._stats_fresh))
         # a hyperparameter held fixed (its move off, or 0, where its MH never moves) is a
         # constant, not a random variable: no prior term (kappa = 0 has no Gamma density).
