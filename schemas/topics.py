@@ -117,7 +117,15 @@ SEGMENTATION = Topic(
 )
 TASK_FSA = Topic(_k("planner", "fsa"), m.TaskFSA, ("planner",), (), "the learned task automaton")
 SKILL_REQUEST = Topic(_k("planner", "skill_request"), m.SkillRequest, ("planner",), ("executor", "segmenter"), "run this skill")
-PLANNER_STATUS = Topic(_k("planner", "status"), m.PlannerStatus, ("planner",), ("segmenter",), "planner state")
+PLANNER_STATUS = Topic(
+    _k("planner", "status"),
+    m.PlannerStatus,
+    ("planner",),
+    ("segmenter",),
+    "planner state",
+    # a restarted planner's first status (the replay it lost) goes out before its publisher matches
+    hold_unmatched_s=10.0,
+)
 PLANNER_DECISION = Topic(
     _k("planner", "decision"),
     m.PlannerDecision,

@@ -113,10 +113,23 @@ def test_an_unreachable_scheduler_fails_fast_and_clearly(sequences):
         SamplerConfig(executor="dask")
 
 
+def _host_without_the_project(directory) -> dict[str, str]:
+    """The environment of a process that cannot import this project, whatever the venv's
+    editable install does: a ``sitecustomize`` on its PYTHONPATH refuses ``services``."""
+    (directory / "sitecustomize.py").write_text(
+        "import sys\n"
+        "class _NoProject:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'services' or name.startswith('services.'):\n"
+        "            raise ModuleNotFoundError(f'No module named {name!r} (this host lacks the project)')\n"
+        "        return None\n"
+        "sys.meta_path.insert(0, _NoProject())\n"
+    )
+    return dict(os.environ, PYTHONPATH=str(directory))
+
+
 def test_no_workers_and_a_worker_without_the_project_fail_clearly(tmp_path, sequences):
-    # a host whose `services` package is not this project's (or none at all): the check says so
-    (tmp_path / "services").mkdir()
-    (tmp_path / "services" / "__init__.py").write_text("")
+    # a host that cannot import this project: the check says so
     with distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=":0") as empty:
         config = SamplerConfig(chains=2, iterations=5, executor="dask", dask_scheduler=empty.scheduler_address,
                                dask_connect_timeout_s=TIMEOUT_S)
@@ -124,7 +137,7 @@ def test_no_workers_and_a_worker_without_the_project_fail_clearly(tmp_path, sequ
         with pytest.raises(ClusterError, match="has no workers"):
             fit(sequences, config, seed=1)
         assert time.monotonic() - started < 2 * TIMEOUT_S + 5.0
-        env = dict(os.environ, PYTHONPATH=str(tmp_path))
+        env = _host_without_the_project(tmp_path)
         worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", empty.scheduler_address,
                                    "--nthreads", "1", "--no-dashboard", "--no-nanny"],
                                   env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -138,10 +151,8 @@ def test_no_workers_and_a_worker_without_the_project_fail_clearly(tmp_path, sequ
 
 def test_a_scheduler_without_the_project_fails_clearly(tmp_path, sequences):
     # the scheduler unpickles every task, so it needs this project too
-    (tmp_path / "services").mkdir()
-    (tmp_path / "services" / "__init__.py").write_text("")
     scheduler_file = tmp_path / "scheduler.json"
-    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    env = _host_without_the_project(tmp_path)
     scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--port", "0", "--dashboard-address", ":0",
                                   "--scheduler-file", str(scheduler_file)],
                                  env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
