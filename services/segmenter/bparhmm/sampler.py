@@ -51,7 +51,6 @@ from services.segmenter.bparhmm.bundles import (
     BirthSettings,
     ChainBuffers,
     EmissionPrior,
-    Hyperparameters,
     SplitMergeSettings,
     SweepScratch,
 )
@@ -314,12 +313,9 @@ class Sampler:
         """(T, K) per-step AR log-likelihood of every live feature."""
         return self.buffers.ll[:, : self.K]
 
-    def _hyper(self, *, c: float | None = None) -> Hyperparameters:
-        """The hyperparameters (``c`` replaces the current c)."""
-        return Hyperparameters(*self._hyper_t(c=c))
-
     def _hyper_t(self, *, c: float | None = None) -> tuple[float, float, float, float, float]:
-        """:meth:`_hyper` as the plain tuple the compiled moves are called with (entry.py)."""
+        """The hyperparameters in :class:`bundles.Hyperparameters` order, as the plain tuple the
+        compiled moves are called with (entry.py); ``c`` replaces the current c."""
         return (float(self.alpha), float(self.kappa), float(self.gamma), float(self.c if c is None else c), float(self.n_all))
 
     def _seed_numba(self) -> None:
