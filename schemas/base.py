@@ -12,8 +12,9 @@ from pydantic import BaseModel, ConfigDict, Field
 #: ``recorder/gap`` and ``planner/decision``, ``TeleopEvent.method``, the learned FSA's
 #: ``TaskFSA`` fields, ``SegmentRequest.library_demo_ids`` and ``Segmentation.library_skills``,
 #: ``Demonstration.correction_start_ns`` and ``correction_node``, the topic ``teleop/ack``
-#: (``TeleopAck``), ``TeleopEvent.event_id``, ``TaskFSA.corrections`` and ``FsaEdge.corrections``).
-SCHEMA_VERSION = "1.2"
+#: (``TeleopAck``), ``TeleopEvent.event_id``, ``TaskFSA.corrections`` and ``FsaEdge.corrections``; 1.3: the
+#: ``assist`` sim control with ``SimControl.object`` and ``offset_m``).
+SCHEMA_VERSION = "1.3"
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
 
 

@@ -8,9 +8,10 @@ The 8-D arm sample used by demonstrations and skills is
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from robot.model import ARMS, Arm
 from schemas.base import Message
@@ -201,13 +202,35 @@ class TeleopAck(Message):
 # --------------------------------------------------------------------------- sim control
 
 
+#: the most an assist may move an object (m): the paper's operator "by at most 5 cm" (section 4.3.2)
+MAX_ASSIST_M = 0.05
+
+
 class SimControl(Message):
-    command: Literal["reset", "pause", "resume", "step", "set_mode"]
+    command: Literal["reset", "pause", "resume", "step", "set_mode", "assist"]
     task: str | None = None
     config: str | None = Field(default=None, description="a named configuration of the task")
     seed: int | None = Field(default=None, description="seed of the task's configuration sampler")
     steps: int = Field(default=1, ge=1, description="control ticks to advance, with `step`")
     mode: Literal["realtime", "fast", "lockstep"] | None = None
+    object: str | None = Field(
+        default=None, description="with `assist`: the object a person moves by hand", json_schema_extra={"since": "1.3"}
+    )
+    offset_m: tuple[float, float, float] | None = Field(
+        default=None,
+        description=f"with `assist`: how far it is moved (torso frame, m), at most MAX_ASSIST_M = {MAX_ASSIST_M} m",
+        json_schema_extra={"since": "1.3"},
+    )
+
+    @model_validator(mode="after")
+    def _assist_is_small(self) -> "SimControl":
+        if self.command == "assist":
+            if not self.object or self.offset_m is None:
+                raise ValueError("an assist needs the object and the offset_m it is moved by")
+            moved = math.hypot(*self.offset_m)
+            if not math.isfinite(moved) or moved > MAX_ASSIST_M + 1e-9:
+                raise ValueError(f"an assist moves an object at most {MAX_ASSIST_M * 100:.0f} cm, not {moved * 100:.1f} cm")
+        return self
 
 
 # --------------------------------------------------------------------------- demonstrations

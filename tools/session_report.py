@@ -122,8 +122,11 @@ def report_markdown(result: Mapping, out_dir: Path, compares: Mapping[str, int] 
     if result.get("fsa_figure"):
         parts += ["## Task automaton", "", f"The last automaton of the session, `{result.get('fsa_id')}`: one box per skill, arrows with their counts.", "",
                   f"![task automaton]({Path(result['fsa_figure']).name})", ""]
+    methods = result.get("methods") or {}
+    if methods:
+        parts += _methods_section(methods)
     trials = result.get("trial_results") or []
-    if trials:
+    if trials and not methods:
         parts += ["## Replays in novel configurations", "",
                   f"{result.get('successes')} of {result.get('trials')} succeeded (the simulator's success predicate).", "",
                   _table(["#", "configuration", "success", "detail"],
@@ -134,6 +137,43 @@ def report_markdown(result: Mapping, out_dir: Path, compares: Mapping[str, int] 
             [[s, "identical outputs" if rc == 0 else "**different** (see the demo's output)"] for s, rc in compares.items()],
         ), ""]
     return "\n".join(parts)
+
+
+def _path_text(path: list[str]) -> str:
+    """``a -> b x3 -> end``: a node path with repeats folded."""
+    runs: list[list] = []
+    for node in path:
+        if runs and runs[-1][0] == node:
+            runs[-1][1] += 1
+        else:
+            runs.append([node, 1])
+    return " -> ".join(n if k == 1 else f"{n} x{k}" for n, k in runs) or "-"
+
+
+def _methods_section(methods: Mapping) -> list[str]:
+    """The paper's Table 1 analogue and, per failing method, why each trial failed (the recorded
+    decisions' evidence that the experiment kept with the trial)."""
+    rows = []
+    for name, m in methods.items():
+        trials = m.get("trial_results") or []
+        reasons: dict[str, int] = {}
+        for t in trials:
+            if not t.get("success"):
+                reasons[t.get("reason", "?")] = reasons.get(t.get("reason", "?"), 0) + 1
+        rows.append([name, f"{m.get('successes')} / {len(trials)}",
+                     f"{m.get('strict_successes')} / {len(trials)}" if "strict_successes" in m else None,
+                     m.get("assists_per_success"), ", ".join(f"{r} x{k}" for r, k in reasons.items()) or "-"])  # fmt: skip
+    parts = ["## The methods (the paper's Table 1)", "",
+             _table(["method", "succeeded (with assists)", "succeeded without assists", "assists per success", "failures"], rows), ""]
+    for name, m in methods.items():
+        failed = [t for t in m.get("trial_results") or [] if not t.get("success")]
+        if not failed:
+            continue
+        parts += [f"### Why `{name}` failed", "", _table(
+            ["configuration", "family", "reason", "nodes chosen", "the decisions show"],
+            [[t.get("config"), t.get("family"), t.get("reason"), f"`{_path_text(t.get('path') or [])}`", t.get("evidence")] for t in failed],
+        ), ""]  # fmt: skip
+    return parts
 
 
 def write_report(out_dir: Path, result: Mapping, compares: Mapping[str, int] | None = None) -> Path:

@@ -54,12 +54,14 @@ def register(parser: argparse.ArgumentParser) -> None:
     jog.add_argument("--gripper", type=float, help="gripper opening, metres (default: keep)")
 
     sim = sub.add_parser("sim", help="control the simulator")
-    sim.add_argument("command", choices=["reset", "pause", "resume", "step", "mode"])
+    sim.add_argument("command", choices=["reset", "pause", "resume", "step", "mode", "assist"])
     sim.add_argument("--task")
     sim.add_argument("--config")
     sim.add_argument("--seed", type=int)
     sim.add_argument("--steps", type=int, default=1)
     sim.add_argument("--mode", choices=["realtime", "fast", "lockstep"])
+    sim.add_argument("--object", help="with assist: the object moved by hand")
+    sim.add_argument("--offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"), help="with assist: metres, torso axes, at most 5 cm in all")
 
     seg = sub.add_parser("segment", help="ask the segmenter to segment every demonstration")
     seg.add_argument("--chains", type=int)
@@ -118,7 +120,13 @@ def _sim(client: TeleopClient, args: argparse.Namespace) -> int:
     if command == "reset" and not args.task:
         print("lfd teleop: sim reset needs --task (and --config or --seed)", file=sys.stderr)
         return 2
-    client.sim_control(SimControl(stamp_ns=0, command=command, task=args.task, config=args.config, seed=args.seed, steps=args.steps, mode=args.mode))
+    try:
+        msg = SimControl(stamp_ns=0, command=command, task=args.task, config=args.config, seed=args.seed, steps=args.steps,
+                         mode=args.mode, object=args.object, offset_m=tuple(args.offset) if args.offset else None)  # fmt: skip
+    except ValueError as exc:  # pydantic's ValidationError: an assist without its object or offset, or too large
+        print(f"lfd teleop: sim {args.command}: {exc.errors()[0]['msg'] if hasattr(exc, 'errors') else exc}", file=sys.stderr)
+        return 2
+    client.sim_control(msg)
     print(f"sent sim {command}")
     return 0
 

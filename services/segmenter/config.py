@@ -15,6 +15,11 @@ class FrameConfig(BaseModel):
 
     threshold_m: float = Field(default=0.05, gt=0, description="cluster radius of segment end points in one frame (paper scale: cm)")
     min_cluster: int = Field(default=2, ge=1, description="smallest cluster kept; 2 drops singletons as the paper does")
+    tighter_by_m: float = Field(
+        default=0.005, ge=0,
+        description="among equally large clusters of a segment in several frames, a later frame wins only when its cluster's "
+        "spread (RMS distance to the mean, m) is smaller than an earlier one's by more than this",
+    )  # fmt: skip
 
 
 class PreprocessConfig(BaseModel):

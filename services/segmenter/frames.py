@@ -4,8 +4,11 @@ Each segment's final point is expressed in every candidate frame (one per object
 torso). For each skill label and frame, the final points of that label's segments are
 clustered with a Euclidean distance threshold (single linkage); singleton clusters are
 dropped. A segment that lies in a kept cluster of exactly one frame gets that frame; in kept
-clusters of several frames, the frame whose cluster is largest (ties: earlier frame); else
-'none'. Labels whose segments use different frames become distinct (label, frame) skills.
+clusters of several frames, the frame whose cluster is largest; among equally large ones the
+tightest (the smallest RMS distance of the cluster's points to their mean), unless an earlier
+frame is within ``FrameConfig.tighter_by_m`` of it (docs/algorithms.md section 4 says why); else
+'none'. Labels whose segments use different frames become distinct
+(label, frame) skills.
 """
 
 from __future__ import annotations
@@ -74,22 +77,34 @@ def assign_frames(labels: np.ndarray, endpoints: np.ndarray, frame_names: list[s
     if not np.all(np.isfinite(ep)):
         raise InputDataError("endpoints contain NaN or inf")
     S, F = labels.shape[0], len(frame_names)
-    # cluster size of each segment in each frame (0 when its cluster is dropped)
+    # cluster size of each segment in each frame (0 when its cluster is dropped), and the
+    # cluster's spread (RMS distance of its points to their mean, m)
     size = np.zeros((S, F), np.int64)
+    spread = np.full((S, F), np.inf)
     for lab in np.unique(labels):
         idx = np.flatnonzero(labels == lab)
         for f in range(F):
-            cid = _clusters(ep[idx, f], settings.threshold_m)
-            counts = {c: int(np.sum(cid == c)) for c in np.unique(cid)}
-            for row, c in zip(idx, cid):
-                size[row, f] = counts[c] if counts[c] >= settings.min_cluster else 0
+            points = ep[idx, f]
+            cid = _clusters(points, settings.threshold_m)
+            for c in np.unique(cid):
+                members = cid == c
+                if int(members.sum()) < settings.min_cluster:
+                    continue
+                size[idx[members], f] = int(members.sum())
+                centred = points[members] - points[members].mean(axis=0)
+                spread[idx[members], f] = float(np.sqrt(np.mean(np.sum(centred**2, axis=1))))
     frames = []
     for s in range(S):
         good = np.flatnonzero(size[s] > 0)
         if good.shape[0] == 0:
             frames.append(NO_FRAME)
         else:
-            frames.append(frame_names[int(good[np.argmax(size[s, good])])])
+            largest = good[size[s, good] == size[s, good].max()]
+            # the first of them (frame order) within the margin of the tightest: two end points of
+            # one demonstration are as far apart in every frame, so a spread that is not clearly
+            # smaller is a tie, and the earlier frame (the torso first) keeps it
+            tight = spread[s, largest] <= spread[s, largest].min() + settings.tighter_by_m
+            frames.append(frame_names[int(largest[np.flatnonzero(tight)[0]])])
     combos: dict[tuple[int, str], int] = {}
     skills = []
     for lab, fr in zip(labels.tolist(), frames):

@@ -21,7 +21,7 @@ import numpy as np
 from schemas import messages as m
 from schemas.conversions import matrix_from_pose
 from services.segmenter.bparhmm import SamplerConfig, SegmentationResult, fit, segments_from_labels
-from services.segmenter.config import FrameConfig, PreprocessConfig
+from services.segmenter.config import FrameConfig, PreprocessConfig, SegmenterConfig
 from services.segmenter.errors import InputDataError
 from services.segmenter.frames import NO_FRAME, assign_frames
 from services.segmenter.library import SkillLibrary, library_from_result, segment_with_library
@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 ArmProgress = Callable[[str, int, int, int], None]
 #: which of the chains is kept (SegmenterConfig.chain_choice)
 ChainChoice = Literal["framed", "log_prob"]
+#: the service's default, so a caller of the pipeline gets what the segmenter does
+DEFAULT_CHAIN_CHOICE: ChainChoice = SegmenterConfig.model_fields["chain_choice"].default
 
 
 @dataclass(frozen=True)
@@ -296,7 +298,7 @@ def segment_demonstrations(
     stamp_ns: int = 0,
     progress: ArmProgress | None = None,
     libraries: dict[str, SkillLibrary] | None = None,
-    chain_choice: ChainChoice = "framed",
+    chain_choice: ChainChoice = DEFAULT_CHAIN_CHOICE,
 ) -> m.Segmentation:
     """Segment ``demos`` (every one, from scratch) and detect frames; see the module docstring.
 
@@ -322,7 +324,7 @@ def segment_and_build_library(
     request_id: str = "",
     stamp_ns: int = 0,
     progress: ArmProgress | None = None,
-    chain_choice: ChainChoice = "framed",
+    chain_choice: ChainChoice = DEFAULT_CHAIN_CHOICE,
 ) -> tuple[m.Segmentation, dict[str, SkillLibrary]]:
     """:func:`segment_demonstrations`, and the result frozen as a skill library per arm
     (docs/algorithms.md section 3): the fitted skills in label order (skill ``i`` is label ``i``),

@@ -32,6 +32,8 @@ import logging
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from schemas import messages as m
 from schemas import topics as T
 from sim import messages
@@ -101,6 +103,23 @@ class SimulatorCore:
         self._queue.clear()
         self._task = task
         return self._outputs(first=True)
+
+    def assist(self, name: str, offset_m: tuple[float, float, float]) -> np.ndarray:
+        """A person moves object ``name`` by hand, by ``offset_m`` (torso frame, at most
+        :data:`schemas.messages.MAX_ASSIST_M`), and lets go of it at rest: the assembly
+        experiment's scripted assistant (docs/algorithms.md section 8.10). Returns the new
+        torso_from_object. Raises :class:`sim.errors.SimError` for a larger move or an object
+        that is not there."""
+        offset = np.asarray(offset_m, dtype=float)
+        moved = float(np.linalg.norm(offset)) if offset.shape == (3,) else float("nan")
+        if not np.isfinite(moved) or moved > m.MAX_ASSIST_M + 1e-9:
+            raise SimError(f"an assist moves an object at most {m.MAX_ASSIST_M * 100:.0f} cm (asked {moved * 100:.1f} cm)")
+        if not self.loaded:
+            raise SimError("no task is loaded")
+        pose = self.world.object_pose(name)  # a WorldError (a SimError) names the objects there are
+        pose[:3, 3] += offset
+        self.world.set_object_pose(name, pose)
+        return pose
 
     def enqueue(self, command: m.JointCommand) -> None:
         """Queue ``command`` for the tick it is stamped for."""

@@ -129,6 +129,10 @@ class SimulatorRunner:
                 log.info("step of %d ignored: the simulator is running (pause first)", msg.steps)
                 return
             self.pending_steps += msg.steps
+        elif msg.command == "assist":
+            pose = self.core.assist(str(msg.object), msg.offset_m)  # the message's validator bounds the offset too
+            log.info("assist at t=%.2f s: %s moved by (%.3f, %.3f, %.3f) m to (%.3f, %.3f, %.3f)", self.core.now_ns * 1e-9,
+                     msg.object, *msg.offset_m, *pose[:3, 3])  # fmt: skip
         elif msg.command == "set_mode":
             if not msg.mode:
                 raise SimError("set_mode needs a mode (realtime, fast or lockstep)")

@@ -14,7 +14,9 @@ gripper holds the leg, it calls the replay wrong when
   from the leg's middle, where the grasp goes: more than an assist may move (5 cm).
 
 Once the left gripper settles on the leg it stands down: the rest of the task is not its
-business (the paper's corrections are at the grasp).
+business (the paper's corrections are at the grasp). A replay the planner gives up on before the
+leg is held (*gave up*: a skill it could not run, say a reach the arm's IK cannot follow to a
+far leg) is wrong too: :meth:`AssemblyWatcher.planner_gave_up` says so.
 
 :class:`AssemblyCorrectionTeacher` is the person's correction: it opens with ``stop`` and
 ``demo_start``, both flagged ``is_correction`` (as ``lfd teleop keys`` sends them), then
@@ -52,7 +54,7 @@ MOVED_M = 0.10
 #: a tool at rest farther than this (horizontally) from the leg's middle stopped short (m): more than an assist may move
 SHORT_OF_LEG_M = 0.05
 
-Contingency = Literal["missed grasp", "stopped short"]
+Contingency = Literal["missed grasp", "stopped short", "gave up"]
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,13 @@ class AssemblyWatcher:
             short = float(np.linalg.norm(tool[:2] - self.leg_middle_xy))
             if moved >= MOVED_M and short > SHORT_OF_LEG_M:
                 self.verdict = Verdict("stopped short", stamp_ns, f"the left tool came to rest {short * 100:.1f} cm from the leg's middle")
+        return self.verdict
+
+    def planner_gave_up(self, stamp_ns: int, detail: str) -> Verdict | None:
+        """The planner failed or stopped with ``detail``: the verdict (kept) unless the leg is
+        held already or the replay was called wrong before."""
+        if self.verdict is None and not self.held:
+            self.verdict = Verdict("gave up", stamp_ns, f"the robot gave up before grasping the leg ({detail})")
         return self.verdict
 
     def _still(self, stamp_ns: int) -> bool:

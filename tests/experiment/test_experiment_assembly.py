@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from sim.teachers.assembly_assistant import AssemblyAssistant, Assist
 from sim.teachers.assembly_corrections import Verdict
 from tests.planner.fsa_scenes import segmentation
 from tests.planner.test_planner_fsa_corrections import scene
@@ -44,20 +45,29 @@ def _outcome(config, method, correct):
     if correct:
         return wr.WatchedOutcome(success=True, detail="corrected", corrected=True, correction_id="c1", path=["left-0"],
                                  verdict=Verdict("missed grasp", 1, "closed on nothing"))  # fmt: skip
-    if method == "asm":
-        return wr.WatchedOutcome(success=False, detail="failed: no progress: node left-1 chosen 4 times", path=["left-1"] * 4)
-    if method == "fsa-basic":
-        return wr.WatchedOutcome(success=False, detail="done: end node reached", path=["left-0", "end"])
+    if method == "asm":  # every primitive at every step: it picks left-1 again and again
+        pick = {"node": "left-1", "rule": "nearest-neighbour", "chosen": "left-1", "candidates": {"left-0": 0.31, "left-1": 0.12, "left-2": 0.4}}
+        return wr.WatchedOutcome(success=False, detail="failed: no progress: node left-1 chosen 4 times", path=["left-1"] * 4,
+                                 decisions=[pick] * 4)  # fmt: skip
+    if method == "fsa-basic":  # one node for two primitives: its classifier sends it to the end
+        return wr.WatchedOutcome(success=False, detail="done: end node reached", path=["left-0", "end"], decisions=[
+            {"node": "start", "rule": "single-successor", "chosen": "left-0", "candidates": {"left-0": None}},
+            {"node": "left-0", "rule": "nearest-neighbour", "chosen": "end", "candidates": {"left-0": 0.2, "end": 0.05}}])  # fmt: skip
     if method == "fsa-split" and family == "far":
         return wr.WatchedOutcome(success=False, detail="failed: x", verdict=Verdict("stopped short", 1, "short"), path=["left-0"])
+    if method == "fsa-split" and family == "difficult-angle":  # the assistant slid the leg under the fingers
+        return wr.WatchedOutcome(success=True, detail="done: end node reached", held=True, path=["left-0", "left-1", "end"],
+                                 assists=[Assist("leg", (0.0, 0.02, 0.0), 5, "the fingers closed 2.0 cm off the leg's axis")])
     return wr.WatchedOutcome(success=True, detail="done: end node reached", held=True, path=["left-0", "left-1", "end"])
 
 
 def test_body_collects_corrections_integrates_and_runs_every_method(tmp_path: Path, monkeypatch) -> None:
     calls = []
 
-    def fake(h, config, *, decisions, method, correct, timeout_s, settle_s=1.0, teacher_seed=0):
+    def fake(h, config, *, decisions, method, correct, timeout_s, settle_s=1.0, teacher_seed=0, assistant=None):
         calls.append((config.name, method, correct))
+        assert (assistant is None) == correct, "the assistant helps in the trials, not while a correction is demonstrated"
+        assert assistant is None or isinstance(assistant, AssemblyAssistant)
         return _outcome(config, method, correct)
 
     monkeypatch.setattr(wr, "watched_replay", fake)
@@ -85,12 +95,26 @@ def test_body_collects_corrections_integrates_and_runs_every_method(tmp_path: Pa
     assert {r["reason"] for r in methods["fsa-basic"]["trial_results"]} == {"misclassification"}
     split = methods["fsa-split"]
     assert split["successes"] == 7 and {r["reason"] for r in split["trial_results"] if not r["success"]} == {"out of reach"}
+    # reported both ways: the 3 difficult-angle successes needed an assist each, so strict 4 of 10
+    assert split["strict_successes"] == 4 and split["assists_per_success"] == round(3 / 7, 2)
+    helped = [r for r in split["trial_results"] if r["assists"]]
+    assert [r["family"] for r in helped] == ["difficult-angle"] * 3 and not any(r["strict_success"] for r in helped)
+    assert helped[0]["assisted"] == [{"object": "leg", "offset_m": [0.0, 0.02, 0.0], "why": "the fingers closed 2.0 cm off the leg's axis"}]
+    assert methods["fsa-ic"]["strict_successes"] == 10 and methods["fsa-ic"]["assists_per_success"] == 0.0
     assert methods["fsa-ic"]["successes"] == 10 and len(result["trial_results"]) == 40
     ic = result["fsa"]["fsa-ic"]
     assert ic["corrections"] and ic["corrections"][0].startswith("c1: the person took over")
     assert result["fsa"]["fsa-split"]["corrections"] == []
     for method in assembly.METHODS:
         assert (tmp_path / method / "fsa.json").exists()
+    # the reasons, shown from the recorded decisions
+    assert methods["asm"]["trial_results"][0]["evidence"].startswith("left-1 chosen 4 times in 4 decisions; at left-1 (nearest-neighbour) chose left-1 (0.120)")
+    assert methods["fsa-basic"]["trial_results"][0]["evidence"] == "at left-0 (nearest-neighbour) chose end (0.050) over left-0 0.200"
+    from tools.session_report import report_markdown
+
+    report = report_markdown(result, tmp_path)
+    assert "| fsa-split | 7 / 10 | 4 / 10 | 0.43 | out of reach x3 |" in report
+    assert "### Why `asm` failed" in report and "`left-1 x4`" in report and "### Why `fsa-ic` failed" not in report
 
 
 def test_trial_configurations_have_the_papers_families_and_depend_on_the_seed() -> None:

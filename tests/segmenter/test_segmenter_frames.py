@@ -53,3 +53,36 @@ def test_assign_frames_bad_shapes():
     bad[0, 0, 0] = np.nan
     with pytest.raises(InputDataError):
         assign_frames(np.array([0]), bad, ["torso"])
+
+
+def test_equally_large_clusters_the_tightest_frame_wins():
+    """Layouts that vary little: one label's 8 end points chain into one cluster in the torso
+    frame (spread over 4 cm) as in the leg's frame (spread over 2 mm); the leg's frame wins,
+    whatever the order of the frames. With the torso the tighter one, the torso wins."""
+    rng = np.random.default_rng(3)
+    labels = np.zeros(8, int)
+    torso = np.array([0.55, 0.26, 0.10]) + rng.uniform(-0.02, 0.02, size=(8, 3))  # the leg lies 2 cm this way or that
+    leg = np.array([0.0, 0.0, 0.08]) + rng.normal(0, 0.001, size=(8, 3))  # the grasp, right above the leg every time
+    far = rng.uniform(-1, 1, size=(8, 3))
+    for names, cols in ((["torso", "leg", "top"], (torso, leg, far)), (["leg", "torso", "top"], (leg, torso, far))):
+        a = assign_frames(labels, np.stack(cols, axis=1), names, FrameConfig(threshold_m=0.05))
+        assert a.frames == ("leg",) * 8, names
+    home = np.array([0.3, 0.4, 0.2]) + rng.normal(0, 0.001, size=(8, 3))
+    a = assign_frames(labels, np.stack([home, torso], axis=1), ["torso", "leg"], FrameConfig(threshold_m=0.05))
+    assert a.frames == ("torso",) * 8
+
+
+def test_a_tie_in_spread_stays_with_the_earlier_frame():
+    """Two returns home of one demonstration: their end points are as far apart in the torso
+    frame as in the block's (one start pose), so the spreads tie and the torso keeps them."""
+    labels = np.zeros(2, int)
+    home = np.array([[0.404, 0.431, -0.003], [0.401, 0.449, 0.0]])
+    block = np.eye(4)
+    block[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    block[:3, 3] = [0.5, 0.1, -0.2]
+    in_block = np.stack([points_in_frames(p, block[None])[0] for p in home])
+    a = assign_frames(labels, np.stack([home, in_block], axis=1), ["torso", "block"], FrameConfig(threshold_m=0.05))
+    assert a.frames == ("torso", "torso")
+    # the margin is what decides: with none, rounding may go either way, never more than that
+    b = assign_frames(labels, np.stack([in_block, home], axis=1), ["block", "torso"], FrameConfig(threshold_m=0.05))
+    assert b.frames == ("block", "block"), "the earlier frame keeps a tie whichever it is"

@@ -71,7 +71,8 @@ def _phase_skills(ds: m.DemoSegmentation, phases) -> list[tuple[int, str | None]
 def library():
     rng = np.random.default_rng(11)
     made = [_demo(k, rng) for k in range(4)]
-    seg, libraries = segment_and_build_library([d for d, _ in made], sampler=SAMPLER, preprocess=PREPROCESS, seed=3)
+    seg, libraries = segment_and_build_library([d for d, _ in made], sampler=SAMPLER, preprocess=PREPROCESS, seed=3,
+                                                chain_choice="framed")
     return made, seg, libraries
 
 
@@ -98,7 +99,8 @@ def test_a_new_demonstration_is_recognised_skill_by_skill(library):
     made, seg, libraries = library
     expected = _phase_skills(seg.demos[0], made[0][1])
     new, phases = _demo(7, np.random.default_rng(99), name="new")
-    out = segment_demonstrations([new], sampler=SAMPLER, preprocess=PREPROCESS, seed=3, libraries=libraries)
+    out = segment_demonstrations([new], sampler=SAMPLER, preprocess=PREPROCESS, seed=3, libraries=libraries,
+                                 chain_choice="framed")
     assert out.library_skills == {"left": len(libraries["left"].skills)}
     (ds,) = out.demos
     assert all(s.label < out.library_skills["left"] for s in ds.segments), "no new skill: every segment is a library skill"

@@ -78,3 +78,16 @@ def test_the_watcher_stands_down_once_the_leg_is_held(physics_world, kinematics)
     config = physics_world.reset("assembly", config="straight-2")
     watcher, correction, _messages, _t = _replay_then_correct(physics_world, kinematics, config, max_s=20.0)
     assert watcher.held and watcher.verdict is None and correction is None
+
+
+def test_a_replay_the_planner_gives_up_on_is_wrong_until_the_leg_is_held():
+    from sim.tasks import make_task
+
+    config = make_task("assembly").configuration("far-1")
+    watcher = AssemblyWatcher(config)
+    verdict = watcher.planner_gave_up(5, "skill left/0@leg (replay1-0) refused: IK failed")
+    assert verdict is not None and verdict.contingency == "gave up" and "IK failed" in verdict.detail
+    assert watcher.verdict is verdict and watcher.planner_gave_up(9, "later") is verdict, "the first verdict stays"
+    held = AssemblyWatcher(config)
+    held.held = True
+    assert held.planner_gave_up(5, "skill left/0@top refused") is None, "with the leg held the rest is not the person's business"

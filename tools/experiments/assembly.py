@@ -13,14 +13,19 @@
    correction segmented from scratch, timed, ``integration_s``) and the trials of ``fsa-ic``.
    The trials are novel configurations drawn from the seed, 4 straight, 3 far, 3 difficult
    angle per 10, the same for every method; nobody corrects them, the watcher only says
-   what went wrong.
+   what went wrong, and the scripted assistant (the paper's operator,
+   :mod:`sim.teachers.assembly_assistant`) moves the leg or the top by at most 5 cm where a
+   skill ended short of where the task needs it.
 
 ``result.json`` has, per method (``methods``), ``trial_results`` (each with ``config``,
-``family``, ``success``, ``assists`` (null: the scripted assistant is not there yet), the node
+``family``, ``success`` (with the assistant's help: the paper's protocol), ``assists`` (how many),
+``assisted`` (what was moved, how far and why), ``strict_success`` (succeeded with no assist: the
+trial without assists, since an assist comes only where a skill ended short), the node
 path the planner chose, and when it failed the ``reason``: ``a loop`` (the planner's step or
 no-progress limit), ``a missed grasp`` / ``out of reach`` (the watcher's verdict), ``a failed
 insertion`` (the leg was held, the task not done), ``misclassification`` (the planner reached
-its end node with the leg never held) or the planner's own words) and ``successes``; the
+its end node with the leg never held) or the planner's own words), ``successes``,
+``strict_successes`` and ``assists_per_success`` (the paper's Table 1 column); the
 corrections collected (``corrections``); the automata as ``lfd fsa build`` writes them under
 ``<out>/<method>/`` (``fsa``). Exit 0 when every trial succeeded.
 """
@@ -85,12 +90,35 @@ def failure_reason(outcome) -> str:
     if "no progress" in detail or "step limit" in detail:
         return "a loop"
     if outcome.verdict is not None:
-        return {"missed grasp": "a missed grasp", "stopped short": "out of reach"}[outcome.verdict.contingency]
+        return {"missed grasp": "a missed grasp", "stopped short": "out of reach", "gave up": detail or "the planner gave up"}[
+            outcome.verdict.contingency]  # fmt: skip
     if outcome.held:
         return "a failed insertion"
     if detail.startswith("done"):
         return "misclassification"
     return detail or "the task's success predicate is false"
+
+
+def failure_evidence(decisions: list[dict]) -> str:
+    """What the recorded decisions show of a failure (the report's "why"): a node chosen again
+    and again (a loop), and the last decision that had a choice, its pick against the others'
+    distances; '' when the planner decided nothing."""
+    if not decisions:
+        return "no decision was made"
+    chosen = [d["chosen"] for d in decisions]
+    parts = []
+    repeated = max(set(chosen), key=chosen.count)
+    if chosen.count(repeated) > 2:
+        parts.append(f"{repeated} chosen {chosen.count(repeated)} times in {len(chosen)} decisions")
+    choices = [d for d in decisions if len(d["candidates"]) > 1]
+    if choices:
+        d = choices[-1]
+        others = ", ".join(f"{n} {'-' if v is None else f'{v:.3f}'}" for n, v in d["candidates"].items() if n != d["chosen"])
+        mine = d["candidates"].get(d["chosen"])
+        parts.append(f"at {d['node']} ({d['rule']}) chose {d['chosen']} ({'-' if mine is None else f'{mine:.3f}'}) over {others}")
+    else:
+        parts.append("no decision had a choice: " + " -> ".join(chosen))
+    return "; ".join(parts)
 
 
 def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
@@ -106,6 +134,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
     seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=3600.0)
     result.update({"segmentation": segmentation_json(seg), "segmentation_log_probability": seg.log_probability})
+    from sim.teachers.assembly_assistant import AssemblyAssistant
     from tools.experiments.watched_replay import decision_inbox, watched_replay
 
     decisions = decision_inbox(h)
@@ -134,20 +163,28 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     per_method: dict = result.setdefault("methods", {})
 
     def run_trials(method: str) -> None:
-        rows = per_method.setdefault(method, {"trial_results": [], "successes": 0})
+        rows = per_method.setdefault(method, {"trial_results": [], "successes": 0, "strict_successes": 0})
         for k, name in enumerate(trials):
             config = task.configuration(name)
             h.reset_and_settle(TASK, name, args.perception_settle)
-            outcome = watched_replay(h, config, decisions=decisions, method=method, correct=False, timeout_s=args.trial_timeout)  # type: ignore[arg-type]
+            outcome = watched_replay(h, config, decisions=decisions, method=method, correct=False, timeout_s=args.trial_timeout,  # type: ignore[arg-type]
+                                     assistant=AssemblyAssistant())  # fmt: skip
+            assisted = [{"object": a.object, "offset_m": [round(v, 4) for v in a.offset_m], "why": a.why} for a in outcome.assists]
             record = trial_record(name, outcome.success, outcome.detail, method=method, family=str(config.params.get("family")),
-                                  assists=None, path=outcome.path)  # fmt: skip
+                                  assists=len(assisted), assisted=assisted, strict_success=bool(outcome.success) and not assisted,
+                                  path=outcome.path, decisions=outcome.decisions)  # fmt: skip
             if not outcome.success:
                 record["reason"] = failure_reason(outcome)
+                record["evidence"] = failure_evidence(outcome.decisions)
             rows["trial_results"].append(record)
             rows["successes"] += bool(outcome.success)
+            rows["strict_successes"] += record["strict_success"]
+            helped = sum(r["assists"] for r in rows["trial_results"] if r["success"])
+            rows["assists_per_success"] = round(helped / rows["successes"], 2) if rows["successes"] else None
             result["trial_results"].append(record)
             print(f"trial {k + 1}/{len(trials)} {name} ({record['family']}) {method}: "
-                  f"{'success' if outcome.success else 'FAILED: ' + record['reason']}", file=sys.stderr)  # fmt: skip
+                  f"{'success' if outcome.success else 'FAILED: ' + record['reason']}"
+                  f"{f' ({len(assisted)} assist)' if assisted else ''}", file=sys.stderr)  # fmt: skip
 
     for method in (name for name in args.methods if name != "fsa-ic"):
         _write_automaton(seg, list(h.assembled_demonstrations().values()), method, args, result)

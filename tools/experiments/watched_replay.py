@@ -11,6 +11,11 @@ correction demonstration (the replay so far plus the person's part, section 1). 
 ``correct`` the watcher only says what went wrong. The outcome: the task's predicate
 ``settle_s`` after the replay (or the correction) ended, the planner's last word, the nodes the
 planner chose (its decisions) and the watcher's verdict.
+
+With an ``assistant`` (:class:`~sim.teachers.assembly_assistant.AssemblyAssistant`, the paper's
+operator who moves an object by at most 5 cm when a skill ends short), every robot state of the
+replay is shown to it with the latest ground truth (what a person at the table sees), and each
+assist it asks for goes to the simulator as an ``assist`` sim control; ``assists`` lists them.
 """
 
 from __future__ import annotations
@@ -19,8 +24,10 @@ from dataclasses import dataclass, field
 
 from schemas import messages as m
 from schemas import topics as T
+from schemas.conversions import matrix_from_pose
 from services.bus.node import Inbox
 from sim.tasks.base import TaskConfig
+from sim.teachers.assembly_assistant import AssemblyAssistant, Assist
 from sim.teachers.assembly_corrections import AssemblyCorrectionTeacher, AssemblyWatcher, Verdict
 from tools.experiments.harness import ExperimentError, Harness
 from tools.teach_cmd import ObservedRobot
@@ -39,6 +46,9 @@ class WatchedOutcome:
     corrected: bool = False
     correction_id: str | None = None
     takeover_ns: int | None = None
+    assists: list[Assist] = field(default_factory=list)  #: what the assistant moved, in order
+    #: the planner's decisions, in order: node decided from, rule, chosen, candidates with distances
+    decisions: list[dict] = field(default_factory=list)
 
 
 def decision_inbox(h: Harness) -> Inbox:
@@ -48,7 +58,7 @@ def decision_inbox(h: Harness) -> Inbox:
 
 def watched_replay(
     h: Harness, config: TaskConfig, *, decisions: Inbox, method: m.SequencingMethod, correct: bool, timeout_s: float,
-    settle_s: float = 1.0, teacher_seed: int = 0,
+    settle_s: float = 1.0, teacher_seed: int = 0, assistant: AssemblyAssistant | None = None,
 ) -> WatchedOutcome:  # fmt: skip
     """See the module docstring."""
     h._drain(h.results)
@@ -58,18 +68,26 @@ def watched_replay(
     teacher: AssemblyCorrectionTeacher | None = None
     out = WatchedOutcome(success=None, detail="")
     over_ns, end_ns = None, None  #: when the planner gave up; when the trial ended
+    seen: dict[str, object] = {}  #: name -> (4, 4) torso_from_object, the latest ground truth
     for _topic, msg in h._messages(h.results, "during a watched replay"):
         if isinstance(msg, m.PlannerStatus) and msg.stamp_ns >= event.stamp_ns and msg.state in ("done", "failed", "stopped"):
             if teacher is None and over_ns is None:
                 over_ns, out.detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
                 if msg.state == "done" or not correct:
                     end_ns = msg.stamp_ns
+                else:  # it gave up: the person takes over at the next state, unless the leg is held already
+                    watcher.planner_gave_up(msg.stamp_ns, msg.detail)
         elif isinstance(msg, m.RobotState) and msg.stamp_ns >= event.stamp_ns:
             if end_ns is None and (msg.stamp_ns - event.stamp_ns) * 1e-9 > timeout_s:
                 out.detail = out.detail or f"timed out after {timeout_s:.0f} s"
                 end_ns = msg.stamp_ns
             robot = ObservedRobot(msg)
             verdict = watcher.observe(msg.stamp_ns, robot) if end_ns is None else watcher.verdict
+            if assistant is not None and teacher is None and over_ns is None and end_ns is None:
+                assist = assistant.observe(msg.stamp_ns, robot, seen)  # type: ignore[arg-type]
+                if assist is not None:
+                    h.client.sim_control(m.SimControl(stamp_ns=msg.stamp_ns, command="assist", object=assist.object, offset_m=assist.offset_m))
+                    out.assists.append(assist)
             if correct and verdict is not None and teacher is None and end_ns is None:
                 teacher = AssemblyCorrectionTeacher(config, homes=watcher.homes, seed=teacher_seed)
                 out.corrected, out.correction_id, out.takeover_ns = True, teacher.demo_id, msg.stamp_ns
@@ -85,11 +103,21 @@ def watched_replay(
                     out.detail = f"corrected ({watcher.verdict.detail if watcher.verdict else ''}); " + (out.detail or "the planner was stopped")
             elif over_ns is not None and teacher is None and end_ns is None and (msg.stamp_ns - over_ns) * 1e-9 > WATCH_AFTER_FAILURE_S:
                 end_ns = msg.stamp_ns  # failed, and the watcher saw nothing to correct
-        elif isinstance(msg, m.GroundTruthPoses) and end_ns is not None and msg.stamp_ns >= end_ns + int(settle_s * 1e9):
+        elif isinstance(msg, m.GroundTruthPoses) and end_ns is None:
+            seen = {o.name: matrix_from_pose(o.torso_from_object) for o in msg.objects}
+        elif isinstance(msg, m.GroundTruthPoses) and msg.stamp_ns >= end_ns + int(settle_s * 1e9):
             out.success, out.verdict, out.held = msg.success, watcher.verdict, watcher.held
-            out.path = [d.chosen for _t, d in _taken(decisions) if isinstance(d, m.PlannerDecision) and d.stamp_ns >= event.stamp_ns]
+            taken = [d for _t, d in _taken(decisions) if isinstance(d, m.PlannerDecision) and d.stamp_ns >= event.stamp_ns]
+            out.path = [d.chosen for d in taken]
+            out.decisions = [decision_record(d) for d in taken]
             return out
     raise ExperimentError("the simulator went quiet during a watched replay")
+
+
+def decision_record(d: m.PlannerDecision) -> dict:
+    """A decision as a trial keeps it: node, rule, chosen and each candidate's distance (None: not classified)."""
+    return {"node": d.node_id, "rule": d.rule, "chosen": d.chosen,
+            "candidates": {c.node_id: None if c.distance is None else round(c.distance, 4) for c in d.candidates}}  # fmt: skip
 
 
 def _taken(inbox):  # noqa: ANN202 - (topic, message) pairs
