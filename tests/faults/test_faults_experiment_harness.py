@@ -95,3 +95,21 @@ def test_a_service_gone_for_good_stops_the_experiment(harness):
     error, took = _timed(lambda: h.replay("pick-place", timeout_s=100))
     assert isinstance(error, ExperimentError) and "the segmenter left the bus" in str(error) and "not back" in str(error)
     assert took < 10
+
+
+def test_a_replay_past_its_timeout_is_stopped_so_it_cannot_run_into_the_next_trial(harness, router_endpoint):
+    h, stack = harness
+    with Node("executor", BusConfig(connect=[router_endpoint])) as listener:
+        events = listener.inbox([T.TELEOP_EVENT])
+        h.client.wait_for_consumers(30)  # the events' subscriber has matched: nothing sent is lost
+        stack.start()
+        (success, detail), took = _timed(lambda: h.replay("pick-place", timeout_s=0.5))
+        assert success is False and detail.startswith("timed out after"), detail
+        kinds = []
+        deadline = time.monotonic() + 10
+        while "stop" not in kinds and time.monotonic() < deadline:
+            item = events.get(0.5)
+            if item is not None:
+                kinds.append(item[1].kind)
+                events.done()
+        assert kinds[:1] == ["replay_task"] and "stop" in kinds, kinds

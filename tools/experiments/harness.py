@@ -204,6 +204,7 @@ class Harness:
                 if msg.state in ("done", "failed", "stopped"):
                     end_ns, detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
             elif isinstance(msg, m.RobotState) and end_ns is None and (msg.stamp_ns - event.stamp_ns) * 1e-9 > timeout_s:
+                self.client.event("stop", note=f"trial timed out after {timeout_s:.0f} s")  # or it runs on into the next trial
                 return False, f"timed out after {timeout_s:.0f} s"
             elif isinstance(msg, m.GroundTruthPoses) and end_ns is not None and msg.stamp_ns >= end_ns + int(settle_s * 1e9):
                 return msg.success, detail
