@@ -113,3 +113,19 @@ def test_a_replay_past_its_timeout_is_stopped_so_it_cannot_run_into_the_next_tri
                 kinds.append(item[1].kind)
                 events.done()
         assert kinds[:1] == ["replay_task"] and "stop" in kinds, kinds
+
+
+def test_a_clock_a_tick_ahead_of_the_queued_states_is_not_a_restart(harness, router_endpoint):
+    """The replay event is stamped with the client's clock, which can be a tick ahead of the
+    robot states still queued for the harness (seen on a loaded machine: 'sim time went back
+    from 128.06 s to 128.05 s'); only states going back among themselves mean a new simulator."""
+    h, stack = harness
+    clock = sample_messages()[T.CLOCK.key]
+    with Node("simulator", BusConfig(connect=[router_endpoint])) as sim:
+        ticks = sim.publisher(T.CLOCK)
+        assert ticks.wait_for_subscribers(30)
+        ticks.publish(clock(stack.t_ns + 50_000_000))  # the clock runs ahead of every state the stack sends
+        wait_for(lambda: h.client.now_ns == stack.t_ns + 50_000_000, 10, "the client's clock")
+        stack.start()
+        (success, detail), _took = _timed(lambda: h.replay("pick-place", timeout_s=0.5))
+    assert success is False and detail.startswith("timed out after"), detail

@@ -192,10 +192,10 @@ class Harness:
         event = self.client.event("replay_task", task=task, method=method)
         end_ns = None
         detail = ""
-        last_ns = event.stamp_ns
+        last_ns = None  # not the event's stamp: that is the client's clock, which may be a tick ahead of the states queued
         for _topic, msg in self._messages(self.results, "during a replay"):
             if isinstance(msg, m.RobotState):
-                if msg.stamp_ns < last_ns:  # sim time went back: a new simulator, the trial's world is gone
+                if last_ns is not None and msg.stamp_ns < last_ns:  # sim time went back: a new simulator, the trial's world is gone
                     return False, f"the simulator restarted mid-trial (sim time went back from {last_ns * 1e-9:.2f} s to {msg.stamp_ns * 1e-9:.2f} s)"
                 last_ns = msg.stamp_ns
             if isinstance(msg, m.PlannerStatus) and msg.state == "failed" and "left the bus" in msg.detail:
