@@ -61,10 +61,14 @@ def observe(planner: PlannerCore, stamp_ns: int, left: list[float], block=BLOCK)
 
 class FakeExecutor:
     """Answers every skill request 'done' one second later; with ``moves`` the tool ends at the
-    exemplar's last sample. The block stays put."""
+    exemplar's last sample (subclasses decide otherwise in :meth:`tool_after`). The block stays put."""
 
     def __init__(self, moves: bool = True, block=BLOCK) -> None:
         self.moves, self.block, self.requests = moves, block, []
+
+    def tool_after(self, request: m.SkillRequest, left: list[float]) -> list[float] | None:
+        """The left arm's 8-D sample once ``request`` is done (``left`` before it); None stops answering."""
+        return request.trajectory[-1] if self.moves else left
 
     def run(self, planner: PlannerCore, event: m.TeleopEvent, left: list[float]) -> list:
         """Send ``event``, then answer the planner until the replay ends; every output, in order."""
@@ -77,8 +81,10 @@ class FakeExecutor:
             if topic is T.SKILL_REQUEST:
                 self.requests.append(msg)
                 stamp_ns += 1_000_000_000
-                if self.moves:
-                    left = msg.trajectory[-1]
+                after = self.tool_after(msg, left)
+                if after is None:
+                    break
+                left = after
                 pending += planner.handle(state(stamp_ns, left))
                 pending += planner.handle(m.ExecutorStatus(stamp_ns=stamp_ns, state="done", request_id=msg.request_id, arm="left"))
                 pending += planner.handle(objects(stamp_ns, self.block))

@@ -14,12 +14,11 @@ import numpy as np
 import pytest
 
 from schemas import messages as m
-from schemas import topics as T
 from services.planner.fsa.corrections import attachments, takeover_sample
 from services.planner.fsa.export import to_dot
 from services.planner.fsa.learned import learn_fsa
 from services.planner.replay import PlannerCore
-from tests.planner.fsa_scenes import BLOCK, HOME, objects, observe, segmentation, state
+from tests.planner.fsa_scenes import BLOCK, HOME, FakeExecutor, segmentation
 from tests.planner.fsa_scenes import core as make_core
 
 Q = [0.0, 0.0, 0.0, 1.0]
@@ -82,15 +81,15 @@ def scene(with_correction: bool = True) -> dict:
     return rows
 
 
-class GraspWorld:
+class GraspWorld(FakeExecutor):
     """The executor and the leg: every request is done a second later with the tool at the
     exemplar's last pose; a gripper closing from open grasps the leg (holds it at 4 cm) unless
     ``misses`` grasps are still to miss (it closes on nothing); opening lets go, and letting go
     of a held leg after a lift delivers it."""
 
     def __init__(self, misses: int = 0) -> None:
+        super().__init__()
         self.misses, self.gripper, self.holding, self.lifted, self.delivered = misses, OPEN, False, False, False
-        self.requests: list[m.SkillRequest] = []
 
     def _act(self, target: list[float]) -> list[float]:
         commanded = target[7]
@@ -104,21 +103,11 @@ class GraspWorld:
         self.lifted = self.holding and target[2] > 0.1
         return [*target[:7], self.gripper]
 
-    def run(self, planner: PlannerCore, method: str) -> list:
-        stamp_ns, left = 10, HOME
-        pending = planner.handle(m.TeleopEvent(stamp_ns=stamp_ns, kind="replay_task", method=method)) + observe(planner, stamp_ns, left)
-        seen = []
-        while pending:
-            topic, msg = pending.pop(0)
-            seen.append((topic, msg))
-            if topic is T.SKILL_REQUEST:
-                self.requests.append(msg)
-                stamp_ns += 1_000_000_000
-                left = self._act(msg.trajectory[-1])
-                pending += planner.handle(state(stamp_ns, left))
-                pending += planner.handle(m.ExecutorStatus(stamp_ns=stamp_ns, state="done", request_id=msg.request_id, arm="left"))
-                pending += planner.handle(objects(stamp_ns))
-        return seen
+    def tool_after(self, request: m.SkillRequest, left: list[float]) -> list[float]:
+        return self._act(request.trajectory[-1])
+
+    def run(self, planner: PlannerCore, method: str) -> list:  # type: ignore[override]
+        return super().run(planner, m.TeleopEvent(stamp_ns=10, kind="replay_task", method=method), HOME)
 
 
 def _of(outputs, model):

@@ -9,9 +9,8 @@ first attempt that misses is retried and the second, in the hole, ends the task.
 from __future__ import annotations
 
 from schemas import messages as m
-from schemas import topics as T
 from services.planner.fsa.observation import FeatureSpace, live_observation
-from tests.planner.fsa_scenes import HOME, FakeExecutor, observe, state
+from tests.planner.fsa_scenes import HOME, FakeExecutor, state
 from tests.planner.fsa_scenes import core as _core
 from tests.planner.fsa_scenes import demo as _demo
 from tests.planner.fsa_scenes import objects as _objects
@@ -81,26 +80,13 @@ class _Insertions(FakeExecutor):
         super().__init__()
         self.attempt_z = list(attempt_z)
 
-    def run(self, planner, event, left):
-        stamp_ns = event.stamp_ns
-        pending = planner.handle(event) + observe(planner, stamp_ns, left, self.block)
-        seen = []
-        while pending:
-            topic, msg = pending.pop(0)
-            seen.append((topic, msg))
-            if topic is T.SKILL_REQUEST:
-                self.requests.append(msg)
-                stamp_ns += 1_000_000_000
-                left = list(msg.trajectory[-1])
-                if msg.skill.startswith(f"left/{ATTEMPT}@"):
-                    if not self.attempt_z:
-                        break
-                    z = self.attempt_z.pop(0)
-                    left = _p(HOLE_X if z == IN_HOLE_Z else HOLE_X + 0.012, z)
-                pending += planner.handle(state(stamp_ns, left))
-                pending += planner.handle(m.ExecutorStatus(stamp_ns=stamp_ns, state="done", request_id=msg.request_id, arm="left"))
-                pending += planner.handle(_objects(stamp_ns, self.block))
-        return seen
+    def tool_after(self, request, left):
+        if not request.skill.startswith(f"left/{ATTEMPT}@"):
+            return super().tool_after(request, left)
+        if not self.attempt_z:
+            return None
+        z = self.attempt_z.pop(0)
+        return _p(HOLE_X if z == IN_HOLE_Z else HOLE_X + 0.012, z)
 
 
 def test_the_attempt_nodes_classifier_leaves_the_cycle_only_with_the_peg_in_the_hole():
