@@ -206,6 +206,14 @@ class TeleopAck(Message):
 MAX_ASSIST_M = 0.05
 
 
+def assist_offset_problem(offset_m) -> str | None:
+    """Why ``offset_m`` (3 floats, m) is no assist, or None when it is one (finite, at most MAX_ASSIST_M)."""
+    moved = math.hypot(*offset_m) if len(offset_m) == 3 else float("nan")
+    if math.isfinite(moved) and moved <= MAX_ASSIST_M + 1e-9:
+        return None
+    return f"an assist moves an object at most {MAX_ASSIST_M * 100:.0f} cm, not {moved * 100:.1f} cm"
+
+
 class SimControl(Message):
     command: Literal["reset", "pause", "resume", "step", "set_mode", "assist"]
     task: str | None = None
@@ -227,9 +235,9 @@ class SimControl(Message):
         if self.command == "assist":
             if not self.object or self.offset_m is None:
                 raise ValueError("an assist needs the object and the offset_m it is moved by")
-            moved = math.hypot(*self.offset_m)
-            if not math.isfinite(moved) or moved > MAX_ASSIST_M + 1e-9:
-                raise ValueError(f"an assist moves an object at most {MAX_ASSIST_M * 100:.0f} cm, not {moved * 100:.1f} cm")
+            problem = assist_offset_problem(self.offset_m)
+            if problem:
+                raise ValueError(problem)
         return self
 
 

@@ -7,8 +7,7 @@ dropped. A segment that lies in a kept cluster of exactly one frame gets that fr
 clusters of several frames, the frame whose cluster is largest; among equally large ones the
 tightest (the smallest RMS distance of the cluster's points to their mean), unless an earlier
 frame is within ``FrameConfig.tighter_by_m`` of it (docs/algorithms.md section 4 says why); else
-'none'. Labels whose segments use different frames become distinct
-(label, frame) skills.
+'none'. Labels whose segments use different frames become distinct (label, frame) skills.
 """
 
 from __future__ import annotations
@@ -88,9 +87,10 @@ def assign_frames(labels: np.ndarray, endpoints: np.ndarray, frame_names: list[s
             cid = _clusters(points, settings.threshold_m)
             for c in np.unique(cid):
                 members = cid == c
-                if int(members.sum()) < settings.min_cluster:
+                n = int(members.sum())
+                if n < settings.min_cluster:
                     continue
-                size[idx[members], f] = int(members.sum())
+                size[idx[members], f] = n
                 centred = points[members] - points[members].mean(axis=0)
                 spread[idx[members], f] = float(np.sqrt(np.mean(np.sum(centred**2, axis=1))))
     frames = []

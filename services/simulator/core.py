@@ -110,14 +110,13 @@ class SimulatorCore:
         experiment's scripted assistant (docs/algorithms.md section 8.10). Returns the new
         torso_from_object. Raises :class:`sim.errors.SimError` for a larger move or an object
         that is not there."""
-        offset = np.asarray(offset_m, dtype=float)
-        moved = float(np.linalg.norm(offset)) if offset.shape == (3,) else float("nan")
-        if not np.isfinite(moved) or moved > m.MAX_ASSIST_M + 1e-9:
-            raise SimError(f"an assist moves an object at most {m.MAX_ASSIST_M * 100:.0f} cm (asked {moved * 100:.1f} cm)")
+        problem = m.assist_offset_problem(offset_m)
+        if problem:
+            raise SimError(problem)
         if not self.loaded:
             raise SimError("no task is loaded")
         pose = self.world.object_pose(name)  # a WorldError (a SimError) names the objects there are
-        pose[:3, 3] += offset
+        pose[:3, 3] += np.asarray(offset_m, dtype=float)
         self.world.set_object_pose(name, pose)
         return pose
 

@@ -102,7 +102,7 @@ def failure_reason(outcome) -> str:
 def failure_evidence(decisions: list[dict]) -> str:
     """What the recorded decisions show of a failure (the report's "why"): a node chosen again
     and again (a loop), and the last decision that had a choice, its pick against the others'
-    distances; '' when the planner decided nothing."""
+    distances; "no decision was made" when the planner decided nothing."""
     if not decisions:
         return "no decision was made"
     chosen = [d["chosen"] for d in decisions]
