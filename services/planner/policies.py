@@ -272,7 +272,9 @@ class _FsaRun(PolicyRun):
         executable = _Executable(learned, self.data, now)
         assert learned.observations is not None
         try:
-            k, dist, n_runnable = choose_exemplar(graph, chosen, x, learned.observations.first, runnable=executable.reason)
+            k, dist, n_runnable = choose_exemplar(
+                graph, chosen, x, learned.observations.first, runnable=executable.reason, entered_from=node
+            )
         except FsaError as exc:
             raise ReplayError(str(exc)) from None
         request = executable.request(k, request_id=request_id, stamp_ns=now.stamp_ns)

@@ -120,3 +120,28 @@ def test_exemplar_choice_is_the_nearest_first_observation_that_can_run():
     assert g.exemplars[k].demo_id == "d2" and n == 2, "an exemplar that cannot run is passed over"
     with pytest.raises(FsaError, match="3 x no frame"):
         choose_exemplar(g, "left-0", x, first, runnable=lambda k: "no frame")
+
+
+def test_exemplar_choice_prefers_the_exemplars_that_entered_the_node_from_where_the_replay_comes():
+    """A loop the splitting keeps: node 1 is visited after node 0 (a carry) and after node 2 (a
+    release). Entering from node 0, a release exemplar is passed over even when its first
+    observation is the nearest; it is taken only when no exemplar that came from node 0 can run."""
+    carry, release = moved(HOME, dxyz=(0.1, 0, 0)), moved(HOME, dxyz=(0.2, 0, 0))
+    # label 0 for samples 0-2, label 1 (carry) 3-5, label 2 6-8, label 1 (release) 9-11
+    samples = [HOME] * 3 + [carry] * 3 + [HOME] * 3 + [release] * 3
+    demos = {"d0": _demo("d0", samples)}
+    g = fsa_from_segmentation(_seg({"d0": [(0, 0, 3), (1, 3, 6), (2, 6, 9), (1, 9, 12)]}))
+    assert g.parents("left-1") == ("left-0", "left-2")
+    first = exemplar_observations(g, demos, FeatureSpace(("block",))).first
+    x = FeatureSpace(("block",)).features(obs(left=release))
+    segment = lambda k: g.exemplars[k].segment_index  # noqa: E731
+    k, dist, n = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "")
+    assert segment(k) == 3 and dist == pytest.approx(0.0), "without the edge: the nearest, the release"
+    k, dist, n = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "", entered_from="left-0")
+    assert segment(k) == 1 and n == 1 and dist == pytest.approx(0.1 / 0.05), "from node 0: the carry"
+    k, _, _ = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "", entered_from="left-2")
+    assert segment(k) == 3
+    k, _, n = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "no frame" if segment(k) == 1 else "", entered_from="left-0")
+    assert segment(k) == 3 and n == 1, "none from node 0 can run: any of the node's"
+    k, _, _ = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "", entered_from="left-9")
+    assert segment(k) == 3, "an edge no exemplar took: any of the node's"

@@ -13,7 +13,8 @@ ranks by (distance, training index).
   A new observation goes to the label of its nearest training example; every label's
   nearest distance is reported.
 - Exemplar choice at a node: the exemplar whose first observation is nearest to the current
-  one, among those that can run now (the caller says which).
+  one, among those that can run now (the caller says which) and entered the node from the
+  node the replay comes from; only when none of those can run, among all of the node's.
 """
 
 from __future__ import annotations
@@ -122,27 +123,46 @@ def transition_classifiers(graph: FsaGraph, observations: ExemplarObservations) 
 
 
 def choose_exemplar(
-    graph: FsaGraph, node: str, x: np.ndarray, first: np.ndarray, *, runnable: Callable[[int], str]
+    graph: FsaGraph,
+    node: str,
+    x: np.ndarray,
+    first: np.ndarray,
+    *,
+    runnable: Callable[[int], str],
+    entered_from: str | None = None,
 ) -> tuple[int, float, int]:
     """The exemplar of ``node`` whose first observation (rows of ``first``) is nearest to ``x``
     (D,) among those ``runnable`` accepts (it returns ``''`` or the reason it cannot run);
-    returns (exemplar index, distance, how many were runnable). :class:`FsaError` when none can run."""
+    returns (exemplar index, distance, how many were runnable). :class:`FsaError` when none can run.
+
+    With ``entered_from`` (the node the replay is leaving), the exemplars that followed that
+    node in their demonstration come first: a node that merges several visits of one motion
+    category (a loop the splitting kept) holds segments that do different things, and the
+    edge the replay takes says which of them it is in. The others are chosen from only when
+    none of those can run (docs/algorithms.md section 8.5)."""
     members = graph.members[node]
-    nn = NearestNeighbour(first[list(members)], [str(k) for k in members])
+    groups = [members]
+    if entered_from is not None:
+        came = tuple(k for k in members if graph.prev(k) == entered_from)
+        if came and len(came) < len(members):
+            groups = [came, members]
     reasons: dict[str, int] = {}
-    chosen: tuple[int, float] | None = None
-    runnable_count = 0
-    for dist, i in nn.ranked(x):
-        k = members[i]
-        reason = runnable(k)
-        if reason:
-            reasons[reason] = reasons.get(reason, 0) + 1
-            continue
-        runnable_count += 1
-        if chosen is None:
-            chosen = (k, dist)
-    if chosen is None:
-        detail = "; ".join(f"{n} x {r}" for r, n in reasons.items())
-        raise FsaError(f"no exemplar of node {node} can run now ({detail})")
-    return chosen[0], chosen[1], runnable_count
+    for group in groups:
+        reasons = {}
+        nn = NearestNeighbour(first[list(group)], [str(k) for k in group])
+        chosen: tuple[int, float] | None = None
+        runnable_count = 0
+        for dist, i in nn.ranked(x):
+            k = group[i]
+            reason = runnable(k)
+            if reason:
+                reasons[reason] = reasons.get(reason, 0) + 1
+                continue
+            runnable_count += 1
+            if chosen is None:
+                chosen = (k, dist)
+        if chosen is not None:
+            return chosen[0], chosen[1], runnable_count
+    detail = "; ".join(f"{n} x {r}" for r, n in reasons.items())
+    raise FsaError(f"no exemplar of node {node} can run now ({detail})")
 
