@@ -206,6 +206,10 @@ class TeleopAck(Message):
 MAX_ASSIST_M = 0.05
 
 
+#: The largest error a ``camera_error`` sim control puts into the head camera's reported position (m).
+MAX_CAMERA_ERROR_M = 0.05
+
+
 def assist_offset_problem(offset_m) -> str | None:
     """Why ``offset_m`` (3 floats, m) is no assist, or None when it is one (finite, at most MAX_ASSIST_M)."""
     moved = math.hypot(*offset_m) if len(offset_m) == 3 else float("nan")
@@ -215,7 +219,7 @@ def assist_offset_problem(offset_m) -> str | None:
 
 
 class SimControl(Message):
-    command: Literal["reset", "pause", "resume", "step", "set_mode", "assist"]
+    command: Literal["reset", "pause", "resume", "step", "set_mode", "assist", "camera_error"]
     task: str | None = None
     config: str | None = Field(default=None, description="a named configuration of the task")
     seed: int | None = Field(default=None, description="seed of the task's configuration sampler")
@@ -226,18 +230,28 @@ class SimControl(Message):
     )
     offset_m: tuple[float, float, float] | None = Field(
         default=None,
-        description=f"with `assist`: how far it is moved (torso frame, m), at most MAX_ASSIST_M = {MAX_ASSIST_M} m",
+        description=(
+            f"with `assist`: how far it is moved (torso frame, m), at most MAX_ASSIST_M = {MAX_ASSIST_M} m; with "
+            f"`camera_error` (since 1.4): how far the head camera's reported position is off (torso frame, m; zero "
+            f"clears it; at most MAX_CAMERA_ERROR_M = {MAX_CAMERA_ERROR_M} m)"
+        ),
         json_schema_extra={"since": "1.3"},
     )
 
     @model_validator(mode="after")
-    def _assist_is_small(self) -> "SimControl":
+    def _offsets_are_small(self) -> "SimControl":
         if self.command == "assist":
             if not self.object or self.offset_m is None:
                 raise ValueError("an assist needs the object and the offset_m it is moved by")
             problem = assist_offset_problem(self.offset_m)
             if problem:
                 raise ValueError(problem)
+        if self.command == "camera_error":
+            if self.offset_m is None:
+                raise ValueError("a camera_error needs the offset_m of the camera's reported position (zero clears it)")
+            error = math.hypot(*self.offset_m)
+            if not (math.isfinite(error) and error <= MAX_CAMERA_ERROR_M + 1e-9):
+                raise ValueError(f"a camera_error is at most {MAX_CAMERA_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm")
         return self
 
 

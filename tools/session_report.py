@@ -124,7 +124,7 @@ def report_markdown(result: Mapping, out_dir: Path, compares: Mapping[str, int] 
                   f"![task automaton]({Path(result['fsa_figure']).name})", ""]
     methods = result.get("methods") or {}
     if methods:
-        parts += _methods_section(methods)
+        parts += _methods_section(methods, result.get("trial_results") or [])
     trials = result.get("trial_results") or []
     if trials and not methods:
         parts += ["## Replays in novel configurations", "",
@@ -150,12 +150,17 @@ def _path_text(path: list[str]) -> str:
     return " -> ".join(n if k == 1 else f"{n} x{k}" for n, k in runs) or "-"
 
 
-def _methods_section(methods: Mapping) -> list[str]:
+def _method_trials(name: str, method: Mapping, trial_results: list) -> list:
+    """A method's trials: its own list (assembly), else the result's trials run with it (pick-place, peg-in-hole)."""
+    return method.get("trial_results") or [t for t in trial_results if t.get("method") == name]
+
+
+def _methods_section(methods: Mapping, trial_results: list) -> list[str]:
     """The paper's Table 1 analogue and, per failing method, why each trial failed (the recorded
     decisions' evidence that the experiment kept with the trial)."""
     rows = []
     for name, m in methods.items():
-        trials = m.get("trial_results") or []
+        trials = _method_trials(name, m, trial_results)
         reasons: dict[str, int] = {}
         for t in trials:
             if not t.get("success"):
@@ -166,7 +171,7 @@ def _methods_section(methods: Mapping) -> list[str]:
     parts = ["## The methods (the paper's Table 1)", "",
              _table(["method", "succeeded (with assists)", "succeeded without assists", "assists per success", "failures"], rows), ""]
     for name, m in methods.items():
-        failed = [t for t in m.get("trial_results") or [] if not t.get("success")]
+        failed = [t for t in _method_trials(name, m, trial_results) if not t.get("success")]
         if not failed:
             continue
         parts += [f"### Why `{name}` failed", "", _table(

@@ -54,14 +54,15 @@ def register(parser: argparse.ArgumentParser) -> None:
     jog.add_argument("--gripper", type=float, help="gripper opening, metres (default: keep)")
 
     sim = sub.add_parser("sim", help="control the simulator")
-    sim.add_argument("command", choices=["reset", "pause", "resume", "step", "mode", "assist"])
+    sim.add_argument("command", choices=["reset", "pause", "resume", "step", "mode", "assist", "camera-error"])
     sim.add_argument("--task")
     sim.add_argument("--config")
     sim.add_argument("--seed", type=int)
     sim.add_argument("--steps", type=int, default=1)
     sim.add_argument("--mode", choices=["realtime", "fast", "lockstep"])
     sim.add_argument("--object", help="with assist: the object moved by hand")
-    sim.add_argument("--offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"), help="with assist: metres, torso axes, at most 5 cm in all")
+    sim.add_argument("--offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"), help="with assist: metres, torso axes, at most 5 cm in all; with camera-error: how far the head "
+                     "camera's reported position is off (0 0 0 clears it), at most 5 cm")
 
     seg = sub.add_parser("segment", help="ask the segmenter to segment every demonstration")
     seg.add_argument("--chains", type=int)
@@ -116,7 +117,7 @@ def _jog(client: TeleopClient, args: argparse.Namespace) -> int:
 
 
 def _sim(client: TeleopClient, args: argparse.Namespace) -> int:
-    command = "set_mode" if args.command == "mode" else args.command
+    command = {"mode": "set_mode", "camera-error": "camera_error"}.get(args.command, args.command)
     if command == "reset" and not args.task:
         print("lfd teleop: sim reset needs --task (and --config or --seed)", file=sys.stderr)
         return 2

@@ -36,6 +36,7 @@ import numpy as np
 
 from schemas import messages as m
 from schemas import topics as T
+from schemas.geometry import Vector3
 from sim import messages
 from sim.errors import SimError
 from sim.world import World
@@ -70,6 +71,9 @@ class SimulatorCore:
     #: arrival index of the first command that came after the latest state was published
     _answers_from: int = 0
     _task: str | None = None
+    #: what the head camera's reported position is off by (torso frame, m): a calibration error
+    #: an experiment puts in (``camera_error``); a reset clears it
+    camera_error_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ time
     @property
@@ -102,6 +106,7 @@ class SimulatorCore:
         self._episode_start_ns = elapsed_ns
         self._queue.clear()
         self._task = task
+        self.camera_error_m = (0.0, 0.0, 0.0)
         return self._outputs(first=True)
 
     def assist(self, name: str, offset_m: tuple[float, float, float]) -> np.ndarray:
@@ -119,6 +124,18 @@ class SimulatorCore:
         pose[:3, 3] += np.asarray(offset_m, dtype=float)
         self.world.set_object_pose(name, pose)
         return pose
+
+    def set_camera_error(self, offset_m: tuple[float, float, float]) -> None:
+        """From now on the head camera's images report its position ``offset_m`` (torso frame)
+        away from the true one, as a miscalibrated camera would: the scene is rendered from the
+        true pose, so perception places everything it sees ``offset_m`` off, while the robot's
+        own state stays true (the peg-in-hole experiment's first insertion, docs/algorithms.md section 8.11).
+        Zero clears it. Raises :class:`sim.errors.SimError` beyond
+        :data:`schemas.messages.MAX_CAMERA_ERROR_M`."""
+        error = float(np.linalg.norm(offset_m))
+        if not (np.isfinite(error) and error <= m.MAX_CAMERA_ERROR_M + 1e-9):
+            raise SimError(f"a camera error is at most {m.MAX_CAMERA_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm")
+        self.camera_error_m = tuple(float(v) for v in offset_m)  # type: ignore[assignment]
 
     def enqueue(self, command: m.JointCommand) -> None:
         """Queue ``command`` for the tick it is stamped for."""
@@ -197,7 +214,12 @@ class SimulatorCore:
         return msg
 
     def camera_message(self) -> m.CameraImage:
-        return messages.camera_image_message(self.world, self.world.render(), stamp_ns=self.now_ns, color_encoding=self.color_encoding)
+        msg = messages.camera_image_message(self.world, self.world.render(), stamp_ns=self.now_ns, color_encoding=self.color_encoding)
+        if any(self.camera_error_m):
+            p = msg.torso_from_camera.position
+            dx, dy, dz = self.camera_error_m
+            msg.torso_from_camera.position = Vector3(x=p.x + dx, y=p.y + dy, z=p.z + dz)
+        return msg
 
     def ground_truth_message(self) -> m.GroundTruthPoses:
         msg = messages.ground_truth_message(self.world)

@@ -133,6 +133,9 @@ class SimulatorRunner:
             pose = self.core.assist(str(msg.object), msg.offset_m)  # the message's validator bounds the offset too
             log.info("assist at t=%.2f s: %s moved by (%.3f, %.3f, %.3f) m to (%.3f, %.3f, %.3f)", self.core.now_ns * 1e-9,
                      msg.object, *msg.offset_m, *pose[:3, 3])  # fmt: skip
+        elif msg.command == "camera_error":
+            self.core.set_camera_error(msg.offset_m)  # type: ignore[arg-type]  # the message's validator checked it
+            log.info("camera error at t=%.2f s: reported position off by (%.3f, %.3f, %.3f) m", self.core.now_ns * 1e-9, *msg.offset_m)
         elif msg.command == "set_mode":
             if not msg.mode:
                 raise SimError("set_mode needs a mode (realtime, fast or lockstep)")

@@ -6,6 +6,11 @@ upright 4 x 4 x 10 cm peg (0.1 kg) with markers on its top and on its face towar
 3 mm wider than the peg on each side, so an insertion a centimetre off lands on the table
 top and misses. Success: the peg stands in the hole (its bottom below the table surface by
 more than half the hole depth, its axis within 10 degrees of vertical), still and released.
+
+Configurations: ``demo-1`` .. ``demo-3``, ``paper-1`` .. ``paper-11``, ``seed-<n>``. The set
+``paper-demos`` is the paper's demonstration set of section 4.3.3: eleven configurations, three
+whose teacher inserts at the first try and eight with one to three missed insertions first
+(the ``missed_insertions`` parameter), in an order where any first four hold both kinds.
 """
 
 from __future__ import annotations
@@ -47,6 +52,11 @@ HOLE_X_M = (0.50, 0.62)
 HOLE_Y_M = (-0.14, 0.02)
 MAX_RESTING_SPEED_M_S = 0.02
 MAX_TILT_RAD = np.radians(10.0)
+
+#: Missed insertions of the teacher in ``paper-1`` .. ``paper-11`` (the paper: 3 clean, 8 retrying).
+PAPER_DEMO_MISSES = (1, 0, 2, 3, 1, 0, 2, 3, 1, 0, 2)
+#: Seed of the positions of ``paper-1`` .. ``paper-11`` (each drawn within the sampler's ranges).
+PAPER_DEMO_SEED = 2014
 
 #: Hole marker placement: centred this far in front of the hole centre (towards the robot, m).
 HOLE_MARKER_OFFSET_X_M = -0.06
@@ -98,7 +108,7 @@ class PegInHoleTask(Task):
     version = 1
 
     def _config(self, name: str, peg_xy: tuple[float, float], hole_xy: tuple[float, float], *,
-                seed: int | None, speed: float = 1.0) -> TaskConfig:
+                seed: int | None, speed: float = 1.0, params: dict | None = None) -> TaskConfig:
         return TaskConfig(
             task=self.name,
             name=name,
@@ -109,18 +119,26 @@ class PegInHoleTask(Task):
             },
             teacher_speed=speed,
             arm="left",
+            params=params or {},
         )
 
     def named_configurations(self) -> dict[str, TaskConfig]:
-        return {
+        named = {
             "demo-1": self._config("demo-1", (0.52, 0.20), (0.56, -0.06), seed=None),
             "demo-2": self._config("demo-2", (0.56, 0.14), (0.52, -0.10), seed=None),
             "demo-3": self._config("demo-3", (0.50, 0.24), (0.60, -0.02), seed=None),
         }
+        for k, misses in enumerate(PAPER_DEMO_MISSES, start=1):
+            rng = np.random.default_rng([PAPER_DEMO_SEED, k])
+            peg = (float(rng.uniform(*PEG_X_M)), float(rng.uniform(*PEG_Y_M)))
+            hole = (float(rng.uniform(*HOLE_X_M)), float(rng.uniform(*HOLE_Y_M)))
+            named[f"paper-{k}"] = self._config(f"paper-{k}", peg, hole, seed=None, params={"missed_insertions": misses})
+        return named
 
     def configuration_sets(self) -> dict[str, tuple[str, ...]]:
         sets = super().configuration_sets()
         sets["demo"] = ("demo-1", "demo-2", "demo-3")
+        sets["paper-demos"] = tuple(f"paper-{k}" for k in range(1, len(PAPER_DEMO_MISSES) + 1))
         return sets
 
     def sample(self, seed: int) -> TaskConfig:

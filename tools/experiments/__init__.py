@@ -17,4 +17,5 @@ EXPERIMENTS: dict[str, str] = {
     "assembly": "tools.experiments.assembly",
     "library": "tools.experiments.library",
     "whiteboard": "tools.experiments.whiteboard",
+    "peg-in-hole": "tools.experiments.peg_in_hole",
 }

@@ -325,3 +325,22 @@ def plot_segmentation(segmentation: list[dict], path: Path) -> Path:
             cv2.putText(img, str(s["label"]), (x0 + 2, y + 21), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.imwrite(str(path), img)
     return path
+
+
+def write_automata(seg, demos: list, methods: list[str], out_dir, result: dict) -> None:
+    """The automaton of each FSA method as ``lfd fsa build`` writes it (the planner builds the same
+    from the same data), under ``<out>/<method>/``; a summary in ``result["fsa"]``."""
+    from services.planner.config import FsaConfig
+    from services.planner.errors import PlannerError
+    from tools.fsa_cmd import VARIANTS, write_fsa_outputs
+
+    for method in methods:
+        if method not in VARIANTS:
+            continue
+        try:
+            summary = write_fsa_outputs(seg, demos, variant=method, alpha=FsaConfig().alpha, out_dir=out_dir / method)
+        except PlannerError as exc:
+            summary = {"error": str(exc)}
+        result.setdefault("fsa", {})[method] = summary
+        for line in summary.get("splits", []):
+            print(f"  {method} split {line['line']}", file=sys.stderr)

@@ -29,6 +29,7 @@ from tools.experiments.harness import (
     novel_configurations,
     segmentation_json,
     trial_record,
+    write_automata,
 )
 from tools.skill_recognition import PAPER_SKILL_FRAMES, score_segmentation
 
@@ -90,22 +91,3 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
             tally["trials"] += 1
             tally["successes"] += bool(success)
             print(f"trial {k + 1}/{args.trials} {name} {method}: {'success' if success else 'FAILED'} ({detail})", file=sys.stderr)
-
-
-def write_automata(seg, demos: list, methods: list[str], out_dir, result: dict) -> None:
-    """The automaton of each FSA method as ``lfd fsa build`` writes it (the planner builds the same
-    from the same data), under ``<out>/<method>/``; a summary in ``result["fsa"]``."""
-    from services.planner.config import FsaConfig
-    from services.planner.errors import PlannerError
-    from tools.fsa_cmd import VARIANTS, write_fsa_outputs
-
-    for method in methods:
-        if method not in VARIANTS:
-            continue
-        try:
-            summary = write_fsa_outputs(seg, demos, variant=method, alpha=FsaConfig().alpha, out_dir=out_dir / method)
-        except PlannerError as exc:
-            summary = {"error": str(exc)}
-        result.setdefault("fsa", {})[method] = summary
-        for line in summary.get("splits", []):
-            print(f"  {method} split {line['line']}", file=sys.stderr)

@@ -1,0 +1,247 @@
+"""`lfd experiment peg-in-hole`: the paper's section 4.3.3 on the real stack, with a first insertion that misses.
+
+The teacher demonstrates the paper's set (``paper-demos``: three insertions at the first try,
+eight after one to three misses), the BP-AR-HMM segments the demonstrations, the automaton of
+each ``--method`` is built, then the task is replayed in novel configurations drawn from the
+seed. In every trial the first insertion is made to miss, and the miss is real in the physics:
+once the peg is lifted, the head camera's reported position is put 1.5-2.5 cm off in a
+horizontal direction drawn from the seed (the ``camera_error`` sim control: perception places
+the hole, like everything it sees, that far off), so the first insertion is aimed beside the
+hole and the peg lands on the table top; the error is cleared the moment the peg first comes
+down near the hole (the experimenter watches the ground truth), so a retry is aimed right.
+Success is the task's predicate (the peg in the hole, upright, released, still).
+
+    lfd experiment peg-in-hole [--demos 11] [--trials 10] [--seed S] [--method fsa-split[,...]] [--json OUT]
+
+Each trial records ``config``, ``method``, ``success``, ``attempts`` (how often the peg came
+down near the hole, from the ground truth) with each attempt's outcome, the node path the
+planner took, the camera error, and the reason of a failure. Exit 0 when every trial succeeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas import messages as m
+from schemas.conversions import matrix_from_pose
+from services.bus.node import Inbox
+from sim.tasks.base import TaskConfig
+from sim.tasks.peg_in_hole import HOLE_DEPTH_M, PEG_HALF_M
+from tools.experiments.harness import (
+    ExperimentError,
+    Harness,
+    add_common_args,
+    novel_configurations,
+    segmentation_json,
+    trial_record,
+    write_automata,
+)
+from tools.experiments.pick_place import methods_arg
+from tools.experiments.watched_replay import decision_inbox, decision_record
+from tools.skill_recognition import PAPER_SKILL_FRAMES, score_segmentation
+
+TASK = "peg-in-hole"
+DESCRIPTION = "the paper's section 4.3.3: peg-in-hole from 3 clean and 8 retrying demonstrations, the first insertion made to miss"
+#: the camera error of the first insertion: its size (m) is drawn from this range
+MISS_ERROR_M = (0.015, 0.025)
+#: the peg counts as lifted (the camera error goes on) this far above where it stood (m)
+LIFTED_M = 0.01
+#: the peg's bottom within this of the table top (or below it) and its centre within
+#: NEAR_HOLE_M of the hole's: it came down on the hole, an attempt (m)
+DOWN_M = 0.006
+NEAR_HOLE_M = 0.06
+#: the peg's bottom this far above the table top again: that attempt is over (m)
+UP_M = 0.015
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    add_common_args(parser, trials=10)
+    parser.add_argument("--demos", type=int, default=11, help="demonstrations of the paper's set (paper-1 .. paper-11)")
+    parser.add_argument(
+        "--method", type=methods_arg, default=["fsa-split"], metavar="M[,M...]",
+        help="sequencing methods, each replaying every trial (fsa-split, fsa-basic, asm, sequence; default fsa-split)",
+    )  # fmt: skip
+
+
+@dataclass
+class Attempt:
+    """One time the peg came down near the hole."""
+
+    start_ns: int
+    deepest_m: float = 0.0  #: how far the peg's bottom went below the table top (m; negative: above it)
+    centre_off_m: float = 0.0  #: horizontal distance of the peg's centre from the hole's at the deepest point (m)
+
+    @property
+    def inserted(self) -> bool:
+        """The peg's bottom went below the table top by more than half the hole's depth (the task's depth test)."""
+        return self.deepest_m >= 0.5 * HOLE_DEPTH_M
+
+    def to_json(self) -> dict:
+        return {"start_s": round(self.start_ns * 1e-9, 2), "inserted": self.inserted, "deepest_m": round(self.deepest_m, 4),
+                "centre_off_m": round(self.centre_off_m, 4)}  # fmt: skip
+
+
+@dataclass
+class InsertionWatch:
+    """The experimenter at the table (pure: fed ground-truth peg poses in time order).
+
+    Puts the camera error on once the peg is lifted, takes it off when the peg first comes down
+    near the hole, and counts the attempts. :meth:`observe` returns the camera error to send
+    now (``None``: nothing to send)."""
+
+    config: TaskConfig
+    error_m: tuple[float, float, float]
+    attempts: list[Attempt] = field(default_factory=list)
+    error_on: bool = False
+    error_cleared: bool = False
+    _rest_z: float | None = None
+    _down: bool = False
+
+    def observe(self, stamp_ns: int, torso_from_peg: np.ndarray) -> tuple[float, float, float] | None:
+        hole = self.config.pose("hole")
+        peg_in_hole = np.linalg.inv(hole) @ torso_from_peg[:, 3]
+        bottom_m = float(peg_in_hole[2] - PEG_HALF_M[2])  # above the table top (the hole frame's z = 0)
+        off_m = float(np.hypot(peg_in_hole[0], peg_in_hole[1]))
+        if self._rest_z is None:
+            self._rest_z = float(torso_from_peg[2, 3])
+        send = None
+        if not self.error_on and not self.error_cleared and torso_from_peg[2, 3] > self._rest_z + LIFTED_M:
+            self.error_on, send = True, self.error_m
+        lifted = self.error_on or self.error_cleared
+        if not self._down and lifted and bottom_m <= DOWN_M and off_m <= NEAR_HOLE_M:
+            self._down = True
+            self.attempts.append(Attempt(start_ns=stamp_ns, deepest_m=-bottom_m, centre_off_m=off_m))
+            if self.error_on and not self.error_cleared:
+                self.error_on, self.error_cleared, send = False, True, (0.0, 0.0, 0.0)
+        elif self._down:
+            attempt = self.attempts[-1]
+            if -bottom_m > attempt.deepest_m:
+                attempt.deepest_m, attempt.centre_off_m = -bottom_m, off_m
+            if bottom_m > UP_M:
+                self._down = False
+        return send
+
+    def failure_reason(self, planner_detail: str) -> str:
+        """Why a trial failed, from what was seen: the two wrong exits of a retry loop first
+        (retrying after the peg was in; ending with it out)."""
+        inserted = [k for k, a in enumerate(self.attempts) if a.inserted]
+        if inserted and inserted[0] < len(self.attempts) - 1:
+            return f"retried after an insertion (attempt {inserted[0] + 1} of {len(self.attempts)} was in); {planner_detail}"
+        if not self.error_on and not self.error_cleared:
+            return f"the peg was never lifted (a missed grasp); {planner_detail}"
+        if not self.attempts:
+            return f"the peg never came down near the hole; {planner_detail}"
+        if not self.attempts[-1].inserted and planner_detail.startswith("done"):
+            return f"gave up with the peg out after {len(self.attempts)} attempts; {planner_detail}"
+        return f"after {len(self.attempts)} attempts: {planner_detail}"
+
+
+def miss_error(seed: int, trial: int) -> tuple[float, float, float]:
+    """The camera error of trial ``trial``: horizontal, 1.5-2.5 cm, direction and size from the seed."""
+    rng = np.random.default_rng([int(seed), 16, int(trial)])
+    angle = float(rng.uniform(0.0, 2.0 * np.pi))
+    size = float(rng.uniform(*MISS_ERROR_M))
+    return (size * float(np.cos(angle)), size * float(np.sin(angle)), 0.0)
+
+
+@dataclass
+class InsertionOutcome:
+    success: bool | None
+    detail: str
+    watch: InsertionWatch
+    path: list[str] = field(default_factory=list)
+    decisions: list[dict] = field(default_factory=list)
+
+
+def insertion_replay(h: Harness, config: TaskConfig, *, decisions: Inbox, method: m.SequencingMethod, error_m, timeout_s: float,
+                     settle_s: float = 1.0) -> InsertionOutcome:  # fmt: skip
+    """Ask the planner to perform the task while the :class:`InsertionWatch` works the camera error."""
+    h._drain(h.results)
+    h._drain(decisions)
+    event = h.client.event("replay_task", task=config.task, method=method)
+    watch = InsertionWatch(config, tuple(error_m))
+    end_ns, detail = None, ""
+    for _topic, msg in h._messages(h.results, "during a peg-in-hole replay"):
+        if isinstance(msg, m.PlannerStatus) and msg.stamp_ns >= event.stamp_ns and end_ns is None:
+            if msg.state in ("done", "failed", "stopped"):
+                end_ns, detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
+        elif isinstance(msg, m.RobotState) and end_ns is None and (msg.stamp_ns - event.stamp_ns) * 1e-9 > timeout_s:
+            h.client.event("stop", note=f"trial timed out after {timeout_s:.0f} s")
+            end_ns, detail = msg.stamp_ns, f"timed out after {timeout_s:.0f} s"
+        elif isinstance(msg, m.GroundTruthPoses) and msg.stamp_ns >= event.stamp_ns:
+            peg = next((o for o in msg.objects if o.name == "peg"), None)
+            if peg is None:
+                raise ExperimentError("the ground truth has no peg")
+            if end_ns is None:
+                send = watch.observe(msg.stamp_ns, matrix_from_pose(peg.torso_from_object))
+                if send is not None:
+                    h.client.sim_control(m.SimControl(stamp_ns=msg.stamp_ns, command="camera_error", offset_m=send))
+            elif msg.stamp_ns >= end_ns + int(settle_s * 1e9):
+                if watch.error_on:  # the replay ended before the peg came down: the next trial starts clean anyway (a reset clears it)
+                    h.client.sim_control(m.SimControl(stamp_ns=msg.stamp_ns, command="camera_error", offset_m=(0.0, 0.0, 0.0)))
+                taken = []
+                while (item := decisions.get(0)) is not None:
+                    decisions.done()
+                    if isinstance(item[1], m.PlannerDecision) and item[1].stamp_ns >= event.stamp_ns:
+                        taken.append(item[1])
+                return InsertionOutcome(success=msg.success, detail=detail, watch=watch, path=[d.chosen for d in taken],
+                                        decisions=[decision_record(d) for d in taken])  # fmt: skip
+    raise ExperimentError("the simulator went quiet during a replay")
+
+
+def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
+    """Demonstrate, segment, replay with a first insertion that misses; ``result`` is filled as each step finishes."""
+    from sim.tasks import make_task
+
+    task = make_task(TASK)
+    paper = list(task.configuration_sets()["paper-demos"])
+    if not 1 <= args.demos <= len(paper):
+        raise ExperimentError(f"--demos is 1 to {len(paper)} (the paper's set)")
+    demo_names = paper[: args.demos]
+    result["task"] = TASK
+    result["missed_insertions"] = {name: int(task.configuration(name).params["missed_insertions"]) for name in demo_names}
+    phases = h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result)
+    print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
+    seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=1800.0)
+    segmentation = segmentation_json(seg)
+    times = {demo_id: np.asarray(d.times_ns) for demo_id, d in h.assembled_demonstrations().items()}
+    skills = score_segmentation(segmentation, phases, times, PAPER_SKILL_FRAMES.get(TASK, {}))
+    print(f"teacher's skills recognised: {skills['recognised']}/{skills['phases']} phases", file=sys.stderr)
+    result.update({
+        "segmentation": segmentation,
+        "segmentation_log_probability": seg.log_probability,
+        "all_segments_framed": all(s.frame is not None for d in seg.demos for s in d.segments),
+        "paper_skills": skills,
+    })  # fmt: skip
+    write_automata(seg, list(h.assembled_demonstrations().values()), args.method, args.out_dir, result)
+    decisions = decision_inbox(h)
+    trials: list[dict] = []
+    result["trial_results"] = trials
+    per_method = result.setdefault("methods", {})
+    for k, name in enumerate(novel_configurations(args.seed, args.trials)):
+        error_m = miss_error(args.seed, k)
+        for method in args.method:
+            h.reset_and_settle(TASK, name, args.perception_settle)
+            out = insertion_replay(h, task.configuration(name), decisions=decisions, method=method, error_m=error_m,
+                                   timeout_s=args.trial_timeout)  # fmt: skip
+            success = bool(out.success)
+            detail = out.detail if success else out.watch.failure_reason(out.detail)
+            record = trial_record(name, success, detail, method=method)
+            record.update({
+                "attempts": len(out.watch.attempts),
+                "attempt_outcomes": [a.to_json() for a in out.watch.attempts],
+                "camera_error_m": [round(v, 4) for v in error_m],
+                "path": out.path,
+                "decisions": out.decisions,
+            })  # fmt: skip
+            trials.append(record)
+            tally = per_method.setdefault(method, {"trials": 0, "successes": 0, "through_the_loop": 0})
+            tally["trials"] += 1
+            tally["successes"] += success
+            tally["through_the_loop"] += success and len(out.watch.attempts) > 1
+            print(f"trial {k + 1}/{args.trials} {name} {method}: {'success' if success else 'FAILED'} after "
+                  f"{len(out.watch.attempts)} attempts ({detail}; path {' -> '.join(out.path)})", file=sys.stderr)  # fmt: skip
