@@ -19,6 +19,14 @@ class FsaConfig(BaseModel):
         default=1 << 16, ge=1, description="parent partitions examined per node (all of them up to 17 parents): bounds the cost of one node"
     )
     features: FeatureConfig = Field(default_factory=FeatureConfig, description="scales of the observation feature space")
+    exemplar_tie: float = Field(
+        default=1.0, ge=0,
+        description=(
+            "feature units (1 = 5 cm of a tool or an object with the default scales): exemplars whose first observation is "
+            "this close to the nearest one's count as equally near, and one its demonstration moved on after is preferred "
+            "to one it repeated (docs/algorithms.md section 8.5); 0 turns the preference off"
+        ),
+    )  # fmt: skip
     require_framed: bool = Field(
         default=True,
         description=(

@@ -251,8 +251,8 @@ def _features(learned: LearnedFsa, now: Now) -> np.ndarray:
 
 
 class _FsaRun(PolicyRun):
-    def __init__(self, learned: LearnedFsa, data: LearningData, fsa: m.TaskFSA) -> None:
-        self.learned, self.data, self.fsa = learned, data, fsa
+    def __init__(self, learned: LearnedFsa, data: LearningData, fsa: m.TaskFSA, *, tie: float) -> None:
+        self.learned, self.data, self.fsa, self.tie = learned, data, fsa, tie
 
     def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
         graph, learned = self.learned.graph, self.learned
@@ -273,7 +273,7 @@ class _FsaRun(PolicyRun):
         assert learned.observations is not None
         try:
             k, dist, n_runnable = choose_exemplar(
-                graph, chosen, x, learned.observations.first, runnable=executable.reason, entered_from=node
+                graph, chosen, x, learned.observations.first, runnable=executable.reason, entered_from=node, tie=self.tie
             )
         except FsaError as exc:
             raise ReplayError(str(exc)) from None
@@ -289,8 +289,8 @@ class FsaPolicy(Policy):
 
     split: ClassVar[bool]
 
-    def __init__(self, learned: LearnedFsa, data: LearningData) -> None:
-        self.learned, self.data = learned, data
+    def __init__(self, learned: LearnedFsa, data: LearningData, *, exemplar_tie: float = 0.0) -> None:
+        self.learned, self.data, self.exemplar_tie = learned, data, exemplar_tie
         self.fsa_id = f"{self.method}:{learned.segmentation_id}"
 
     @classmethod
@@ -302,10 +302,11 @@ class FsaPolicy(Policy):
             log.info("%s split: %s", cls.method, s.describe())
         for a in learned.corrections:
             log.info("%s correction: %s", cls.method, a.describe(learned.graph))
-        return cls(learned, data)
+        return cls(learned, data, exemplar_tie=config.fsa.exemplar_tie)
 
     def begin(self, now: Now, *, replay_id: str) -> PolicyRun:
-        return _FsaRun(self.learned, self.data, self.learned.to_message(variant=self.method, fsa_id=self.fsa_id, stamp_ns=now.stamp_ns))
+        fsa = self.learned.to_message(variant=self.method, fsa_id=self.fsa_id, stamp_ns=now.stamp_ns)
+        return _FsaRun(self.learned, self.data, fsa, tie=self.exemplar_tie)
 
 
 @register

@@ -2,8 +2,10 @@
 
 Script: reach above the peg, descend, grasp near its top, lift, move above the hole, then
 for each planned miss: descend aimed 1.2 to 2 cm off the hole (the peg lands on the table
-top), lift back; finally descend aimed at the hole, push the peg in, release, lift, return
-home. The number of misses comes from the configuration's ``missed_insertions`` parameter
+top), hold still, lift back; finally descend aimed at the hole, push the peg in, hold still,
+release, lift, return home. The hold at the bottom of every attempt is a person feeling
+whether the peg went in before letting go or backing off (``FEEL_S``): where the observation
+says which, and so where an automaton can decide it. The number of misses comes from the configuration's ``missed_insertions`` parameter
 if set, else from the teacher's seed.
 """
 
@@ -26,6 +28,8 @@ INSERT_DEPTH_M = HOLE_DEPTH_M - 0.006
 #: On a miss, the commanded peg bottom is this far below the surface (the table stops it).
 MISS_PRESS_M = 0.008
 MAX_MISSES = 3
+#: The hold at the bottom of every attempt, before releasing or backing off (s at speed 1).
+FEEL_S = 0.8
 
 
 @register_teacher("peg-in-hole")
@@ -80,10 +84,12 @@ class PegInHoleTeacher(Teacher):
             segments += [
                 Segment(arm, d(0.6), over_hole(dx, dy, surface_z + HOVER_CLEARANCE_M), label=f"aim {k + 1} (off)", skill="missed insertion"),
                 Segment(arm, d(1.0), over_hole(dx, dy, surface_z - MISS_PRESS_M), label=f"insert {k + 1} (misses)", skill="missed insertion"),
+                Segment(arm, d(FEEL_S), None, label=f"feel {k + 1} (out)", skill="missed insertion"),
                 Segment(arm, d(0.8), hover, label=f"back off {k + 1}", skill="missed insertion"),
             ]
         segments += [
             Segment(arm, d(1.4), over_hole(0.0, 0.0, surface_z - INSERT_DEPTH_M), label="insert", skill="insert"),
+            Segment(arm, d(FEEL_S), None, label="feel (in)", skill="insert"),
             Segment(arm, d(0.6), None, OPEN_M, wait_gripper=True, label="release", skill="insert"),
             Segment(arm, d(1.0), top_down_pose(hover[:3, 3] + [0.0, 0.0, 0.06], 0.0), label="lift", skill="insert"),
             Segment(arm, d(2.0), home, label="return home", skill="return home"),

@@ -145,3 +145,38 @@ def test_exemplar_choice_prefers_the_exemplars_that_entered_the_node_from_where_
     assert segment(k) == 3 and n == 1, "none from node 0 can run: any of the node's"
     k, _, _ = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "", entered_from="left-9")
     assert segment(k) == 3, "an edge no exemplar took: any of the node's"
+
+
+def test_where_attempts_look_alike_the_one_after_which_the_demonstration_moved_on_is_taken():
+    """A retry loop: attempt (label 1) then lift (label 2) then attempt again, in demonstration d0
+    (a miss, then the insertion) and d1 (a miss, then another miss, then the insertion). The
+    attempts begin at nearly the same observation; within the tie margin the attempt its
+    demonstration moved on after (its last visit of the node) is taken, beyond it the nearest."""
+    hover = moved(HOME, dxyz=(0.1, 0, 0))
+    near = moved(hover, dxyz=(0.005, 0, 0))
+    # d0: 0 reach (0-3), 1 miss (3-6), 2 lift (6-9), 1 insertion (9-12), 3 home (12-15)
+    d0 = [HOME] * 3 + [near] * 3 + [HOME] * 3 + [moved(hover, dxyz=(0.01, 0, 0))] * 3 + [HOME] * 3
+    # d1: 0 reach, 1 miss, 2 lift, 1 miss, 2 lift, 1 insertion, 3 home
+    d1 = [HOME] * 3 + [hover] * 3 + [HOME] * 3 + [hover] * 3 + [HOME] * 3 + [moved(hover, dxyz=(0.02, 0, 0))] * 3 + [HOME] * 3
+    demos = {"d0": _demo("d0", d0), "d1": _demo("d1", d1)}
+    seg = _seg({
+        "d0": [(0, 0, 3), (1, 3, 6), (2, 6, 9), (1, 9, 12), (3, 12, 15)],
+        "d1": [(0, 0, 3), (1, 3, 6), (2, 6, 9), (1, 9, 12), (2, 12, 15), (1, 15, 18), (3, 18, 21)],
+    })  # fmt: skip
+    g = fsa_from_segmentation(seg)
+    last = {(g.exemplars[k].demo_id, g.exemplars[k].segment_index): not g.returns_to_node(k) for k in g.members["left-1"]}
+    assert last == {("d0", 1): False, ("d0", 3): True, ("d1", 1): False, ("d1", 3): False, ("d1", 5): True}
+    first = exemplar_observations(g, demos, FeatureSpace(("block",))).first
+    x = FeatureSpace(("block",)).features(obs(left=hover))
+    which = lambda k: (g.exemplars[k].demo_id, g.exemplars[k].segment_index)  # noqa: E731
+    k, dist, _ = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "", entered_from="left-2", tie=0.0)
+    assert which(k) == ("d1", 3) and dist == pytest.approx(0.0), "no margin: the nearest, a miss"
+    k, dist, n = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "", entered_from="left-2", tie=1.0)
+    assert which(k) == ("d0", 3) and n == 3, "within 1 unit (5 cm): the nearest attempt that worked"
+    k, _, _ = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "", entered_from="left-2", tie=0.1)
+    assert which(k) == ("d1", 3), "the insertions begin 1 cm (0.2 unit) and more away: beyond this margin"
+    k, _, _ = choose_exemplar(g, "left-1", x, first, runnable=lambda k: "" if which(k) != ("d0", 3) else "no frame",
+                              entered_from="left-2", tie=1.0)  # fmt: skip
+    assert which(k) == ("d1", 5), "the next attempt that worked when that one cannot run"
+    with pytest.raises(FsaError, match="tie"):
+        choose_exemplar(g, "left-1", x, first, runnable=lambda k: "", tie=-1.0)

@@ -84,6 +84,7 @@ def test_peg_teacher_misses_then_inserts(physics_world, kinematics):
     assert run.success
     labels = [s.label for s in teacher.segments]
     assert sum(label.startswith("insert ") for label in labels) == 3
+    assert [label for label in labels if label.startswith("feel")] == ["feel 1 (out)", "feel 2 (out)", "feel 3 (out)", "feel (in)"]
 
 
 def test_peg_teacher_misses_vary_with_the_seed():

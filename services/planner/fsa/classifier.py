@@ -14,7 +14,10 @@ ranks by (distance, training index).
   nearest distance is reported.
 - Exemplar choice at a node: the exemplar whose first observation is nearest to the current
   one, among those that can run now (the caller says which) and entered the node from the
-  node the replay comes from; only when none of those can run, among all of the node's.
+  node the replay comes from; only when none of those can run, among all of the node's. Where
+  the observation cannot tell exemplars apart (first observations within ``tie`` feature units
+  of the nearest), one after which its demonstration moved on is taken before one that its
+  demonstration repeated (docs/algorithms.md section 8.5).
 """
 
 from __future__ import annotations
@@ -130,6 +133,7 @@ def choose_exemplar(
     *,
     runnable: Callable[[int], str],
     entered_from: str | None = None,
+    tie: float = 0.0,
 ) -> tuple[int, float, int]:
     """The exemplar of ``node`` whose first observation (rows of ``first``) is nearest to ``x``
     (D,) among those ``runnable`` accepts (it returns ``''`` or the reason it cannot run);
@@ -139,7 +143,14 @@ def choose_exemplar(
     node in their demonstration come first: a node that merges several visits of one motion
     category (a loop the splitting kept) holds segments that do different things, and the
     edge the replay takes says which of them it is in. The others are chosen from only when
-    none of those can run (docs/algorithms.md section 8.5)."""
+    none of those can run (docs/algorithms.md section 8.5).
+
+    ``tie`` (feature units, >= 0): the runnable exemplars whose first observation is within
+    ``tie`` of the nearest one's are as near as the observation can tell; among them the
+    nearest one that was its demonstration's last visit of the node (its demonstration moved on
+    after it, :meth:`FsaGraph.returns_to_node`) is taken before the nearest one overall. A
+    retry loop's attempts look alike where they begin, and the one after which the
+    demonstration moved on is the attempt that worked."""
     members = graph.members[node]
     groups = [members]
     if entered_from is not None:
@@ -147,22 +158,24 @@ def choose_exemplar(
         if came and len(came) < len(members):
             groups = [came, members]
     reasons: dict[str, int] = {}
+    if not tie >= 0.0:
+        raise FsaError(f"the exemplar tie margin must be >= 0, not {tie}")
     for group in groups:
         reasons = {}
         nn = NearestNeighbour(first[list(group)], [str(k) for k in group])
-        chosen: tuple[int, float] | None = None
-        runnable_count = 0
+        ranked: list[tuple[float, int]] = []  # the runnable ones, nearest first
         for dist, i in nn.ranked(x):
             k = group[i]
             reason = runnable(k)
             if reason:
                 reasons[reason] = reasons.get(reason, 0) + 1
                 continue
-            runnable_count += 1
-            if chosen is None:
-                chosen = (k, dist)
-        if chosen is not None:
-            return chosen[0], chosen[1], runnable_count
+            ranked.append((dist, k))
+        if ranked:
+            nearest = ranked[0][0]
+            moved_on = [(d, k) for d, k in ranked if d <= nearest + tie and not graph.returns_to_node(k)]
+            dist, k = moved_on[0] if moved_on else ranked[0]
+            return k, dist, len(ranked)
     detail = "; ".join(f"{n} x {r}" for r, n in reasons.items())
     raise FsaError(f"no exemplar of node {node} can run now ({detail})")
 

@@ -111,6 +111,21 @@ class FsaGraph:
         return self._neighbours[1][k]
 
     @cached_property
+    def _returns(self) -> tuple[bool, ...]:
+        out = [False] * len(self.exemplars)
+        for seq in self.sequences:
+            later: set[str] = set()
+            for k in reversed(seq):
+                out[k] = self.node_of[k] in later
+                later.add(self.node_of[k])
+        return tuple(out)
+
+    def returns_to_node(self, k: int) -> bool:
+        """Whether exemplar ``k``'s demonstration comes back to ``k``'s node later (``k`` was not
+        its demonstration's last visit of the node: a repetition followed it)."""
+        return self._returns[k]
+
+    @cached_property
     def members(self) -> dict[str, tuple[int, ...]]:
         """Node -> its exemplar indices (ascending)."""
         out: dict[str, list[int]] = {n: [] for n in self.node_order}
