@@ -45,6 +45,18 @@ def test_a_miss_then_an_insertion_two_attempts_and_the_error_only_on_the_first()
     assert watch.attempts[1].deepest_m == pytest.approx(HOLE_DEPTH_M - 0.006)
 
 
+def test_a_peg_that_falls_over_beside_the_hole_is_not_in():
+    """A peg lying on its side has its centre low, 'bottom' 3 cm below the table top by the
+    upright formula: it is not an insertion, nor is an upright peg that sank beside the hole."""
+    start = peg_at(-0.05, 0.25, 0.0)
+    watch = InsertionWatch(CONFIG, ERROR)
+    lying = peg_at(0.05, 0.02, -0.03)
+    lying[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # its axis horizontal
+    feed(watch, _lift_and_carry(start) + [peg_at(0.005, 0.006, 0.001), lying, lying, peg_at(0.04, 0.0, -0.04)])
+    assert len(watch.attempts) == 1 and not watch.attempts[0].inserted
+    assert watch.failure_reason("done: end").startswith("gave up with the peg out after 1 attempts")
+
+
 def test_the_wrong_exits_and_a_missed_grasp_are_named():
     start = peg_at(-0.05, 0.25, 0.0)
     retried = InsertionWatch(CONFIG, ERROR)

@@ -30,7 +30,7 @@ from schemas import messages as m
 from schemas.conversions import matrix_from_pose
 from services.bus.node import Inbox
 from sim.tasks.base import TaskConfig
-from sim.tasks.peg_in_hole import HOLE_DEPTH_M, PEG_HALF_M
+from sim.tasks.peg_in_hole import HOLE_DEPTH_M, MAX_TILT_RAD, PEG_HALF_M, hole_half_extents_m
 from tools.experiments.harness import (
     ExperimentError,
     Harness,
@@ -72,13 +72,9 @@ class Attempt:
     """One time the peg came down near the hole."""
 
     start_ns: int
-    deepest_m: float = 0.0  #: how far the peg's bottom went below the table top (m; negative: above it)
+    deepest_m: float = 0.0  #: how far the upright peg's bottom went below the table top (m; negative: above it)
     centre_off_m: float = 0.0  #: horizontal distance of the peg's centre from the hole's at the deepest point (m)
-
-    @property
-    def inserted(self) -> bool:
-        """The peg's bottom went below the table top by more than half the hole's depth (the task's depth test)."""
-        return self.deepest_m >= 0.5 * HOLE_DEPTH_M
+    inserted: bool = False  #: the peg, upright and within the hole's sides, went in by more than half the hole's depth
 
     def to_json(self) -> dict:
         return {"start_s": round(self.start_ns * 1e-9, 2), "inserted": self.inserted, "deepest_m": round(self.deepest_m, 4),
@@ -104,8 +100,11 @@ class InsertionWatch:
     def observe(self, stamp_ns: int, torso_from_peg: np.ndarray) -> tuple[float, float, float] | None:
         hole = self.config.pose("hole")
         peg_in_hole = np.linalg.inv(hole) @ torso_from_peg[:, 3]
-        bottom_m = float(peg_in_hole[2] - PEG_HALF_M[2])  # above the table top (the hole frame's z = 0)
+        bottom_m = float(peg_in_hole[2] - PEG_HALF_M[2])  # above the table top (the hole frame's z = 0), if upright
         off_m = float(np.hypot(peg_in_hole[0], peg_in_hole[1]))
+        hx, hy = hole_half_extents_m()
+        upright = float(torso_from_peg[2, 2]) >= np.cos(MAX_TILT_RAD)
+        in_hole = upright and abs(peg_in_hole[0]) <= hx and abs(peg_in_hole[1]) <= hy and -bottom_m >= 0.5 * HOLE_DEPTH_M
         if self._rest_z is None:
             self._rest_z = float(torso_from_peg[2, 3])
         send = None
@@ -114,12 +113,13 @@ class InsertionWatch:
         lifted = self.error_on or self.error_cleared
         if not self._down and lifted and bottom_m <= DOWN_M and off_m <= NEAR_HOLE_M:
             self._down = True
-            self.attempts.append(Attempt(start_ns=stamp_ns, deepest_m=-bottom_m, centre_off_m=off_m))
+            self.attempts.append(Attempt(start_ns=stamp_ns, deepest_m=-bottom_m, centre_off_m=off_m, inserted=in_hole))
             if self.error_on and not self.error_cleared:
                 self.error_on, self.error_cleared, send = False, True, (0.0, 0.0, 0.0)
         elif self._down:
             attempt = self.attempts[-1]
-            if -bottom_m > attempt.deepest_m:
+            attempt.inserted = attempt.inserted or in_hole
+            if upright and -bottom_m > attempt.deepest_m:
                 attempt.deepest_m, attempt.centre_off_m = -bottom_m, off_m
             if bottom_m > UP_M:
                 self._down = False
