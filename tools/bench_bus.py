@@ -372,7 +372,6 @@ def run(args: argparse.Namespace) -> int:
                     "round_trip": rtt,
                     "round_trip_raw_zenoh": trips["raw"],
                     "round_trip_ratio_to_raw": trips["ratio"],
-        "typed_layer_cpu": trips["typed_layer_cpu"],
                     "typed_layer_cpu": trips["typed_layer_cpu"],
                 }
                 print(json.dumps(doc, indent=2))

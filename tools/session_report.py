@@ -159,19 +159,19 @@ def _methods_section(methods: Mapping, trial_results: list) -> list[str]:
     """The paper's Table 1 analogue and, per failing method, why each trial failed (the recorded
     decisions' evidence that the experiment kept with the trial)."""
     rows = []
-    for name, m in methods.items():
-        trials = _method_trials(name, m, trial_results)
+    for name, method in methods.items():
+        trials = _method_trials(name, method, trial_results)
         reasons: dict[str, int] = {}
         for t in trials:
             if not t.get("success"):
                 reasons[t.get("reason", "?")] = reasons.get(t.get("reason", "?"), 0) + 1
-        rows.append([name, f"{m.get('successes')} / {len(trials)}",
-                     f"{m.get('strict_successes')} / {len(trials)}" if "strict_successes" in m else None,
-                     m.get("assists_per_success"), ", ".join(f"{r} x{k}" for r, k in reasons.items()) or "-"])  # fmt: skip
+        rows.append([name, f"{method.get('successes')} / {len(trials)}",
+                     f"{method.get('strict_successes')} / {len(trials)}" if "strict_successes" in method else None,
+                     method.get("assists_per_success"), ", ".join(f"{r} x{k}" for r, k in reasons.items()) or "-"])  # fmt: skip
     parts = ["## The methods (the paper's Table 1)", "",
              _table(["method", "succeeded (with assists)", "succeeded without assists", "assists per success", "failures"], rows), ""]
-    for name, m in methods.items():
-        failed = [t for t in _method_trials(name, m, trial_results) if not t.get("success")]
+    for name, method in methods.items():
+        failed = [t for t in _method_trials(name, method, trial_results) if not t.get("success")]
         if not failed:
             continue
         parts += [f"### Why `{name}` failed", "", _table(

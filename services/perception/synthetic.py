@@ -145,7 +145,6 @@ def render(
     """One :class:`CameraImage` of ``patches`` (drawn far to near) over the table plane."""
     intr = settings.intrinsics
     s = settings.supersample
-    k = np.array([[intr.fx, 0, intr.cx], [0, intr.fy, intr.cy], [0, 0, 1.0]])
     k_high = np.array([[intr.fx * s, 0, intr.cx * s + (s - 1) / 2], [0, intr.fy * s, intr.cy * s + (s - 1) / 2], [0, 0, 1.0]])
     size_high = (intr.width * s, intr.height * s)
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, settings.dictionary))

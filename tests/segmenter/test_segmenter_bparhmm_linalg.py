@@ -62,7 +62,6 @@ def test_log_density_and_logml_match_numpy():
 
 
 def test_compiled_sampler_moments_match_posterior():
-    rng = np.random.default_rng(2)
     D, P = 2, 2
     p = mniw.MNIW(M=np.array([[0.5, -0.2], [0.1, 0.3]]), K=np.eye(P) * 4.0, S=np.eye(D) * 2.0, nu=8.0)
     LK = np.linalg.cholesky(p.K)
