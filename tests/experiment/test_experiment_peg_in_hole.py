@@ -21,6 +21,7 @@ def test_a_short_peg_in_hole_run_records_demonstrations_with_misses_and_a_trial_
          "--chains", "2", "--iters", "150", "--seed", "0", "--out", str(tmp_path)],
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=1500,
     )  # fmt: skip
+    assert (tmp_path / "result.json").exists(), out.stderr[-3000:]
     result = json.loads((tmp_path / "result.json").read_text())
     assert "error" not in result, out.stderr[-3000:]
     task = make_task("peg-in-hole")

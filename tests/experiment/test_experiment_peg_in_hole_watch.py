@@ -2,6 +2,8 @@
 the camera error goes on when the peg is lifted and off when it first comes down near the hole,
 attempts are counted with their outcome, and a failed trial is told apart by what was seen."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -41,6 +43,7 @@ def test_a_miss_then_an_insertion_two_attempts_and_the_error_only_on_the_first()
     ]
     assert feed(watch, poses) == [(2, ERROR), (4, (0.0, 0.0, 0.0))], "on when lifted, off at the first touch-down"
     assert [a.inserted for a in watch.attempts] == [False, True]
+    assert json.loads(json.dumps([a.to_json() for a in watch.attempts]))[1]["inserted"] is True, "plain JSON"
     assert watch.attempts[0].centre_off_m == pytest.approx(0.02)
     assert watch.attempts[1].deepest_m == pytest.approx(HOLE_DEPTH_M - 0.006)
 

@@ -103,8 +103,8 @@ class InsertionWatch:
         bottom_m = float(peg_in_hole[2] - PEG_HALF_M[2])  # above the table top (the hole frame's z = 0), if upright
         off_m = float(np.hypot(peg_in_hole[0], peg_in_hole[1]))
         hx, hy = hole_half_extents_m()
-        upright = float(torso_from_peg[2, 2]) >= np.cos(MAX_TILT_RAD)
-        in_hole = upright and abs(peg_in_hole[0]) <= hx and abs(peg_in_hole[1]) <= hy and -bottom_m >= 0.5 * HOLE_DEPTH_M
+        upright = bool(float(torso_from_peg[2, 2]) >= np.cos(MAX_TILT_RAD))
+        in_hole = bool(upright and abs(peg_in_hole[0]) <= hx and abs(peg_in_hole[1]) <= hy and -bottom_m >= 0.5 * HOLE_DEPTH_M)
         if self._rest_z is None:
             self._rest_z = float(torso_from_peg[2, 3])
         send = None
