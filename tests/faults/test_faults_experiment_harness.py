@@ -113,6 +113,18 @@ def test_a_replay_past_its_timeout_is_stopped_so_it_cannot_run_into_the_next_tri
                 kinds.append(item[1].kind)
                 events.done()
         assert kinds[:1] == ["replay_task"] and "stop" in kinds, kinds
+        # the executor refuses every skill while stopped: the next trial resumes it, once
+        assert h.robot_stopped
+        h.resume_if_stopped()
+        h.resume_if_stopped()
+        later = []
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline:
+            item = events.get(0.5)
+            if item is not None:
+                later.append(item[1].kind)
+                events.done()
+        assert later == ["resume"] and not h.robot_stopped, later
 
 
 def test_a_clock_a_tick_ahead_of_the_queued_states_is_not_a_restart(harness, router_endpoint):

@@ -91,6 +91,8 @@ class Harness:
         self.stop = threading.Event()
         self.assembled: dict[str, m.Demonstration] = {}
         self.quiet_s, self.recover_s = quiet_s, recover_s
+        #: a replay was stopped (it ran past its time): the executor refuses skills until a resume
+        self.robot_stopped = False
         #: service -> when (monotonic) it left the bus, while it is gone
         self.lost: dict[str, float] = {}
         self._lost_lock = threading.Lock()
@@ -171,11 +173,25 @@ class Harness:
                 self.assembled[item[1].demo_id] = item[1]
         return dict(self.assembled)
 
+    def stop_replay(self, note: str) -> None:
+        """Stop the robot (``stop``: the planner gives the replay up, the executor holds): a trial
+        that ran out of time, or it runs on into the next one. :meth:`resume_if_stopped` undoes it."""
+        self.client.event("stop", note=note)
+        self.robot_stopped = True
+
+    def resume_if_stopped(self) -> None:
+        """``resume`` after :meth:`stop_replay`: the executor refuses every skill until then."""
+        if self.robot_stopped:
+            self.client.event("resume", note="the next trial")
+            self.robot_stopped = False
+
     def reset_and_settle(self, task: str, config: str, settle_s: float) -> int:
-        """Reset to ``config``; returns the sim time once perception has published the poses of
-        an image taken ``settle_s`` after the reset (it may lag the simulator)."""
+        """Reset to ``config`` (resuming a robot an earlier trial stopped); returns the sim time
+        once perception has published the poses of an image taken ``settle_s`` after the reset
+        (it may lag the simulator)."""
         from tools.teach_cmd import ResetWatch
 
+        self.resume_if_stopped()
         self._drain(self.world)
         self.client.sim_control(m.SimControl(stamp_ns=0, command="reset", task=task, config=config))
         watch = ResetWatch(task=task, config=config, settle_s=settle_s)
@@ -204,7 +220,7 @@ class Harness:
                 if msg.state in ("done", "failed", "stopped"):
                     end_ns, detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
             elif isinstance(msg, m.RobotState) and end_ns is None and (msg.stamp_ns - event.stamp_ns) * 1e-9 > timeout_s:
-                self.client.event("stop", note=f"trial timed out after {timeout_s:.0f} s")  # or it runs on into the next trial
+                self.stop_replay(f"trial timed out after {timeout_s:.0f} s")  # or it runs on into the next trial
                 return False, f"timed out after {timeout_s:.0f} s"
             elif isinstance(msg, m.GroundTruthPoses) and end_ns is not None and msg.stamp_ns >= end_ns + int(settle_s * 1e9):
                 return msg.success, detail

@@ -170,7 +170,7 @@ def insertion_replay(h: Harness, config: TaskConfig, *, decisions: Inbox, method
             if msg.state in ("done", "failed", "stopped"):
                 end_ns, detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
         elif isinstance(msg, m.RobotState) and end_ns is None and (msg.stamp_ns - event.stamp_ns) * 1e-9 > timeout_s:
-            h.client.event("stop", note=f"trial timed out after {timeout_s:.0f} s")
+            h.stop_replay(f"trial timed out after {timeout_s:.0f} s")
             end_ns, detail = msg.stamp_ns, f"timed out after {timeout_s:.0f} s"
         elif isinstance(msg, m.GroundTruthPoses) and msg.stamp_ns >= event.stamp_ns:
             peg = next((o for o in msg.objects if o.name == "peg"), None)

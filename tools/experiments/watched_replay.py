@@ -82,7 +82,7 @@ def watched_replay(
                 out.detail = out.detail or f"timed out after {timeout_s:.0f} s"
                 end_ns = msg.stamp_ns
                 if over_ns is None:  # the replay still runs: stop it, or the next trial's replay meets it
-                    h.client.event("stop", note=f"trial timed out after {timeout_s:.0f} s")
+                    h.stop_replay(f"trial timed out after {timeout_s:.0f} s")
             robot = ObservedRobot(msg)
             verdict = watcher.observe(msg.stamp_ns, robot) if end_ns is None else watcher.verdict
             if assistant is not None and teacher is None and over_ns is None and end_ns is None:
