@@ -218,6 +218,14 @@ def assist_offset_problem(offset_m) -> str | None:
     return f"an assist moves an object at most {MAX_ASSIST_M * 100:.0f} cm, not {moved * 100:.1f} cm"
 
 
+def camera_error_problem(offset_m) -> str | None:
+    """Why ``offset_m`` (3 floats, m) is no camera error, or None when it is one (finite, at most MAX_CAMERA_ERROR_M)."""
+    error = math.hypot(*offset_m) if len(offset_m) == 3 else float("nan")
+    if math.isfinite(error) and error <= MAX_CAMERA_ERROR_M + 1e-9:
+        return None
+    return f"a camera error is at most {MAX_CAMERA_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm"
+
+
 class SimControl(Message):
     command: Literal["reset", "pause", "resume", "step", "set_mode", "assist", "camera_error"]
     task: str | None = None
@@ -249,9 +257,9 @@ class SimControl(Message):
         if self.command == "camera_error":
             if self.offset_m is None:
                 raise ValueError("a camera_error needs the offset_m of the camera's reported position (zero clears it)")
-            error = math.hypot(*self.offset_m)
-            if not (math.isfinite(error) and error <= MAX_CAMERA_ERROR_M + 1e-9):
-                raise ValueError(f"a camera_error is at most {MAX_CAMERA_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm")
+            problem = camera_error_problem(self.offset_m)
+            if problem:
+                raise ValueError(problem)
         return self
 
 

@@ -132,9 +132,9 @@ class SimulatorCore:
         own state stays true (the peg-in-hole experiment's first insertion, docs/algorithms.md section 8.11).
         Zero clears it. Raises :class:`sim.errors.SimError` beyond
         :data:`schemas.messages.MAX_CAMERA_ERROR_M`."""
-        error = float(np.linalg.norm(offset_m))
-        if not (np.isfinite(error) and error <= m.MAX_CAMERA_ERROR_M + 1e-9):
-            raise SimError(f"a camera error is at most {m.MAX_CAMERA_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm")
+        problem = m.camera_error_problem(offset_m)
+        if problem:
+            raise SimError(problem)
         self.camera_error_m = tuple(float(v) for v in offset_m)  # type: ignore[assignment]
 
     def enqueue(self, command: m.JointCommand) -> None:
