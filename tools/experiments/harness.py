@@ -254,6 +254,28 @@ class Harness:
         return phases
 
 
+def segment_and_score(h: Harness, args: argparse.Namespace, task: str, phases: dict[str, list[Phase]], result: dict) -> m.Segmentation:
+    """Segment every demonstration so far (``args.chains`` x ``args.iters``, seed ``args.seed``),
+    score it against the teacher's ``phases`` (:func:`tools.skill_recognition.score_segmentation`
+    with the task's skill frames) and put both into ``result`` (``segmentation``, its log
+    probability, ``all_segments_framed``, ``paper_skills``)."""
+    from tools.skill_recognition import PAPER_SKILL_FRAMES, score_segmentation
+
+    print(f"segmenting {len(phases)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
+    seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=1800.0)
+    segmentation = segmentation_json(seg)
+    times = {demo_id: np.asarray(d.times_ns) for demo_id, d in h.assembled_demonstrations().items()}
+    skills = score_segmentation(segmentation, phases, times, PAPER_SKILL_FRAMES.get(task, {}))
+    print(f"the teacher's skills recognised: {skills['recognised']}/{skills['phases']} phases", file=sys.stderr)
+    result.update({
+        "segmentation": segmentation,
+        "segmentation_log_probability": seg.log_probability,
+        "all_segments_framed": all(s.frame is not None for d in seg.demos for s in d.segments),
+        "paper_skills": skills,
+    })  # fmt: skip
+    return seg
+
+
 def segmentation_json(seg: m.Segmentation) -> list[dict]:
     """The segments of every demonstration and arm, as result.json keeps them."""
     return [

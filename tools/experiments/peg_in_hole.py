@@ -36,13 +36,12 @@ from tools.experiments.harness import (
     Harness,
     add_common_args,
     novel_configurations,
-    segmentation_json,
+    segment_and_score,
     trial_record,
     write_automata,
 )
 from tools.experiments.pick_place import methods_arg
-from tools.experiments.watched_replay import decision_inbox, decision_record
-from tools.skill_recognition import PAPER_SKILL_FRAMES, score_segmentation
+from tools.experiments.watched_replay import decision_inbox, decision_record, decisions_since
 
 TASK = "peg-in-hole"
 DESCRIPTION = "the paper's section 4.3.3: peg-in-hole from 3 clean and 8 retrying demonstrations, the first insertion made to miss"
@@ -183,11 +182,7 @@ def insertion_replay(h: Harness, config: TaskConfig, *, decisions: Inbox, method
             elif msg.stamp_ns >= end_ns + int(settle_s * 1e9):
                 if watch.error_on:  # the replay ended before the peg came down: the next trial starts clean anyway (a reset clears it)
                     h.client.sim_control(m.SimControl(stamp_ns=msg.stamp_ns, command="camera_error", offset_m=(0.0, 0.0, 0.0)))
-                taken = []
-                while (item := decisions.get(0)) is not None:
-                    decisions.done()
-                    if isinstance(item[1], m.PlannerDecision) and item[1].stamp_ns >= event.stamp_ns:
-                        taken.append(item[1])
+                taken = decisions_since(decisions, event.stamp_ns)
                 return InsertionOutcome(success=msg.success, detail=detail, watch=watch, path=[d.chosen for d in taken],
                                         decisions=[decision_record(d) for d in taken])  # fmt: skip
     raise ExperimentError("the simulator went quiet during a replay")
@@ -205,18 +200,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     result["task"] = TASK
     result["missed_insertions"] = {name: int(task.configuration(name).params["missed_insertions"]) for name in demo_names}
     phases = h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result)
-    print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
-    seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=1800.0)
-    segmentation = segmentation_json(seg)
-    times = {demo_id: np.asarray(d.times_ns) for demo_id, d in h.assembled_demonstrations().items()}
-    skills = score_segmentation(segmentation, phases, times, PAPER_SKILL_FRAMES.get(TASK, {}))
-    print(f"teacher's skills recognised: {skills['recognised']}/{skills['phases']} phases", file=sys.stderr)
-    result.update({
-        "segmentation": segmentation,
-        "segmentation_log_probability": seg.log_probability,
-        "all_segments_framed": all(s.frame is not None for d in seg.demos for s in d.segments),
-        "paper_skills": skills,
-    })  # fmt: skip
+    seg = segment_and_score(h, args, TASK, phases, result)
     write_automata(seg, list(h.assembled_demonstrations().values()), args.method, args.out_dir, result)
     decisions = decision_inbox(h)
     trials: list[dict] = []

@@ -20,18 +20,15 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
-
 from tools.experiments.harness import (
     ExperimentError,
     Harness,
     add_common_args,
     novel_configurations,
-    segmentation_json,
+    segment_and_score,
     trial_record,
     write_automata,
 )
-from tools.skill_recognition import PAPER_SKILL_FRAMES, score_segmentation
 
 TASK = "pick-place"
 #: the planner's sequencing methods (services/planner/policies.py registers them)
@@ -66,18 +63,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     demo_names = list(make_task(TASK).configuration_sets()["demo"][: args.demos])
     result["task"] = TASK
     phases = h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result)
-    print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
-    seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=1800.0)
-    segmentation = segmentation_json(seg)
-    times = {demo_id: np.asarray(d.times_ns) for demo_id, d in h.assembled_demonstrations().items()}
-    skills = score_segmentation(segmentation, phases, times, PAPER_SKILL_FRAMES.get(TASK, {}))
-    print(f"paper skills recognised: {skills['recognised']}/{skills['phases']} phases", file=sys.stderr)
-    result.update({
-        "segmentation": segmentation,
-        "segmentation_log_probability": seg.log_probability,
-        "all_segments_framed": all(s.frame is not None for d in seg.demos for s in d.segments),
-        "paper_skills": skills,
-    })
+    seg = segment_and_score(h, args, TASK, phases, result)
     write_automata(seg, list(h.assembled_demonstrations().values()), args.method, args.out_dir, result)
     trials: list[dict] = []
     result["trial_results"] = trials

@@ -109,7 +109,7 @@ def watched_replay(
             seen = {o.name: matrix_from_pose(o.torso_from_object) for o in msg.objects}
         elif isinstance(msg, m.GroundTruthPoses) and msg.stamp_ns >= end_ns + int(settle_s * 1e9):
             out.success, out.verdict, out.held = msg.success, watcher.verdict, watcher.held
-            taken = [d for _t, d in _taken(decisions) if isinstance(d, m.PlannerDecision) and d.stamp_ns >= event.stamp_ns]
+            taken = decisions_since(decisions, event.stamp_ns)
             out.path = [d.chosen for d in taken]
             out.decisions = [decision_record(d) for d in taken]
             return out
@@ -122,7 +122,12 @@ def decision_record(d: m.PlannerDecision) -> dict:
             "candidates": {c.node_id: None if c.distance is None else round(c.distance, 4) for c in d.candidates}}  # fmt: skip
 
 
-def _taken(inbox):  # noqa: ANN202 - (topic, message) pairs
+def decisions_since(inbox: Inbox, stamp_ns: int) -> list[m.PlannerDecision]:
+    """The planner's decisions queued in ``inbox`` (:func:`decision_inbox`) stamped at or after
+    ``stamp_ns``, in order; the inbox is emptied."""
+    out = []
     while (item := inbox.get(0)) is not None:
         inbox.done()
-        yield item
+        if isinstance(item[1], m.PlannerDecision) and item[1].stamp_ns >= stamp_ns:
+            out.append(item[1])
+    return out

@@ -33,11 +33,10 @@ from tools.experiments.harness import (
     Harness,
     add_common_args,
     novel_configurations,
-    segmentation_json,
+    segment_and_score,
     trial_record,
 )
 from tools.launcher import REPO_ROOT
-from tools.skill_recognition import PAPER_SKILL_FRAMES, score_segmentation
 
 TASK = "whiteboard"
 DESCRIPTION = "the paper's experiment 3: the whiteboard survey learned from 7 demonstrations, replayed in novel configurations"
@@ -95,18 +94,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     names = names[: args.demos]
     result["task"] = TASK
     phases = h.demonstrate(TASK, names, teacher_seed=args.seed * 100, result=result)
-    print(f"segmenting {len(names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
-    seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=1800.0)
-    segmentation = segmentation_json(seg)
-    times = {demo_id: np.asarray(d.times_ns) for demo_id, d in h.assembled_demonstrations().items()}
-    skills = score_segmentation(segmentation, phases, times, PAPER_SKILL_FRAMES[TASK])
-    print(f"skills recognised: {skills['recognised']}/{skills['phases']} phases", file=sys.stderr)
-    result.update({
-        "segmentation": segmentation,
-        "segmentation_log_probability": seg.log_probability,
-        "all_segments_framed": all(s.frame is not None for d in seg.demos for s in d.segments),
-        "paper_skills": skills,
-    })
+    segment_and_score(h, args, TASK, phases, result)
     snapshots = None if args.no_figure else SkillSnapshots(h)
     out_dir = Path(args.out or REPO_ROOT / "logs" / "experiments" / f"whiteboard-seed{args.seed}")
     trials: list[dict] = []
