@@ -27,4 +27,6 @@ def register(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from tools.experiments.harness import run_experiment
 
-    return run_experiment(args.experiment, args, args.experiment_module.body)
+    module = args.experiment_module
+    env = module.service_env(args) if hasattr(module, "service_env") else {}
+    return run_experiment(args.experiment, args, module.body, env=env)

@@ -11,7 +11,8 @@ assembled from the recorded robot state, object poses and teleop events), prepro
 segmented per arm, with coordinate frames; one result entry per demonstration and arm. A
 session uses the segmenter service's sampler settings (SegmenterConfig); matrix files use the
 reference defaults (SamplerConfig). ``--set KEY=VALUE`` changes any SamplerConfig field on
-top of either, e.g. ``--set k0=2 --set sigma_prior=hughes``. ``--phases RESULT.json`` (sessions
+top of either, e.g. ``--set k0=2 --set sigma_prior=hughes``; ``--preprocess KEY=VALUE`` (sessions
+only) any PreprocessConfig field, e.g. ``--preprocess orientation=quaternion``. ``--phases RESULT.json`` (sessions
 only) scores the result against the teacher's phases that ``lfd experiment`` stored, as the
 experiment scored it (``paper_skills`` in the output).
 """
@@ -81,9 +82,29 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="result.json", help="output JSON path (default result.json)")
     parser.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                         help="any sampler setting (a SamplerConfig field; VALUE is JSON or a plain string), repeatable")
+    parser.add_argument("--preprocess", dest="preprocess", action="append", default=[], metavar="KEY=VALUE",
+                        help="sessions only: a preprocessing setting (a PreprocessConfig field, e.g. orientation=quaternion), repeatable")
     parser.add_argument("--phases", metavar="RESULT.json", default=None,
                         help="sessions only: score the paper's skills against the teacher's phases "
                              "stored in this lfd experiment result (adds paper_skills to the output)")
+
+
+def _settings(base: dict, settings: list[str], flag: str) -> dict:
+    """``base`` updated by ``KEY=VALUE`` items (VALUE as JSON, else the plain string);
+    InputDataError on a malformed item."""
+    from services.segmenter.errors import InputDataError
+
+    fields = dict(base)
+    for item in settings:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise InputDataError(f"{flag} needs KEY=VALUE, got {item!r}")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        fields[key.strip()] = value
+    return fields
 
 
 def sampler_config(base: dict, settings: list[str], **flags):
@@ -91,20 +112,18 @@ def sampler_config(base: dict, settings: list[str], **flags):
     explicit flags (chains, iterations, order, workers). Raises InputDataError on a malformed
     setting and pydantic's ValidationError (a ValueError) on an unknown key or a bad value."""
     from services.segmenter.bparhmm import SamplerConfig
-    from services.segmenter.errors import InputDataError
 
-    fields = dict(base)
-    for item in settings:
-        key, sep, text = item.partition("=")
-        if not sep or not key.strip():
-            raise InputDataError(f"--set needs KEY=VALUE, got {item!r}")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        fields[key.strip()] = value
+    fields = _settings(base, settings, "--set")
     fields.update({k: v for k, v in flags.items() if v is not None})
     return SamplerConfig.model_validate(fields)
+
+
+def preprocess_config(base: dict, settings: list[str]):
+    """A validated PreprocessConfig: ``base`` fields, then the ``KEY=VALUE`` settings (errors as
+    :func:`sampler_config`'s)."""
+    from services.segmenter.config import PreprocessConfig
+
+    return PreprocessConfig.model_validate(_settings(base, settings, "--preprocess"))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -117,8 +136,8 @@ def run(args: argparse.Namespace) -> int:
             print("lfd segment: give either numeric matrix files or session .mcap files, not both", file=sys.stderr)
             return 2
         return _run_sessions(args)
-    if args.phases:
-        print("lfd segment: --phases scores recorded sessions (.mcap), not matrix files", file=sys.stderr)
+    if args.phases or args.preprocess:
+        print("lfd segment: --phases and --preprocess are for recorded sessions (.mcap), not matrix files", file=sys.stderr)
         return 2
     try:
         sequences, names = [], []
@@ -195,7 +214,8 @@ def _run_sessions(args: argparse.Namespace) -> int:
         service = SegmenterConfig()
         config = sampler_config(service.sampler.model_dump(), args.settings, order=args.order,
                                 iterations=args.iters, chains=args.chains, workers=args.workers)
-        seg = segment_demonstrations(demos, sampler=config, preprocess=service.preprocess, frames=service.frames,
+        preprocess = preprocess_config(service.preprocess.model_dump(), args.preprocess)
+        seg = segment_demonstrations(demos, sampler=config, preprocess=preprocess, frames=service.frames,
                                      min_segment_samples=service.min_segment_samples, seed=args.seed,
                                      chain_choice=service.chain_choice)
     except SegmenterError as exc:
@@ -210,6 +230,7 @@ def _run_sessions(args: argparse.Namespace) -> int:
         "log_prob": seg.log_probability,
         "chain_log_probs": seg.chain_log_probabilities,
         "config": config.model_dump(mode="json"),
+        "preprocess": preprocess.model_dump(mode="json"),
         "inputs": [
             {
                 "file": f"{source_of[ds.demo_id]}#{ds.demo_id}/{ds.arm}",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 
 from robot.kinematics import Pr2Kinematics
 from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
@@ -18,6 +19,7 @@ from services.bus.signals import stop_on_signals
 from services.executor.acks import with_acks
 from services.executor.config import ExecutorConfig
 from services.executor.core import ExecutorCore
+from services.executor.skill_config import ContactStopConfig, SkillConfig
 
 log = logging.getLogger("executor")
 
@@ -30,10 +32,15 @@ def main(cfg: ExecutorConfig) -> None:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(prog="python -m services.executor", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--contact-stop", action=argparse.BooleanOptionalAction, default=os.environ.get("LFD_EXECUTOR_CONTACT_STOP") == "1",
+        help="guarded moves: a skill whose arm is blocked holds where it stopped and ends (default off; env LFD_EXECUTOR_CONTACT_STOP=1)",
+    )  # fmt: skip
     add_bus_args(parser)
     args = parser.parse_args()
     setup_logging(args)
+    skill = SkillConfig(contact_stop=ContactStopConfig(enabled=args.contact_stop))
     try:
-        main(ExecutorConfig(bus=bus_config_from_args(args)))
+        main(ExecutorConfig(bus=bus_config_from_args(args), skill=skill))
     except BusError as exc:
         raise SystemExit(f"executor: {exc}") from None

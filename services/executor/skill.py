@@ -313,6 +313,9 @@ class SkillPlan:
     ik_misses: int
     period_ns: int
     commands: TickTrajectory
+    #: (N, 3) the tool position (torso frame) each tick's command puts the arm at, for the guarded
+    #: move (``config.contact_stop``); None when it is off
+    tool_positions_m: np.ndarray | None = None
 
     @property
     def n_ticks(self) -> int:
@@ -396,6 +399,9 @@ def plan_skill(
     if not (np.all(np.isfinite(ticks.positions_rad)) and np.all(np.isfinite(ticks.gripper_m))):
         raise SkillRefused("interpolated joint trajectory is not finite")
     misses = int(np.count_nonzero(~hit))
+    tool_positions = None
+    if config.contact_stop.enabled:
+        tool_positions = np.array([arm_kin.torso_from_tool(q)[:3, 3] for q in ticks.positions_rad])
     log.info(
         "skill %s (%s arm, frame %s): %d plan samples, %d IK misses, %.2f s at %.2fx slow-down, peak %.2f rad/s",
         request.request_id, request.arm, request.frame, poses.shape[0], misses,
@@ -413,6 +419,7 @@ def plan_skill(
         ik_misses=misses,
         period_ns=period_ns,
         commands=ticks,
+        tool_positions_m=tool_positions,
     )
 
 
@@ -436,7 +443,10 @@ class SkillRunner:
     Tick i after the start commands trajectory sample i (stamped for the next tick); after the
     last sample it holds it until the arm has settled (or ``settle_timeout_s``), then reports
     ``done``. A stop event makes the next tick command the measured joints (source 'hold') and
-    ends the run. ``max_tracking_error_rad`` is the largest |measured - commanded| over the
+    ends the run. With ``config.contact_stop`` enabled, an arm that is blocked (its tool stalled
+    and short of where the applied command puts it, see :class:`ContactStopConfig`) is held
+    where it is on the next tick and the run ends ``done`` ("stopped at contact").
+    ``max_tracking_error_rad`` is the largest |measured - commanded| over the
     arm's joints at the end of the tick each command was applied in (state stamped one period
     after the command).
     """
@@ -452,6 +462,29 @@ class SkillRunner:
     _sent: dict[int, np.ndarray] = field(default_factory=dict)
     _last_rad: np.ndarray | None = None
     _last_gripper_m: float | None = None
+    _sent_tool: dict[int, np.ndarray] = field(default_factory=dict)
+    _last_tool_m: np.ndarray | None = None
+    _stalled_ticks: int = 0
+
+    def _blocked(self, state: RobotState) -> str:
+        """'' or, when the guarded move finds the arm blocked on this state, why."""
+        guard = self.config.contact_stop
+        if not guard.enabled or self.plan.tool_positions_m is None:
+            return ""
+        arm_state = state.left if self.plan.arm == "left" else state.right
+        tool = np.asarray(arm_state.torso_from_tool.position.as_list(), dtype=float)
+        commanded = self._sent_tool.pop(state.stamp_ns - self.plan.period_ns, None)
+        for stamp in [s for s in self._sent_tool if s < state.stamp_ns - self.plan.period_ns]:
+            del self._sent_tool[stamp]
+        previous, self._last_tool_m = self._last_tool_m, tool
+        if commanded is None or previous is None:
+            return ""
+        lag_m = float(np.linalg.norm(commanded - tool))
+        speed_m_s = float(np.linalg.norm(tool - previous)) / (self.plan.period_ns * 1e-9)
+        self._stalled_ticks = self._stalled_ticks + 1 if lag_m > guard.lag_m and speed_m_s < guard.stalled_speed_m_s else 0
+        if self._stalled_ticks < guard.ticks:
+            return ""
+        return f"stopped at contact: the tool stalled {lag_m * 1e3:.1f} mm short of its command at {self.progress:.0%} of the plan"
 
     def __post_init__(self) -> None:
         self._last_rad = self.plan.commands.positions_rad[0].copy()
@@ -517,6 +550,12 @@ class SkillRunner:
         if self.phase == "stopped":
             self._hold_pending = False
             return SkillTick(command=self._command(state.stamp_ns, measured, float(self._last_gripper_m), "hold"))
+        blocked = self._blocked(state)
+        if blocked:
+            self.phase = "done"
+            log.info("skill %s: %s", self.plan.request_id, blocked)
+            hold = self._command(state.stamp_ns, measured, float(self._last_gripper_m), "hold")
+            return SkillTick(command=hold, status=self._status(state.stamp_ns, "done", blocked, progress=1.0))
         self._ticks += 1
         cmds = self.plan.commands
         if self.phase == "executing":
@@ -529,6 +568,8 @@ class SkillRunner:
             self._last_rad = self._last_rad + step
             self._last_gripper_m = float(cmds.gripper_m[self._next])
             self._sent[state.stamp_ns + self.plan.period_ns] = self._last_rad.copy()
+            if self.plan.tool_positions_m is not None:
+                self._sent_tool[state.stamp_ns + self.plan.period_ns] = self.plan.tool_positions_m[self._next]
             self._next += 1
             if self._next >= self.plan.n_ticks:
                 self.phase = "settling"
@@ -550,6 +591,8 @@ class SkillRunner:
             return SkillTick(status=self._status(state.stamp_ns, "done", detail, progress=1.0))
         self._settle_ticks += 1
         self._sent[state.stamp_ns + self.plan.period_ns] = self._last_rad.copy()
+        if self.plan.tool_positions_m is not None:
+            self._sent_tool[state.stamp_ns + self.plan.period_ns] = self.plan.tool_positions_m[-1]
         return SkillTick(command=self._command(state.stamp_ns, self._last_rad, float(self._last_gripper_m), "skill"))
 
 

@@ -98,6 +98,25 @@ class SkillSafetyConfig(BaseModel):
     )
 
 
+class ContactStopConfig(BaseModel):
+    """A guarded move (docs/algorithms.md section 6): a skill whose arm is blocked stops pushing.
+
+    Blocked: the measured tool has been more than ``lag_m`` from where the applied command puts
+    it (forward kinematics) while moving slower than ``stalled_speed_m_s``, for ``ticks``
+    consecutive control ticks. A moving arm that lags its command (a fast move) is not blocked;
+    an arm pressed against the table, its command going on into it, is. The skill then holds
+    the measured joints and ends ``done`` ("stopped at contact"), so the next decision is taken
+    where the arm stopped; without it the command runs on into the obstacle and the drives push
+    until the settle timeout (a held peg slides and tilts in the fingers)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    enabled: bool = Field(default=False, description="off by default: the figures of pick-place and assembly were measured without it")
+    lag_m: float = Field(default=0.005, gt=0, description="the measured tool this far from the commanded one ...")
+    stalled_speed_m_s: float = Field(default=0.01, gt=0, description="... while it moves slower than this ...")
+    ticks: int = Field(default=5, ge=1, description="... for this many consecutive control ticks: blocked")
+
+
 class SkillConfig(BaseModel):
     """Skill execution in the executor (DMP fit, plan, IK, interpolation, completion)."""
 
@@ -123,6 +142,7 @@ class SkillConfig(BaseModel):
     settle_timeout_s: float = Field(
         default=2.0, ge=0, description="... or once this much sim time has passed holding it (reported as not settled)"
     )
+    contact_stop: ContactStopConfig = Field(default_factory=ContactStopConfig, description="the guarded move (off by default)")
     progress_period_ticks: int = Field(
         default=10, gt=0, description="an 'executing' status with the progress fraction every this many ticks (10 Hz at 10 ms)"
     )

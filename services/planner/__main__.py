@@ -3,7 +3,8 @@
 One thread takes the inbox in bus order (demonstrations, segmentations, object poses, robot
 state, teleop events, executor status); :class:`services.planner.replay.PlannerCore` decides,
 so the outputs (task FSA, decisions, skill requests, planner status) are a function of the
-ordered inputs. ``--default-method`` sets how a replay_task without a method is sequenced.
+ordered inputs. ``--default-method`` sets how a replay_task without a method is sequenced, ``--classifier-frame``
+the frame of the FSA's transition classifiers.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from services.bus.journal import Journal
 from services.bus.serve import serve
 from services.bus.signals import stop_on_signals
 from services.planner.acks import with_acks
-from services.planner.config import PlannerConfig, ReplayConfig
+from services.planner.config import FsaConfig, PlannerConfig, ReplayConfig
+from services.planner.fsa.observation import ClassifierFrame, FeatureConfig
 from services.planner.replay import PlannerCore
 
 log = logging.getLogger("planner")
@@ -68,10 +70,16 @@ if __name__ == "__main__":
         "--default-method", choices=typing.get_args(SequencingMethod), default=ReplayConfig().default_method,
         help="sequencing of a replay_task event that names no method (default %(default)s)",
     )
+    parser.add_argument(
+        "--classifier-frame", choices=typing.get_args(ClassifierFrame),
+        default=os.environ.get("LFD_PLANNER_CLASSIFIER_FRAME") or FeatureConfig().classifier_frame,
+        help="the frame the FSA's transition classifiers see the observation in (default %(default)s; env LFD_PLANNER_CLASSIFIER_FRAME)",
+    )  # fmt: skip
     add_bus_args(parser)
     args = parser.parse_args()
     setup_logging(args)
+    fsa = FsaConfig(features=FeatureConfig(classifier_frame=args.classifier_frame))
     try:
-        main(PlannerConfig(bus=bus_config_from_args(args), replay=ReplayConfig(default_method=args.default_method)))
+        main(PlannerConfig(bus=bus_config_from_args(args), replay=ReplayConfig(default_method=args.default_method, fsa=fsa)))
     except BusError as exc:
         raise SystemExit(f"planner: {exc}") from None

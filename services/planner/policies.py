@@ -240,12 +240,13 @@ class _Executable:
         )  # fmt: skip
 
 
-def _features(learned: LearnedFsa, now: Now) -> np.ndarray:
+def _features(learned: LearnedFsa, now: Now, *, frame: tuple[str, str] | None = None) -> np.ndarray:
     if now.state is None:
         raise ReplayError("no robot state yet: the observation needs both tool poses")
     assert learned.space is not None
     try:
-        return learned.space.features(live_observation(now.state, now.objects))
+        observation = live_observation(now.state, now.objects)
+        return learned.space.features(observation) if frame is None else learned.space.features(observation, frame=frame[1], arm=frame[0])
     except FsaError as exc:
         raise ReplayError(str(exc)) from None
 
@@ -263,8 +264,9 @@ class _FsaRun(PolicyRun):
         if len(children) == 1:
             chosen, rule, candidates = children[0], "single-successor", ((children[0], None),)
         else:
-            assert learned.classifiers is not None
-            chosen, per = learned.classifiers[node].classify(x)
+            assert learned.classifiers is not None and learned.observations is not None
+            frame = learned.observations.frames.get(node)  # (arm, object) of the classifier's frame (none: the torso)
+            chosen, per = learned.classifiers[node].classify(x if frame is None else _features(learned, now, frame=frame))
             rule, candidates = "nearest-neighbour", tuple((c.label, c.distance) for c in per)
         features = tuple(float(v) for v in x)
         if chosen == END:

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 
 from pydantic import ValidationError
 
@@ -88,6 +89,9 @@ if __name__ == "__main__":
     parser.add_argument("--paused", action="store_true", help="start paused at the first tick (then `step` or `resume`)")
     parser.add_argument("--camera-rate", type=float, default=5.0, help="Hz of sim time; 0 turns the camera off")
     parser.add_argument("--ground-truth-rate", type=float, help="Hz of sim time on the evaluation topic; 0 turns it off (default: the camera rate, or 5 Hz when the camera is off)")
+    squeeze = os.environ.get("LFD_SIM_GRIPPER_SQUEEZE_RAD")
+    parser.add_argument("--gripper-squeeze-rad", type=float, default=float(squeeze) if squeeze else None,
+                        help="grip force: how far past the measured finger angle a closing gripper is driven (default 0.003; env LFD_SIM_GRIPPER_SQUEEZE_RAD)")
     parser.add_argument("--lockstep-resend", type=float, default=0.5, help="lockstep: re-announce the clock after this many wall seconds without an answer")
     args = parser.parse_args()
     setup_logging(args)
@@ -105,6 +109,7 @@ if __name__ == "__main__":
             camera_rate_hz=args.camera_rate,
             ground_truth_rate_hz=ground_truth_rate,
             lockstep_resend_s=args.lockstep_resend,
+            gripper_squeeze_rad=args.gripper_squeeze_rad,
         )
     except ValidationError as exc:
         raise SystemExit(f"simulator: bad settings: {exc.errors()[0]['loc'][0]}: {exc.errors()[0]['msg']}") from None

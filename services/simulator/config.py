@@ -22,6 +22,10 @@ class SimulatorConfig(BaseModel):
         "for the executor's command answering the state just published (reproducible runs)",
     )
     paused: bool = Field(default=False, description="start paused: publish the first tick, then wait for `step` or `resume`")
+    gripper_squeeze_rad: float | None = Field(
+        default=None, gt=0, le=0.05,
+        description="how far past the measured finger angle a closing gripper is driven (its grip force); None: sim.config's 0.003",
+    )
     camera_rate_hz: float = Field(default=5.0, ge=0, description="head camera frames per second of sim time (0: off)")
     color_encoding: Literal["png", "jpeg"] = Field(default="png", description="png is lossless (marker corners stay sharp)")
     ground_truth_rate_hz: float = Field(default=5.0, ge=0, description="evaluation topic rate, per second of sim time (0: off)")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import replace
 
 from schemas import messages as m
 from schemas import topics as T
@@ -18,6 +19,7 @@ from services.bus.signals import hard_stop_during
 from services.simulator.config import SimulatorConfig
 from services.simulator.core import Output, SimulatorCore
 from sim.camera import CameraConfig
+from sim.config import WorldConfig
 from sim.errors import SimError
 from sim.world import World
 
@@ -60,7 +62,10 @@ class SimulatorRunner:
     def __init__(self, cfg: SimulatorConfig, node: Node) -> None:
         self.cfg = cfg
         with hard_stop_during("building the world"):
-            world = World(camera=CameraConfig() if cfg.camera_rate_hz > 0 else None)
+            world_config = WorldConfig()
+            if cfg.gripper_squeeze_rad is not None:
+                world_config = replace(world_config, robot=replace(world_config.robot, gripper_squeeze_rad=cfg.gripper_squeeze_rad))
+            world = World(world_config, camera=CameraConfig() if cfg.camera_rate_hz > 0 else None)
         self.core = SimulatorCore(
             world,
             camera_rate_hz=cfg.camera_rate_hz,

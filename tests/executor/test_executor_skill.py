@@ -342,3 +342,73 @@ def test_executor_reports_a_no_motion_skill_done_and_commands_nothing(kin):
     assert [(msg.state, msg.request_id) for _t, msg in out] == [("done", "r1")]
     assert not _of(feed(core, robot, 10), m.JointCommand)
     np.testing.assert_array_equal(robot.q["left"], before)
+
+
+class BlockedRobot(LagRobot):
+    """A LagRobot whose left tool cannot go below ``floor_z`` (a table top in its way): a step
+    that would take it lower is undone (the arm stalls where it touched)."""
+
+    def __init__(self, kin: Pr2Kinematics, floor_z: float) -> None:
+        super().__init__(kin)
+        self.floor_z = floor_z
+
+    def step(self) -> None:
+        before = self.q["left"].copy()
+        super().step()
+        if self.tool("left")[2, 3] < self.floor_z:
+            self.q["left"] = before
+
+
+def test_a_guarded_move_stops_a_blocked_descent_where_it_touched_and_leaves_a_free_one_alone(kin):
+    from services.executor.skill_config import ContactStopConfig
+
+    times, traj = reach_exemplar(kin, offset_m=(0.0, 0.0, -0.08))  # straight down 8 cm
+    start_z = float(traj[0, 2])
+    guarded = SkillConfig(contact_stop=ContactStopConfig(enabled=True))
+    # a table 3 cm below the start: the descent touches it with 5 cm of command still to go
+    robot = BlockedRobot(kin, floor_z=start_z - 0.03)
+    plan = plan_skill(request(times, traj), robot.state(), kinematics=kin, config=guarded)
+    assert plan.tool_positions_m is not None and plan.tool_positions_m.shape == (plan.n_ticks, 3)
+    np.testing.assert_allclose(plan.tool_positions_m[-1], traj[-1, :3], atol=1e-3)
+    runner = SkillRunner(plan, guarded)
+    commands, statuses = run(runner, robot)
+    assert statuses[-1].state == "done" and statuses[-1].detail.startswith("stopped at contact"), statuses[-1].detail
+    assert commands[-1].source == "hold", "held where it stopped, on the next tick"
+    np.testing.assert_allclose(commands[-1].joint_positions_rad, robot.q["left"], atol=1e-9)
+    assert runner.progress < 0.95, "stopped before the plan's end"
+    assert robot.tool("left")[2, 3] == pytest.approx(start_z - 0.03, abs=3e-3), "where it touched"
+    held = len(commands)
+    # the same blocked descent without the guard runs its plan out and pushes until the settle timeout
+    robot = BlockedRobot(kin, floor_z=start_z - 0.03)
+    commands, statuses = run(SkillRunner(plan_skill(request(times, traj), robot.state(), kinematics=kin, config=SkillConfig()), SkillConfig()), robot)
+    assert "not settled" in statuses[-1].detail and len(commands) > held
+    # a free descent (nothing in the way) with the guard on: the skill runs to its end as before
+    robot = LagRobot(kin)
+    commands, statuses = run(SkillRunner(plan_skill(request(times, traj), robot.state(), kinematics=kin, config=guarded), guarded), robot)
+    assert statuses[-1].state == "done" and "settled" in statuses[-1].detail and not statuses[-1].detail.startswith("stopped")
+    assert np.linalg.norm(robot.tool("left")[:3, 3] - traj[-1, :3]) < 1e-3
+
+
+def test_a_fast_move_that_lags_its_command_is_not_taken_for_contact(kin):
+    """Lagging by more than the guard's distance while moving is tracking, not a block."""
+    from services.executor.skill_config import ContactStopConfig
+
+    times, traj = reach_exemplar(kin, offset_m=(-0.15, -0.12, 0.0), duration_s=1.0, n=11)
+    guarded = SkillConfig(contact_stop=ContactStopConfig(enabled=True))
+    robot = LagRobot(kin, gain=0.05)  # a sluggish arm: far behind its command while it moves
+    plan = plan_skill(request(times, traj), robot.state(), kinematics=kin, config=guarded)
+    lags = []
+    runner = SkillRunner(plan, guarded)
+    for _ in range(3000):
+        if runner.finished:
+            break
+        tick = runner.on_state(robot.state())
+        if tick.command is not None:
+            robot.apply(tick.command)
+            if runner.plan.tool_positions_m is not None and runner.phase == "executing":
+                lags.append(np.linalg.norm(plan.tool_positions_m[min(runner._next - 1, plan.n_ticks - 1)] - robot.tool("left")[:3, 3]))
+        if tick.status is not None:
+            last = tick.status
+        robot.step()
+    assert max(lags) > 0.005, "it did lag by more than the guard's distance"
+    assert last.state == "done" and not last.detail.startswith("stopped at contact"), last.detail

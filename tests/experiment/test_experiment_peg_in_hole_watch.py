@@ -98,3 +98,33 @@ def test_the_report_counts_each_methods_trials_from_the_results_list(tmp_path):
     assert "| fsa-split | 1 / 2 |  |  | the peg was never lifted x1 |" in report
     assert "| sequence | 1 / 2 |  |  | gave up with the peg out after 1 attempts x1 |" in report
     assert "### Why `fsa-split` failed" in report and "`left-0 -> end`" in report
+
+
+def test_the_error_goes_on_when_the_gripper_closes_on_the_peg_before_it_is_lifted():
+    """The move over the hole is planned right after the grasp, from where perception places
+    the hole then: the error must be on by the time the gripper has closed, not only once the
+    peg is in the air. Closing counts only after the gripper was seen open."""
+    watch = InsertionWatch(CONFIG, ERROR)
+    assert watch.gripper(0.0) is None, "closed at the start (never seen open): not a grasp"
+    assert watch.gripper(0.08) is None and watch.gripper(0.065) is None
+    assert watch.gripper(0.059) is None, "a reach that holds the gripper half open is not the grasp"
+    assert watch.gripper(0.041) == ERROR and watch.error_on
+    assert watch.gripper(0.04) is None, "sent once"
+    start = peg_at(-0.05, 0.25, 0.0)
+    assert feed(watch, _lift_and_carry(start) + [peg_at(0.02, 0.0, 0.0)]) == [(4, (0.0, 0.0, 0.0))], "off at the touch-down"
+    assert watch.gripper(0.08) is None and watch.gripper(0.04) is None, "never on again in the trial"
+
+
+def test_the_experiments_settings_reach_the_services_through_their_environment():
+    import argparse
+
+    from tools.experiments import peg_in_hole
+
+    parser = argparse.ArgumentParser()
+    peg_in_hole.register(parser)
+    env = peg_in_hole.service_env(parser.parse_args([]))
+    assert env == {"LFD_PLANNER_CLASSIFIER_FRAME": "node", "LFD_EXECUTOR_CONTACT_STOP": "1", "LFD_SIM_GRIPPER_SQUEEZE_RAD": ""}
+    args = parser.parse_args(["--classifier-frame", "torso", "--no-contact-stop", "--gripper-squeeze-rad", "0.01", "--retry-style", "fluid"])
+    env = peg_in_hole.service_env(args)
+    assert env == {"LFD_PLANNER_CLASSIFIER_FRAME": "torso", "LFD_EXECUTOR_CONTACT_STOP": "0", "LFD_SIM_GRIPPER_SQUEEZE_RAD": "0.01"}
+    assert args.retry_style == "fluid"

@@ -230,3 +230,25 @@ def test_lfd_segment_scores_a_session_against_an_experiments_phases(tmp_path, ca
     np.savetxt(matrix, np.random.default_rng(0).normal(size=(20, 2)))
     assert main(["segment", str(matrix), "--phases", str(result), "--out", str(out)]) == 2
     assert "not matrix files" in capsys.readouterr().err
+    assert main(["segment", str(matrix), "--preprocess", "orientation=quaternion", "--out", str(out)]) == 2
+    assert "not matrix files" in capsys.readouterr().err
+
+
+def test_lfd_segment_takes_preprocessing_settings_for_a_session(tmp_path, capsys):
+    import json
+
+    from services.segmenter.config import PreprocessConfig
+    from tools.cli import main
+
+    session = _write_session(tmp_path, session_id="q", n_demos=2, seed=3)
+    out = tmp_path / "r.json"
+    base = ["segment", str(session), "--chains", "1", "--iters", "5", "--workers", "1", "--out", str(out)]
+    assert main(base) == 0
+    assert json.loads(out.read_text())["preprocess"] == PreprocessConfig().model_dump(mode="json")
+    assert main([*base, "--preprocess", "orientation=quaternion", "--preprocess", "idle_min_s=1.0"]) == 0
+    doc = json.loads(out.read_text())["preprocess"]
+    assert (doc["orientation"], doc["idle_min_s"]) == ("quaternion", 1.0)
+    assert main([*base, "--preprocess", "orientation=euler"]) == 2
+    assert "orientation" in capsys.readouterr().err
+    assert main([*base, "--preprocess", "idle_min_s"]) == 2
+    assert "--preprocess needs KEY=VALUE" in capsys.readouterr().err

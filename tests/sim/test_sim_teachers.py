@@ -80,11 +80,15 @@ def test_peg_teacher_misses_then_inserts(physics_world, kinematics):
             assert not world.success()
 
     run = run_teacher(physics_world, teacher, kinematics, on_tick=after_miss)
-    assert checked == ["back off 1", "back off 2", "back off 3"]
+    assert checked == ["back off 1 and re-aim", "back off 2 and re-aim", "back off 3 and re-aim"]
     assert run.success
     labels = [s.label for s in teacher.segments]
     assert sum(label.startswith("insert ") for label in labels) == 3
     assert [label for label in labels if label.startswith("feel")] == ["feel 1 (out)", "feel 2 (out)", "feel 3 (out)", "feel (in)"]
+    # every descent starts from a hold at the hover above its aim (the line-up)
+    assert [labels[k - 1] for k, label in enumerate(labels) if label.startswith("insert")] == [
+        "line up 1 (off)", "line up 2 (off)", "line up 3 (off)", "line up"
+    ]
 
 
 def test_peg_teacher_misses_vary_with_the_seed():
@@ -163,3 +167,44 @@ def test_whiteboard_overhead_demonstration_lifts_the_pen_above_the_head(physics_
     # the drawing configurations' predicate is not satisfied by lifting the pen
     drawing = physics_world.task.configuration("demo-1")
     assert not physics_world.task.success(physics_world, drawing)
+
+
+def test_peg_teacher_styles_the_holds_that_cut_a_retry_and_the_papers_flowing_one():
+    """The default teacher holds still above every aim point before descending and at the bottom
+    of every attempt; the fluid one (the paper's person) has no holds and re-aims 1 cm above the
+    table top. Both aim the misses 1.2-2 cm off the hole and the last attempt at it."""
+    from dataclasses import dataclass, replace
+
+    from sim.teachers.peg_in_hole import FLUID_LIFT_M, HOVER_CLEARANCE_M
+
+    @dataclass
+    class Robot:
+        torso_from_tool: dict
+        gripper_opening_m: dict
+
+    base = make_task("peg-in-hole").configuration("demo-1")
+    robot = Robot({"left": np.eye(4), "right": np.eye(4)}, {"left": 0.08, "right": 0.08})
+    hole = base.pose("hole")
+    plans = {}
+    for style in ("feel", "fluid"):
+        config = replace(base, params={"missed_insertions": 2, "retry_style": style})
+        plans[style] = make_teacher("peg-in-hole", config, seed=1).plan(robot)
+    feel, fluid = ([s.label for s in plans[k]] for k in ("feel", "fluid"))
+    assert [label for label in feel if label.startswith(("line up", "feel"))] == [
+        "line up 1 (off)", "feel 1 (out)", "line up 2 (off)", "feel 2 (out)", "line up", "feel (in)"
+    ]
+    assert not [label for label in fluid if label.startswith(("line up", "feel"))]
+    assert [label for label in fluid if "insert" in label or "re-aim" in label] == [
+        "insert 1 (misses)", "re-aim 1", "insert 2 (misses)", "re-aim 2", "insert"
+    ]
+    fluid_steps = {s.label: s for s in plans["fluid"]}
+    feel_steps = {s.label: s for s in plans["feel"]}
+    for k in (1, 2):  # the same aim points in both styles: the misses' offsets come from the same draws
+        np.testing.assert_allclose(fluid_steps[f"insert {k} (misses)"].target[:2, 3], feel_steps[f"insert {k} (misses)"].target[:2, 3])
+        off = np.hypot(*(feel_steps[f"insert {k} (misses)"].target[:2, 3] - hole[:2, 3]))
+        assert 0.012 - 1e-9 <= off <= 0.02 + 1e-9
+    lift_above_hover = feel_steps["back off 1 and re-aim"].target[2, 3] - fluid_steps["re-aim 1"].target[2, 3]
+    assert lift_above_hover == pytest.approx(HOVER_CLEARANCE_M - FLUID_LIFT_M)
+    np.testing.assert_allclose(fluid_steps["insert"].target[:2, 3], hole[:2, 3], atol=1e-12)
+    with pytest.raises(TeacherError, match="retry_style"):
+        make_teacher("peg-in-hole", replace(base, params={"retry_style": "wiggle"}))

@@ -226,9 +226,14 @@ class Harness:
                 return msg.success, detail
         raise ExperimentError("the simulator went quiet during a replay")
 
-    def demonstrate(self, task_name: str, config_names: list[str], *, teacher_seed: int, result: dict) -> dict[str, list[Phase]]:
+    def demonstrate(self, task_name: str, config_names: list[str], *, teacher_seed: int, result: dict,
+                    teacher_params: dict | None = None) -> dict[str, list[Phase]]:  # fmt: skip
         """The task's teacher demonstrates it in each configuration, through the bus; returns the
-        teacher's phases by demo_id and fills ``result["demonstrations"]`` / ``result["phases"]``."""
+        teacher's phases by demo_id and fills ``result["demonstrations"]`` / ``result["phases"]``.
+        ``teacher_params``: added to each configuration's parameters for the teacher (its style;
+        the simulator resets to the named configuration as it is)."""
+        from dataclasses import replace
+
         from sim.tasks import make_task
         from sim.teachers import make_teacher
         from tools.teach_cmd import teach_once
@@ -238,6 +243,8 @@ class Harness:
         phases: dict[str, list[Phase]] = {}
         for i, name in enumerate(config_names):
             config = task.configuration(name)
+            if teacher_params:
+                config = replace(config, params={**config.params, **teacher_params})
             teacher = make_teacher(task_name, config, seed=teacher_seed + i)
             print(f"demonstration {i + 1}/{len(config_names)}: {name} (speed x{teacher.speed:.2f})", file=sys.stderr)
             outcome = teach_once(self.client, self.world, teacher, config, wait_for_perception=True)
@@ -288,8 +295,9 @@ def segmentation_json(seg: m.Segmentation) -> list[dict]:
     ]
 
 
-def run_experiment(name: str, args: argparse.Namespace, body: Body, *, stack: list[str] = STACK) -> int:
+def run_experiment(name: str, args: argparse.Namespace, body: Body, *, stack: list[str] = STACK, env: dict[str, str] | None = None) -> int:
     """Start the stack, run ``body``, stop the stack, write result.json (see the module docstring).
+    ``env``: environment variables the services start with (an experiment's settings of them).
     Exit 0 when every trial succeeded."""
     from sim.errors import SimError
     from tools import launcher_cmd
@@ -303,6 +311,7 @@ def run_experiment(name: str, args: argparse.Namespace, body: Body, *, stack: li
     session = f"{name}-seed{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     os.environ.setdefault("LFD_SIM_MODE", "lockstep")
+    os.environ.update(env or {})
     up = argparse.Namespace(services=stack, router=endpoint, session=session, timeout=180.0, logs=out_dir)
     if launcher_cmd.up(up) != 0:
         return 1

@@ -4,14 +4,20 @@ The teacher demonstrates the paper's set (``paper-demos``: three insertions at t
 eight after one to three misses), the BP-AR-HMM segments the demonstrations, the automaton of
 each ``--method`` is built, then the task is replayed in novel configurations drawn from the
 seed. In every trial the first insertion is made to miss, and the miss is real in the physics:
-once the peg is lifted, the head camera's reported position is put 1.5-2.5 cm off in a
+once the gripper closes on the peg, the head camera's reported position is put 1.5-2.5 cm off in a
 horizontal direction drawn from the seed (the ``camera_error`` sim control: perception places
 the hole, like everything it sees, that far off), so the first insertion is aimed beside the
 hole and the peg lands on the table top; the error is cleared the moment the peg first comes
 down near the hole (the experimenter watches the ground truth), so a retry is aimed right.
 Success is the task's predicate (the peg in the hole, upright, released, still).
 
-    lfd experiment peg-in-hole [--demos 11] [--trials 10] [--seed S] [--method fsa-split[,...]] [--json OUT]
+    lfd experiment peg-in-hole [--demos 11] [--trials 10] [--seed S] [--method fsa-split[,...]] [--retry-style feel|fluid]
+                               [--classifier-frame node|torso] [--json OUT]
+
+The transition classifiers see the observation relative to the object each node's segments are
+framed in (``--classifier-frame node``: the hole, for the insertion's exit), where "in" and "1 cm
+beside" differ by centimetres and the hole's place on the table does not count; ``torso`` is
+the paper's frame.
 
 Each trial records ``config``, ``method``, ``success``, ``attempts`` (how often the peg came
 down near the hole, from the ground truth) with each attempt's outcome, the node path the
@@ -31,6 +37,7 @@ from schemas.conversions import matrix_from_pose
 from services.bus.node import Inbox
 from sim.tasks.base import TaskConfig
 from sim.tasks.peg_in_hole import HOLE_DEPTH_M, MAX_TILT_RAD, PEG_HALF_M, hole_half_extents_m
+from sim.teachers.peg_in_hole import RETRY_STYLES
 from tools.experiments.harness import (
     ExperimentError,
     Harness,
@@ -47,14 +54,20 @@ TASK = "peg-in-hole"
 DESCRIPTION = "the paper's section 4.3.3: peg-in-hole from 3 clean and 8 retrying demonstrations, the first insertion made to miss"
 #: the camera error of the first insertion: its size (m) is drawn from this range
 MISS_ERROR_M = (0.015, 0.025)
-#: the peg counts as lifted (the camera error goes on) this far above where it stood (m)
+#: the gripper closed on the peg (the camera error goes on): its opening falls below
+#: GRASPING_M after it was at least OPENED_M (m; the peg is 4 cm wide, the gripper opens to 8; a
+#: replayed reach may hold it near 6 cm, and the error must not be on before the grasp's own
+#: skill has been planned, or the grasp is aimed beside the peg)
+OPENED_M, GRASPING_M = 0.06, 2 * PEG_HALF_M[0] + 0.005
+#: or, if the closing was not seen, the peg lifted this far above where it stood (m)
 LIFTED_M = 0.01
 #: the peg's bottom within this of the table top (or below it) and its centre within
 #: NEAR_HOLE_M of the hole's: it came down on the hole, an attempt (m)
 DOWN_M = 0.006
 NEAR_HOLE_M = 0.06
-#: the peg's bottom this far above the table top again: that attempt is over (m)
-UP_M = 0.015
+#: the peg's bottom this far above the table top again: that attempt is over (m; below the
+#: 1 cm lift of the fluid teacher's retries, above DOWN_M)
+UP_M = 0.008
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -64,6 +77,34 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--method", type=methods_arg, default=["fsa-split"], metavar="M[,M...]",
         help="sequencing methods, each replaying every trial (fsa-split, fsa-basic, asm, sequence; default fsa-split)",
     )  # fmt: skip
+    parser.add_argument(
+        "--retry-style", choices=RETRY_STYLES, default=RETRY_STYLES[0],
+        help="the teacher's retries: 'feel' (default: a hold at the hover before each descent and at the bottom) or 'fluid' "
+             "(the paper's: no holds, a 1 cm lift while re-aiming)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--contact-stop", action=argparse.BooleanOptionalAction, default=True,
+        help="the executor's guarded moves (default on): an attempt that lands on the table top stops pressing there, as the "
+             "teacher does, instead of driving the held peg into the table (it slides and tilts in the fingers)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--gripper-squeeze-rad", type=float, default=None,
+        help="the simulator's grip force (how far past the measured finger angle a closing gripper is driven; default the "
+             "simulator's 0.003 rad, about 20 N per pad)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--classifier-frame", choices=("node", "torso"), default="node",
+        help="the frame the transition classifiers see the observation in: 'node' (default: relative to the object the node's "
+             "segments are framed in, the hole for the insertion) or 'torso' (the paper's)",
+    )  # fmt: skip
+
+
+def service_env(args: argparse.Namespace) -> dict[str, str]:
+    """The planner's classifier frame (``--classifier-frame``), the executor's guarded moves
+    (``--contact-stop``) and the simulator's grip (``--gripper-squeeze-rad``)."""
+    env = {"LFD_PLANNER_CLASSIFIER_FRAME": args.classifier_frame, "LFD_EXECUTOR_CONTACT_STOP": "1" if args.contact_stop else "0"}
+    env["LFD_SIM_GRIPPER_SQUEEZE_RAD"] = "" if args.gripper_squeeze_rad is None else f"{args.gripper_squeeze_rad:g}"
+    return env
 
 
 @dataclass
@@ -84,9 +125,10 @@ class Attempt:
 class InsertionWatch:
     """The experimenter at the table (pure: fed ground-truth peg poses in time order).
 
-    Puts the camera error on once the peg is lifted, takes it off when the peg first comes down
-    near the hole, and counts the attempts. :meth:`observe` returns the camera error to send
-    now (``None``: nothing to send)."""
+    Puts the camera error on once the gripper closes on the peg (:meth:`gripper`; or once the
+    peg is lifted), before the robot asks where the hole is for the move over it; takes it off
+    when the peg first comes down near the hole, and counts the attempts. :meth:`observe` and
+    :meth:`gripper` return the camera error to send now (``None``: nothing to send)."""
 
     config: TaskConfig
     error_m: tuple[float, float, float]
@@ -95,6 +137,15 @@ class InsertionWatch:
     error_cleared: bool = False
     _rest_z: float | None = None
     _down: bool = False
+    _gripper_opened: bool = False
+
+    def gripper(self, opening_m: float) -> tuple[float, float, float] | None:
+        """The task arm's gripper opening now (m): the camera error goes on when it closes on the peg."""
+        self._gripper_opened = self._gripper_opened or opening_m >= OPENED_M
+        if self._gripper_opened and opening_m < GRASPING_M and not self.error_on and not self.error_cleared:
+            self.error_on = True
+            return self.error_m
+        return None
 
     def observe(self, stamp_ns: int, torso_from_peg: np.ndarray) -> tuple[float, float, float] | None:
         hole = self.config.pose("hole")
@@ -171,6 +222,10 @@ def insertion_replay(h: Harness, config: TaskConfig, *, decisions: Inbox, method
         elif isinstance(msg, m.RobotState) and end_ns is None and (msg.stamp_ns - event.stamp_ns) * 1e-9 > timeout_s:
             h.stop_replay(f"trial timed out after {timeout_s:.0f} s")
             end_ns, detail = msg.stamp_ns, f"timed out after {timeout_s:.0f} s"
+        elif isinstance(msg, m.RobotState) and end_ns is None and msg.stamp_ns >= event.stamp_ns:
+            send = watch.gripper(getattr(msg, config.arm).gripper_opening_m)
+            if send is not None:
+                h.client.sim_control(m.SimControl(stamp_ns=msg.stamp_ns, command="camera_error", offset_m=send))
         elif isinstance(msg, m.GroundTruthPoses) and msg.stamp_ns >= event.stamp_ns:
             peg = next((o for o in msg.objects if o.name == "peg"), None)
             if peg is None:
@@ -198,8 +253,12 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
         raise ExperimentError(f"--demos is 1 to {len(paper)} (the paper's set)")
     demo_names = paper[: args.demos]
     result["task"] = TASK
+    result["classifier_frame"] = args.classifier_frame
+    result["contact_stop"] = bool(args.contact_stop)
+    result["gripper_squeeze_rad"] = args.gripper_squeeze_rad
     result["missed_insertions"] = {name: int(task.configuration(name).params["missed_insertions"]) for name in demo_names}
-    phases = h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result)
+    result["retry_style"] = args.retry_style
+    phases = h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result, teacher_params={"retry_style": args.retry_style})
     seg = segment_and_score(h, args, TASK, phases, result)
     write_automata(seg, list(h.assembled_demonstrations().values()), args.method, args.out_dir, result)
     decisions = decision_inbox(h)

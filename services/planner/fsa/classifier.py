@@ -11,7 +11,9 @@ ranks by (distance, training index).
   demonstration's last segment). The start node's: each demonstration's *first*
   observation (the first sample of its first segment), labelled with its first node.
   A new observation goes to the label of its nearest training example; every label's
-  nearest distance is reported.
+  nearest distance is reported. In the torso frame (the paper's), or, with the features'
+  ``classifier_frame = 'node'``, relative to the object the node's segments are framed in
+  (:func:`classifier_frames`).
 - Exemplar choice at a node: the exemplar whose first observation is nearest to the current
   one, among those that can run now (the caller says which) and entered the node from the
   node the replay comes from; only when none of those can run, among all of the node's. Where
@@ -22,8 +24,9 @@ ranks by (distance, training index).
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -88,11 +91,38 @@ class NearestNeighbour:
 @dataclass(frozen=True)
 class ExemplarObservations:
     """(N, D) first and final observation features of every exemplar of a graph, and (M, D)
-    first observation features of every demonstration (rows in ``graph.sequences`` order)."""
+    first observation features of every demonstration (rows in ``graph.sequences`` order);
+    ``final_in`` (frame object -> (N, D)): the final observations relative to that object, for
+    the classifiers that see them so (``frames``: node -> its frame object)."""
 
     first: np.ndarray
     final: np.ndarray
     demo_first: np.ndarray
+    frames: Mapping[str, tuple[str, str]] = field(default_factory=dict)
+    final_in: Mapping[tuple[str, str], np.ndarray] = field(default_factory=dict)
+
+
+def classifier_frames(graph: FsaGraph, space: FeatureSpace) -> dict[str, tuple[str, str]]:
+    """Node -> (its arm, the object) its transition classifier sees the arm's tool and the
+    objects relative to, for the nodes with several successors when the features'
+    ``classifier_frame`` is ``'node'``: the object frame most of the node's exemplars are framed
+    in (ties: name order); a node none of whose exemplars has an object of the layout as frame
+    keeps the torso (absent here).
+
+    Why: where a node's outcome depends on where things are relative to the object the skill
+    works on (the peg in the hole or beside it), the torso frame mixes that small difference
+    with how far the object stands from where it stood in each demonstration, which is larger."""
+    if space.config.classifier_frame == "torso":
+        return {}
+    out: dict[str, str] = {}
+    for node in graph.node_order:
+        if len(graph.children(node)) < 2:
+            continue
+        members = graph.members[node]
+        counts = Counter(graph.exemplars[k].frame for k in members if graph.exemplars[k].frame in space.object_names)
+        if counts:
+            out[node] = (graph.exemplars[members[0]].arm, min(counts, key=lambda name: (-counts[name], name)))
+    return out
 
 
 def exemplar_observations(graph: FsaGraph, demos: Mapping[str, m.Demonstration], space: FeatureSpace) -> ExemplarObservations:
@@ -108,9 +138,12 @@ def exemplar_observations(graph: FsaGraph, demos: Mapping[str, m.Demonstration],
         return demo_observation(demo, t)
 
     first = space.features_of([obs(e.demo_id, e.start) for e in graph.exemplars])
-    final = space.features_of([obs(e.demo_id, e.end - 1) for e in graph.exemplars])
+    finals = [obs(e.demo_id, e.end - 1) for e in graph.exemplars]
+    final = space.features_of(finals)
     demo_first = np.stack([first[seq[0]] for seq in graph.sequences])
-    return ExemplarObservations(first=first, final=final, demo_first=demo_first)
+    frames = classifier_frames(graph, space)
+    final_in = {key: space.features_of(finals, frame=key[1], arm=key[0]) for key in sorted(set(frames.values()))}
+    return ExemplarObservations(first=first, final=final, demo_first=demo_first, frames=frames, final_in=final_in)
 
 
 def transition_classifiers(graph: FsaGraph, observations: ExemplarObservations) -> dict[str, NearestNeighbour]:
@@ -121,7 +154,9 @@ def transition_classifiers(graph: FsaGraph, observations: ExemplarObservations) 
     for node in graph.node_order:
         if len(graph.children(node)) > 1:
             members = graph.members[node]
-            out[node] = NearestNeighbour(observations.final[list(members)], [graph.next(k) for k in members])
+            frame = observations.frames.get(node)
+            final = observations.final if frame is None else observations.final_in[frame]
+            out[node] = NearestNeighbour(final[list(members)], [graph.next(k) for k in members])
     return out
 
 

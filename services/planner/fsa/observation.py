@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -37,6 +38,10 @@ ARM_FEATURES = 13
 OBJECT_FEATURES = 12
 
 
+#: the frame the transition classifiers see the observation in (:attr:`FeatureConfig.classifier_frame`)
+ClassifierFrame = Literal["torso", "node"]
+
+
 class FeatureConfig(BaseModel):
     """Scales of the observation feature space (one unit of distance each)."""
 
@@ -45,6 +50,14 @@ class FeatureConfig(BaseModel):
     position_scale_m: float = Field(default=0.05, gt=0, description="tool or object displacement worth one unit of distance")
     rotation_scale_rad: float = Field(default=0.5, gt=0, description="tool or object rotation worth one unit of distance")
     gripper_scale_m: float = Field(default=0.01, gt=0, description="gripper opening change worth one unit of distance")
+    classifier_frame: ClassifierFrame = Field(
+        default="torso",
+        description=(
+            "the frame the transition classifiers see the observation in: 'torso' (the paper's), or 'node': a node's classifier "
+            "sees its arm's tool and every object relative to the object its exemplars' segments are framed in "
+            "(docs/algorithms.md section 8.4)"
+        ),
+    )
 
 
 @dataclass(frozen=True)
@@ -100,13 +113,22 @@ class FeatureSpace:
     def dim(self) -> int:
         return 2 * ARM_FEATURES + OBJECT_FEATURES * len(self.object_names)
 
-    def features(self, obs: Observation) -> np.ndarray:
+    def features(self, obs: Observation, *, frame: str | None = None, arm: str = "left") -> np.ndarray:
         """(D,) the observation's feature vector (see the module docstring); :class:`FsaError`
-        when an object of the layout is not in the observation."""
-        return self.features_of([obs])[0]
+        when an object of the layout is not in the observation. With ``frame`` (an object of the
+        layout) the poses of ``arm``'s tool and of every object are taken relative to that
+        object's (``frame_from_tool``, ``frame_from_object``) instead of the torso: the frame
+        object's own entry is then the identity, and the distances measure where the arm and the
+        objects are relative to it. The other arm keeps the torso frame: an arm at rest stays
+        put in the torso, not relative to an object it does not work on."""
+        return self.features_of([obs], frame=frame, arm=arm)[0]
 
-    def features_of(self, observations: Sequence[Observation]) -> np.ndarray:
+    def features_of(self, observations: Sequence[Observation], *, frame: str | None = None, arm: str = "left") -> np.ndarray:
         """(N, D) feature vectors of ``observations`` (see :meth:`features`)."""
+        if frame is not None and frame not in self.object_names:
+            raise FsaError(f"the feature frame {frame!r} is not an object of the layout {list(self.object_names)}")
+        if arm not in m.ARMS:
+            raise FsaError(f"arm must be one of {m.ARMS}, not {arm!r}")
         if not observations:
             return np.zeros((0, self.dim))
         cfg = self.config
@@ -123,8 +145,16 @@ class FeatureSpace:
         p = np.asarray(poses, dtype=float)
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(grippers))):
             raise FsaError("an observation has non-finite values")
-        positions = p[..., :3] / cfg.position_scale_m  # (N, 2 + n, 3)
-        rotations = rotation_matrices(p[..., 3:7]).reshape(*p.shape[:2], 9) / (math.sqrt(2.0) * cfg.rotation_scale_rad)
+        positions_m, matrices = p[..., :3], rotation_matrices(p[..., 3:7])  # (N, 2 + n, 3), (N, 2 + n, 3, 3)
+        if frame is not None:  # frame_from_x = inv(torso_from_frame) @ torso_from_x, for the arm's tool and the objects
+            j = 2 + self.object_names.index(frame)
+            moved = [m.ARMS.index(arm), *range(2, p.shape[1])]
+            to_frame = np.swapaxes(matrices[:, j], -1, -2)[:, None]  # (N, 1, 3, 3): frame_from_torso's rotation
+            positions_m, matrices = positions_m.copy(), matrices.copy()
+            positions_m[:, moved] = (to_frame @ (positions_m[:, moved] - positions_m[:, j : j + 1])[..., None])[..., 0]
+            matrices[:, moved] = to_frame @ matrices[:, moved]
+        positions = positions_m / cfg.position_scale_m
+        rotations = matrices.reshape(*p.shape[:2], 9) / (math.sqrt(2.0) * cfg.rotation_scale_rad)
         arms = [np.concatenate([positions[:, a], rotations[:, a], grippers[:, a : a + 1] / cfg.gripper_scale_m], axis=1) for a in (0, 1)]
         objects = [np.concatenate([positions[:, 2 + j], rotations[:, 2 + j]], axis=1) for j in range(len(self.object_names))]
         return np.concatenate([*arms, *objects], axis=1)
