@@ -97,33 +97,50 @@ def test_a_service_gone_for_good_stops_the_experiment(harness):
     assert took < 10
 
 
+PROBE = "probe: is the listener reached"
+
+
+def _heard(h: Harness, events) -> None:
+    """Block until the listener receives the client's events: a matched subscription can still
+    lose a put sent at once on a loaded machine (seen: the replay_task event missing, the stop
+    after it received), so probe events go out until one arrives (callers skip them)."""
+    h.client.wait_for_consumers(30)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        h.client.event("resume", note=PROBE)
+        item = events.get(0.5)
+        if item is not None:
+            events.done()
+            return
+    raise AssertionError("the client's events never reached the listener")
+
+
+def _kinds(events, until: float, stop_at: str | None = None) -> list[str]:
+    kinds: list[str] = []
+    while time.monotonic() < until and (stop_at is None or stop_at not in kinds):
+        item = events.get(0.5)
+        if item is not None:
+            events.done()
+            if item[1].note != PROBE:
+                kinds.append(item[1].kind)
+    return kinds
+
+
 def test_a_replay_past_its_timeout_is_stopped_so_it_cannot_run_into_the_next_trial(harness, router_endpoint):
     h, stack = harness
     with Node("executor", BusConfig(connect=[router_endpoint])) as listener:
         events = listener.inbox([T.TELEOP_EVENT])
-        h.client.wait_for_consumers(30)  # the events' subscriber has matched: nothing sent is lost
+        _heard(h, events)
         stack.start()
         (success, detail), took = _timed(lambda: h.replay("pick-place", timeout_s=0.5))
         assert success is False and detail.startswith("timed out after"), detail
-        kinds = []
-        deadline = time.monotonic() + 10
-        while "stop" not in kinds and time.monotonic() < deadline:
-            item = events.get(0.5)
-            if item is not None:
-                kinds.append(item[1].kind)
-                events.done()
+        kinds = _kinds(events, time.monotonic() + 10, stop_at="stop")
         assert kinds[:1] == ["replay_task"] and "stop" in kinds, kinds
         # the executor refuses every skill while stopped: the next trial resumes it, once
         assert h.robot_stopped
         h.resume_if_stopped()
         h.resume_if_stopped()
-        later = []
-        deadline = time.monotonic() + 3
-        while time.monotonic() < deadline:
-            item = events.get(0.5)
-            if item is not None:
-                later.append(item[1].kind)
-                events.done()
+        later = _kinds(events, time.monotonic() + 3)
         assert later == ["resume"] and not h.robot_stopped, later
 
 
