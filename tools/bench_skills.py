@@ -53,19 +53,6 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, help="also write the JSON document here")
 
 
-def _parse_settings(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"expected KEY=VALUE, got {item!r}")
-        try:
-            out[key.strip()] = json.loads(text)
-        except json.JSONDecodeError:
-            out[key.strip()] = text
-    return out
-
-
 def bar(phases: int) -> int:
     """Recognised phases a run needs: ceil(0.96 n)."""
     return int(math.ceil(BAR_FRACTION * phases - 1e-9))
@@ -103,17 +90,17 @@ def score_run(demo_set, seg) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.segmenter.config import PreprocessConfig, SegmenterConfig
+    from services.segmenter.config import SegmenterConfig
     from services.segmenter.errors import SegmenterError
     from services.segmenter.pipeline import segment_demonstrations
     from tools.demo_sets import DemoSetError, ensure_sets
-    from tools.segment_cmd import sampler_config
+    from tools.segment_cmd import preprocess_config, sampler_config
 
     try:
         offsets = [int(s) for s in str(args.seeds).split(",") if s.strip()]
         service = SegmenterConfig()
         sampler = sampler_config(service.sampler.model_dump(), args.settings, chains=args.chains, iterations=args.iters)
-        preprocess = PreprocessConfig.model_validate({**service.preprocess.model_dump(), **_parse_settings(args.preprocess)})
+        preprocess = preprocess_config(service.preprocess.model_dump(), args.preprocess)
     except (ValueError, SegmenterError) as exc:
         print(f"lfd bench skills: invalid setting: {exc}", file=sys.stderr)
         return 2

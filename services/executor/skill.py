@@ -459,27 +459,25 @@ class SkillRunner:
     _ticks: int = 0
     _settle_ticks: int = 0
     _hold_pending: bool = False
-    _sent: dict[int, np.ndarray] = field(default_factory=dict)
+    #: stamp a command is for -> (its joints, the plan tick it commands)
+    _sent: dict[int, tuple[np.ndarray, int]] = field(default_factory=dict)
     _last_rad: np.ndarray | None = None
     _last_gripper_m: float | None = None
-    _sent_tool: dict[int, np.ndarray] = field(default_factory=dict)
     _last_tool_m: np.ndarray | None = None
     _stalled_ticks: int = 0
 
-    def _blocked(self, state: RobotState) -> str:
-        """'' or, when the guarded move finds the arm blocked on this state, why."""
+    def _blocked(self, state: RobotState, applied_tick: int | None) -> str:
+        """'' or, when the guarded move finds the arm blocked on this state (``applied_tick``:
+        the plan tick of the command applied in the tick it ends), why."""
         guard = self.config.contact_stop
         if not guard.enabled or self.plan.tool_positions_m is None:
             return ""
         arm_state = state.left if self.plan.arm == "left" else state.right
         tool = np.asarray(arm_state.torso_from_tool.position.as_list(), dtype=float)
-        commanded = self._sent_tool.pop(state.stamp_ns - self.plan.period_ns, None)
-        for stamp in [s for s in self._sent_tool if s < state.stamp_ns - self.plan.period_ns]:
-            del self._sent_tool[stamp]
         previous, self._last_tool_m = self._last_tool_m, tool
-        if commanded is None or previous is None:
+        if applied_tick is None or previous is None:
             return ""
-        lag_m = float(np.linalg.norm(commanded - tool))
+        lag_m = float(np.linalg.norm(self.plan.tool_positions_m[applied_tick] - tool))
         speed_m_s = float(np.linalg.norm(tool - previous)) / (self.plan.period_ns * 1e-9)
         self._stalled_ticks = self._stalled_ticks + 1 if lag_m > guard.lag_m and speed_m_s < guard.stalled_speed_m_s else 0
         if self._stalled_ticks < guard.ticks:
@@ -544,13 +542,13 @@ class SkillRunner:
         measured = arm_joint_positions(state, self.plan.arm)
         applied = self._sent.pop(state.stamp_ns - self.plan.period_ns, None)
         if applied is not None:
-            self.max_tracking_error_rad = max(self.max_tracking_error_rad, float(np.max(np.abs(measured - applied))))
+            self.max_tracking_error_rad = max(self.max_tracking_error_rad, float(np.max(np.abs(measured - applied[0]))))
         for stamp in [s for s in self._sent if s < state.stamp_ns - self.plan.period_ns]:
             del self._sent[stamp]
         if self.phase == "stopped":
             self._hold_pending = False
             return SkillTick(command=self._command(state.stamp_ns, measured, float(self._last_gripper_m), "hold"))
-        blocked = self._blocked(state)
+        blocked = self._blocked(state, None if applied is None else applied[1])
         if blocked:
             self.phase = "done"
             log.info("skill %s: %s", self.plan.request_id, blocked)
@@ -567,9 +565,7 @@ class SkillRunner:
                 log.warning("skill %s: command step clipped to the joint speed limit", self.plan.request_id)
             self._last_rad = self._last_rad + step
             self._last_gripper_m = float(cmds.gripper_m[self._next])
-            self._sent[state.stamp_ns + self.plan.period_ns] = self._last_rad.copy()
-            if self.plan.tool_positions_m is not None:
-                self._sent_tool[state.stamp_ns + self.plan.period_ns] = self.plan.tool_positions_m[self._next]
+            self._sent[state.stamp_ns + self.plan.period_ns] = (self._last_rad.copy(), self._next)
             self._next += 1
             if self._next >= self.plan.n_ticks:
                 self.phase = "settling"
@@ -590,9 +586,7 @@ class SkillRunner:
             )
             return SkillTick(status=self._status(state.stamp_ns, "done", detail, progress=1.0))
         self._settle_ticks += 1
-        self._sent[state.stamp_ns + self.plan.period_ns] = self._last_rad.copy()
-        if self.plan.tool_positions_m is not None:
-            self._sent_tool[state.stamp_ns + self.plan.period_ns] = self.plan.tool_positions_m[-1]
+        self._sent[state.stamp_ns + self.plan.period_ns] = (self._last_rad.copy(), self.plan.n_ticks - 1)
         return SkillTick(command=self._command(state.stamp_ns, self._last_rad, float(self._last_gripper_m), "skill"))
 
 

@@ -49,7 +49,7 @@ from services.planner.errors import FsaError, ReplayError
 from services.planner.fsa.classifier import NearestNeighbour, choose_exemplar
 from services.planner.fsa.construction import END, START, Exemplar
 from services.planner.fsa.learned import LearnedFsa, learn_fsa
-from services.planner.fsa.observation import live_observation
+from services.planner.fsa.observation import Observation, live_observation
 
 log = logging.getLogger(__name__)
 
@@ -240,12 +240,16 @@ class _Executable:
         )  # fmt: skip
 
 
-def _features(learned: LearnedFsa, now: Now, *, frame: tuple[str, str] | None = None) -> np.ndarray:
+def _observation(now: Now) -> Observation:
     if now.state is None:
         raise ReplayError("no robot state yet: the observation needs both tool poses")
+    return live_observation(now.state, now.objects)
+
+
+def _features(learned: LearnedFsa, observation: Observation, *, frame: tuple[str, str] | None = None) -> np.ndarray:
+    """The observation's features, in the torso frame or the classifier's (arm, frame object)."""
     assert learned.space is not None
     try:
-        observation = live_observation(now.state, now.objects)
         return learned.space.features(observation) if frame is None else learned.space.features(observation, frame=frame[1], arm=frame[0])
     except FsaError as exc:
         raise ReplayError(str(exc)) from None
@@ -257,7 +261,8 @@ class _FsaRun(PolicyRun):
 
     def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
         graph, learned = self.learned.graph, self.learned
-        x = _features(learned, now)
+        observation = _observation(now)
+        x = _features(learned, observation)
         children = graph.children(node)
         if not children:
             raise ReplayError(f"node {node} has no successor")
@@ -266,7 +271,7 @@ class _FsaRun(PolicyRun):
         else:
             assert learned.classifiers is not None and learned.observations is not None
             frame = learned.observations.frames.get(node)  # (arm, object) of the classifier's frame (none: the torso)
-            chosen, per = learned.classifiers[node].classify(x if frame is None else _features(learned, now, frame=frame))
+            chosen, per = learned.classifiers[node].classify(x if frame is None else _features(learned, observation, frame=frame))
             rule, candidates = "nearest-neighbour", tuple((c.label, c.distance) for c in per)
         features = tuple(float(v) for v in x)
         if chosen == END:
@@ -341,7 +346,7 @@ class _AsmRun(PolicyRun):
 
     def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
         p = self.policy
-        x = _features(p.learned, now)
+        x = _features(p.learned, _observation(now))
         executable = _Executable(p.learned, p.data, now)
         per: dict[str, float] = {}
         chosen: tuple[str, int | None, float] | None = None

@@ -43,10 +43,11 @@ def at(dx: float, gripper: float = 0.08) -> list[float]:
     return [HOME[0] + dx, *HOME[1:7], gripper]
 
 
-def segmentation(rows: dict[str, tuple[m.Demonstration, list[tuple[int, int]], list[int]]]) -> m.Segmentation:
+def segmentation(rows: dict[str, tuple[m.Demonstration, list[tuple[int, int]], list[int]]], frame: str = "torso") -> m.Segmentation:
+    """Every segment framed in ``frame`` (the torso by default)."""
     demos = []
     for demo_id, (_demo_msg, bounds, labels) in rows.items():
-        segments = [m.Segment(start=s, end=e, label=lab, skill=f"left/{lab}@torso", frame="torso") for (s, e), lab in zip(bounds, labels)]
+        segments = [m.Segment(start=s, end=e, label=lab, skill=f"left/{lab}@{frame}", frame=frame) for (s, e), lab in zip(bounds, labels)]
         demos.append(m.DemoSegmentation(demo_id=demo_id, arm="left", labels=[], segments=segments))
     return m.Segmentation(
         stamp_ns=0, request_id="seg1", demos=demos, seed=0, chains=1, iterations=1, log_probability=0.0, chain_log_probabilities=[],

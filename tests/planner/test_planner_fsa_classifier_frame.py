@@ -20,7 +20,7 @@ from services.planner.errors import FsaError
 from services.planner.fsa.classifier import classifier_frames
 from services.planner.fsa.learned import learn_fsa
 from services.planner.fsa.observation import FeatureConfig, FeatureSpace, Observation, live_observation
-from tests.planner.fsa_scenes import HOME, demo, state
+from tests.planner.fsa_scenes import HOME, demo, segmentation, state
 
 Q_IDENTITY = [0.0, 0.0, 0.0, 1.0]
 
@@ -97,17 +97,6 @@ def _peg_rows(hole_xs: list[float], misses: list[int]):
     return rows
 
 
-def _segmentation(rows) -> m.Segmentation:
-    demos = []
-    for demo_id, (_d, bounds, labels) in rows.items():
-        segments = [m.Segment(start=s, end=e, label=lab, skill=f"left/{lab}@hole", frame="hole") for (s, e), lab in zip(bounds, labels)]
-        demos.append(m.DemoSegmentation(demo_id=demo_id, arm="left", labels=[], segments=segments))
-    return m.Segmentation(
-        stamp_ns=0, request_id="seg1", demos=demos, seed=0, chains=1, iterations=1, log_probability=0.0, chain_log_probabilities=[],
-        object_poses_at_start={d: r[0].first_seen_object_poses() for d, r in rows.items()},
-    )  # fmt: skip
-
-
 #: the clean demonstrations' holes stand where the retrying ones' do not (x in m)
 HOLE_XS = [0.50, 0.52, 0.54, 0.60, 0.62, 0.64]
 MISSES = [0, 0, 0, 1, 2, 1]
@@ -116,7 +105,7 @@ MISSES = [0, 0, 0, 1, 2, 1]
 def _learned(frame: str):
     rows = _peg_rows(HOLE_XS, MISSES)
     demos = {d: r[0] for d, r in rows.items()}
-    return learn_fsa(_segmentation(rows), demos, split=False, features=FeatureConfig(classifier_frame=frame))
+    return learn_fsa(segmentation(rows, frame="hole"), demos, split=False, features=FeatureConfig(classifier_frame=frame))
 
 
 def _classify(learned, hole_x: float, tool) -> str:

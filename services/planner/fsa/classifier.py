@@ -92,8 +92,9 @@ class NearestNeighbour:
 class ExemplarObservations:
     """(N, D) first and final observation features of every exemplar of a graph, and (M, D)
     first observation features of every demonstration (rows in ``graph.sequences`` order);
-    ``final_in`` (frame object -> (N, D)): the final observations relative to that object, for
-    the classifiers that see them so (``frames``: node -> its frame object)."""
+    ``final_in`` ((arm, frame object) -> (N, D)): the final observations with that arm's tool and
+    the objects relative to that object, for the classifiers that see them so (``frames``: node
+    -> its (arm, frame object), :func:`classifier_frames`)."""
 
     first: np.ndarray
     final: np.ndarray
@@ -114,7 +115,7 @@ def classifier_frames(graph: FsaGraph, space: FeatureSpace) -> dict[str, tuple[s
     with how far the object stands from where it stood in each demonstration, which is larger."""
     if space.config.classifier_frame == "torso":
         return {}
-    out: dict[str, str] = {}
+    out: dict[str, tuple[str, str]] = {}
     for node in graph.node_order:
         if len(graph.children(node)) < 2:
             continue
