@@ -62,6 +62,11 @@ class RobotState(Message):
     joint_velocities_rad_s: list[float]
     left: ArmState
     right: ArmState
+    joint_efforts_nm: list[float] | None = Field(
+        default=None, json_schema_extra={"since": "1.5"},
+        description="what each joint's drive exerts (Nm; N for a prismatic joint), in joint_names order, gravity compensation "
+        "not included; None: not measured",
+    )
 
 
 class JointCommand(Message):

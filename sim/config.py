@@ -15,6 +15,11 @@ class DriveGains:
     stiffness: float
     damping: float
 
+    def scaled(self, stiffness_scale: float) -> "DriveGains":
+        """Stiffness times ``stiffness_scale``, damping times its square root: the same damping
+        ratio (a joint's inertia unchanged), a softer or stiffer arm."""
+        return DriveGains(self.stiffness * stiffness_scale, self.damping * stiffness_scale**0.5)
+
 
 @dataclass(frozen=True)
 class PhysicsConfig:

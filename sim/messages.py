@@ -28,6 +28,7 @@ def robot_state_message(state: RobotStateSnapshot) -> RobotState:
         joint_names=list(state.joint_names),
         joint_positions_rad=[float(v) for v in state.joint_positions_rad],
         joint_velocities_rad_s=[float(v) for v in state.joint_velocities_rad_s],
+        joint_efforts_nm=None if state.joint_efforts_nm is None else [float(v) for v in state.joint_efforts_nm],
         left=ArmState(torso_from_tool=pose_from_matrix(state.torso_from_tool["left"]),
                       gripper_opening_m=float(state.gripper_opening_m["left"])),
         right=ArmState(torso_from_tool=pose_from_matrix(state.torso_from_tool["right"]),

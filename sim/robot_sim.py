@@ -200,6 +200,18 @@ class Pr2Sim:
         """(30,) measured joint velocities (rad/s; torso lift in m/s)."""
         return np.asarray(self.articulation.get_qvel(), dtype=float)
 
+    def joint_efforts(self) -> np.ndarray:
+        """(30,) what each joint's drive exerts now, stiffness * (target - q) - damping * qdot
+        (Nm; N for the torso lift): the effort a real robot's joint state reports, gravity
+        compensation not included (an arm at rest under no load reads about 0)."""
+        q = self.articulation.get_qpos()
+        qd = self.articulation.get_qvel()
+        out = np.empty(len(self._joints))
+        for i, joint in enumerate(self._joints):
+            target = float(np.asarray(joint.get_drive_target()).reshape(-1)[0])
+            out[i] = float(joint.get_stiffness()) * (target - float(q[i])) - float(joint.get_damping()) * float(qd[i])
+        return out
+
     def joint_targets(self) -> np.ndarray:
         """(30,) current drive targets of the commandable and fixed joints."""
         return self._targets.copy()

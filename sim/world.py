@@ -88,6 +88,7 @@ class RobotStateSnapshot:
 
     joint_positions_rad / joint_velocities_rad_s: (30,) in ``joint_names`` order.
     torso_from_tool: arm -> (4, 4). gripper_opening_m: arm -> pad gap (m).
+    joint_efforts_nm: (30,) the drives' efforts (:meth:`sim.robot_sim.Pr2Sim.joint_efforts`).
     """
 
     stamp_ns: int
@@ -96,6 +97,7 @@ class RobotStateSnapshot:
     joint_velocities_rad_s: np.ndarray
     torso_from_tool: Mapping[Arm, np.ndarray]
     gripper_opening_m: Mapping[Arm, float]
+    joint_efforts_nm: np.ndarray | None = None
 
     def arm_joint_positions(self, arm: Arm) -> np.ndarray:
         """(7,) measured angles of ``arm`` in kinematic order."""
@@ -290,6 +292,7 @@ class World:
             joint_velocities_rad_s=robot.joint_velocities(),
             torso_from_tool={arm: robot.torso_from_tool(arm) for arm in ARMS},
             gripper_opening_m={arm: robot.gripper_opening(arm) for arm in ARMS},
+            joint_efforts_nm=robot.joint_efforts(),
         )
 
     def gripper_opening(self, arm: Arm) -> float:

@@ -11,6 +11,8 @@ import argparse
 import logging
 import os
 
+from pydantic import ValidationError
+
 from robot.kinematics import Pr2Kinematics
 from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
 from services.bus.errors import BusError
@@ -19,7 +21,7 @@ from services.bus.signals import stop_on_signals
 from services.executor.acks import with_acks
 from services.executor.config import ExecutorConfig
 from services.executor.core import ExecutorCore
-from services.executor.skill_config import ContactStopConfig, SkillConfig
+from services.executor.skill_config import ContactStopConfig, SkillConfig, SkillSafetyConfig
 
 log = logging.getLogger("executor")
 
@@ -36,10 +38,28 @@ if __name__ == "__main__":
         "--contact-stop", action=argparse.BooleanOptionalAction, default=os.environ.get("LFD_EXECUTOR_CONTACT_STOP") == "1",
         help="guarded moves: a skill whose arm is blocked holds where it stopped and ends (default off; env LFD_EXECUTOR_CONTACT_STOP=1)",
     )  # fmt: skip
+    force = os.environ.get("LFD_EXECUTOR_CONTACT_FORCE_N")
+    parser.add_argument(
+        "--contact-force", type=float, default=float(force) if force else None, metavar="N",
+        help="guarded moves also stop when the drives push the tool this hard (N) and it does not give (needs joint efforts "
+             "in the robot state; default off; env LFD_EXECUTOR_CONTACT_FORCE_N)",
+    )  # fmt: skip
+    wrist = os.environ.get("LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S")
+    parser.add_argument(
+        "--wrist-roll-speed", type=float, default=float(wrist) if wrist else None, metavar="RAD_S",
+        help="the skills' speed limit of the wrist roll (default: every joint's 1 rad/s; at most the URDF's 3.6; "
+             "env LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S)",
+    )  # fmt: skip
     add_bus_args(parser)
     args = parser.parse_args()
     setup_logging(args)
-    skill = SkillConfig(contact_stop=ContactStopConfig(enabled=args.contact_stop))
+    try:
+        skill = SkillConfig(
+            contact_stop=ContactStopConfig(enabled=args.contact_stop, force_n=args.contact_force),
+            safety=SkillSafetyConfig(max_wrist_roll_speed_rad_s=args.wrist_roll_speed),
+        )
+    except ValidationError as exc:
+        raise SystemExit(f"executor: bad settings: {exc.errors()[0]['loc'][0]}: {exc.errors()[0]['msg']}") from None
     try:
         main(ExecutorConfig(bus=bus_config_from_args(args), skill=skill))
     except BusError as exc:

@@ -71,6 +71,17 @@ class SkillAlreadyDone(SkillError):
 # --------------------------------------------------------------------------- inputs
 
 
+def arm_joint_efforts(state: RobotState, arm: Arm) -> np.ndarray | None:
+    """(7,) measured drive efforts (Nm) of ``arm`` in kinematic order; None when the state has none."""
+    if state.joint_efforts_nm is None or len(state.joint_efforts_nm) != len(state.joint_names):
+        return None
+    index = {name: i for i, name in enumerate(state.joint_names)}
+    if any(name not in index for name in ARM_JOINTS[arm]):
+        return None
+    tau = np.array([state.joint_efforts_nm[index[name]] for name in ARM_JOINTS[arm]], dtype=float)
+    return tau if np.all(np.isfinite(tau)) else None
+
+
 def arm_joint_positions(state: RobotState, arm: Arm) -> np.ndarray:
     """(7,) measured angles (rad) of ``arm`` in kinematic order, from a robot state."""
     index = {name: i for i, name in enumerate(state.joint_names)}
@@ -263,18 +274,19 @@ def interpolate_to_ticks(
     gripper_m: np.ndarray,
     *,
     period_s: float,
-    max_speed_rad_s: float,
+    max_speed_rad_s: float | np.ndarray,
     lower_rad: np.ndarray,
     upper_rad: np.ndarray,
 ) -> TickTrajectory:
     """Clamped cubic spline through the plan's joints (K, 7) at times (K,) s, sampled every
-    ``period_s``, slowed down uniformly so no joint exceeds ``max_speed_rad_s``; gripper (K,)
+    ``period_s``, slowed down uniformly so no joint exceeds ``max_speed_rad_s`` (one limit, or
+    (7,) per joint); gripper (K,)
     on the same time base (clipped to the gripper's range); joints clipped to their limits."""
     spline = CubicSpline(times_s, joints, axis=0, bc_type="clamped")
     # The spline's speed peaks between knots; sample it finely to find the peak.
     dense = np.linspace(times_s[0], times_s[-1], max(200, 20 * times_s.shape[0]))
-    peak = float(np.max(np.abs(spline(dense, 1)))) if times_s.shape[0] > 1 else 0.0
-    scale = max(1.0, peak / max_speed_rad_s * 1.02)
+    peak = float(np.max(np.abs(spline(dense, 1)) / max_speed_rad_s)) if times_s.shape[0] > 1 else 0.0  # of the limit
+    scale = max(1.0, peak * 1.02)
     if scale > 1.0:
         spline = CubicSpline(times_s * scale, joints, axis=0, bc_type="clamped")
     end_s = float(times_s[-1] * scale)
@@ -316,6 +328,9 @@ class SkillPlan:
     #: (N, 3) the tool position (torso frame) each tick's command puts the arm at, for the guarded
     #: move (``config.contact_stop``); None when it is off
     tool_positions_m: np.ndarray | None = None
+    #: (N, 3, 7) the tool force (torso frame, N) the arm's joint efforts exert, at each tick's
+    #: command (the force rows of pinv(J^T)); None unless the guard watches the force
+    tool_force_from_efforts: np.ndarray | None = None
 
     @property
     def n_ticks(self) -> int:
@@ -392,16 +407,18 @@ def plan_skill(
         joints,
         np.maximum(poses[:, 7] - config.gripper_squeeze_m, 0.0),
         period_s=period_ns * 1e-9,
-        max_speed_rad_s=safety.max_joint_speed_rad_s,
+        max_speed_rad_s=safety.joint_speed_limits_rad_s(),
         lower_rad=arm_kin.lower_rad,
         upper_rad=arm_kin.upper_rad,
     )
     if not (np.all(np.isfinite(ticks.positions_rad)) and np.all(np.isfinite(ticks.gripper_m))):
         raise SkillRefused("interpolated joint trajectory is not finite")
     misses = int(np.count_nonzero(~hit))
-    tool_positions = None
+    tool_positions = force_maps = None
     if config.contact_stop.enabled:
         tool_positions = np.array([arm_kin.torso_from_tool(q)[:3, 3] for q in ticks.positions_rad])
+        if config.contact_stop.force_n is not None:
+            force_maps = np.array([np.linalg.pinv(arm_kin.jacobian(q).T)[:3] for q in ticks.positions_rad])
     log.info(
         "skill %s (%s arm, frame %s): %d plan samples, %d IK misses, %.2f s at %.2fx slow-down, peak %.2f rad/s",
         request.request_id, request.arm, request.frame, poses.shape[0], misses,
@@ -420,6 +437,7 @@ def plan_skill(
         period_ns=period_ns,
         commands=ticks,
         tool_positions_m=tool_positions,
+        tool_force_from_efforts=force_maps,
     )
 
 
@@ -464,7 +482,11 @@ class SkillRunner:
     _last_rad: np.ndarray | None = None
     _last_gripper_m: float | None = None
     _last_tool_m: np.ndarray | None = None
+    _last_tool_velocity_m_s: np.ndarray | None = None
+    _start_tool_m: np.ndarray | None = None
+    _force_armed: bool = False
     _stalled_ticks: int = 0
+    _pushed_ticks: int = 0
 
     def _blocked(self, state: RobotState, applied_tick: int | None) -> str:
         """'' or, when the guarded move finds the arm blocked on this state (``applied_tick``:
@@ -475,14 +497,46 @@ class SkillRunner:
         arm_state = state.left if self.plan.arm == "left" else state.right
         tool = np.asarray(arm_state.torso_from_tool.position.as_list(), dtype=float)
         previous, self._last_tool_m = self._last_tool_m, tool
+        if self._start_tool_m is None:
+            self._start_tool_m = tool
+        self._force_armed = self._force_armed or float(np.linalg.norm(tool - self._start_tool_m)) >= guard.force_after_m
         if applied_tick is None or previous is None:
             return ""
-        lag_m = float(np.linalg.norm(self.plan.tool_positions_m[applied_tick] - tool))
-        speed_m_s = float(np.linalg.norm(tool - previous)) / (self.plan.period_ns * 1e-9)
+        period_s = self.plan.period_ns * 1e-9
+        commanded = self.plan.tool_positions_m[applied_tick]
+        lag_m = float(np.linalg.norm(commanded - tool))
+        velocity = (tool - previous) / period_s
+        previous_velocity, self._last_tool_velocity_m_s = self._last_tool_velocity_m_s, velocity
+        speed_m_s = float(np.linalg.norm(velocity))
         self._stalled_ticks = self._stalled_ticks + 1 if lag_m > guard.lag_m and speed_m_s < guard.stalled_speed_m_s else 0
-        if self._stalled_ticks < guard.ticks:
-            return ""
-        return f"stopped at contact: the tool stalled {lag_m * 1e3:.1f} mm short of its command at {self.progress:.0%} of the plan"
+        if self._stalled_ticks >= guard.ticks:
+            return f"stopped at contact: the tool stalled {lag_m * 1e3:.1f} mm short of its command at {self.progress:.0%} of the plan"
+        push_n = self._push_n(state, applied_tick, tool, velocity, previous_velocity)
+        self._pushed_ticks = self._pushed_ticks + 1 if push_n is not None and push_n > guard.force_n else 0
+        if self._pushed_ticks >= guard.force_ticks:
+            return f"stopped at contact: the arm pushed {push_n:.0f} N and the tool did not give, at {self.progress:.0%} of the plan"
+        return ""
+
+    def _push_n(self, state: RobotState, tick: int, tool: np.ndarray, velocity: np.ndarray, previous_velocity: np.ndarray | None) -> float | None:
+        """How hard (N) the drives push the tool along its commanded motion while it does not
+        speed up along it (None when that is not the case, or cannot be told)."""
+        maps = self.plan.tool_force_from_efforts
+        if self.config.contact_stop.force_n is None or maps is None or previous_velocity is None or not self._force_armed:
+            return None
+        efforts = arm_joint_efforts(state, self.plan.arm)
+        if efforts is None:
+            return None
+        positions = self.plan.tool_positions_m
+        motion = positions[tick] - positions[max(tick - 1, 0)]
+        if np.linalg.norm(motion) < 1e-5:  # the command stands still (it has arrived): towards it
+            motion = positions[tick] - tool
+        norm = float(np.linalg.norm(motion))
+        if norm < 1e-4:
+            return None
+        along = motion / norm
+        accel_m_s2 = float((velocity - previous_velocity) @ along) / (self.plan.period_ns * 1e-9)
+        push_n = float((maps[tick] @ efforts) @ along)
+        return push_n if accel_m_s2 <= self.config.contact_stop.speeding_up_m_s2 else None
 
     def __post_init__(self) -> None:
         self._last_rad = self.plan.commands.positions_rad[0].copy()
@@ -559,7 +613,7 @@ class SkillRunner:
         if self.phase == "executing":
             target = cmds.positions_rad[self._next]
             # Last guard on the speed limit (the trajectory already respects it).
-            max_step = self.config.safety.max_joint_speed_rad_s * self.plan.period_ns * 1e-9 * 1.05
+            max_step = self.config.safety.joint_speed_limits_rad_s() * self.plan.period_ns * 1e-9 * 1.05
             step = np.clip(target - self._last_rad, -max_step, max_step)
             if not np.allclose(step, target - self._last_rad):
                 log.warning("skill %s: command step clipped to the joint speed limit", self.plan.request_id)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from services.executor.dmp import DmpConfig, PoseDmpConfig
@@ -89,6 +90,18 @@ class SkillSafetyConfig(BaseModel):
     max_joint_speed_rad_s: float = Field(
         default=1.0, gt=0, description="every joint's commanded speed stays below this: the plan is slowed down uniformly to fit"
     )
+    max_wrist_roll_speed_rad_s: float | None = Field(
+        default=None, gt=0, le=3.6,
+        description="the wrist roll's own limit (None: max_joint_speed_rad_s): the joint that only turns the gripper, as a screw's "
+        "turn does (the PR2's URDF allows 3.6 rad/s); a screwing skill demonstrated at 2-4 rad/s is otherwise slowed 3-6 times",
+    )
+
+    def joint_speed_limits_rad_s(self) -> np.ndarray:
+        """(7,) each arm joint's commanded speed limit, in kinematic order (the wrist roll last)."""
+        limits = np.full(7, self.max_joint_speed_rad_s)
+        if self.max_wrist_roll_speed_rad_s is not None:
+            limits[6] = self.max_wrist_roll_speed_rad_s
+        return limits
     unframed_goal: Literal["unchanged", "refuse"] = Field(
         default="unchanged",
         description=(
@@ -104,7 +117,13 @@ class ContactStopConfig(BaseModel):
     Blocked: the measured tool has been more than ``lag_m`` from where the applied command puts
     it (forward kinematics) while moving slower than ``stalled_speed_m_s``, for ``ticks``
     consecutive control ticks. A moving arm that lags its command (a fast move) is not blocked;
-    an arm pressed against the table, its command going on into it, is. The skill then holds
+    an arm pressed against the table, its command going on into it, is. With ``force_n`` set
+    (and joint efforts in the robot state), also blocked when, for ``force_ticks`` consecutive
+    ticks, the drives push the tool along its commanded motion harder than ``force_n`` (the
+    efforts through the Jacobian at the command) while the tool does not speed up along it:
+    a free arm pushed forward accelerates, so a push that does not is resisted. That stops a
+    press at the touch, before a held object slides in the fingers (the stall above comes only
+    once it has slid as far as it goes). The skill then holds
     the measured joints and ends ``done`` ("stopped at contact"), so the next decision is taken
     where the arm stopped; without it the command runs on into the obstacle and the drives push
     until the settle timeout (a held peg slides and tilts in the fingers)."""
@@ -115,6 +134,16 @@ class ContactStopConfig(BaseModel):
     lag_m: float = Field(default=0.005, gt=0, description="the measured tool this far from the commanded one ...")
     stalled_speed_m_s: float = Field(default=0.01, gt=0, description="... while it moves slower than this ...")
     ticks: int = Field(default=5, ge=1, description="... for this many consecutive control ticks: blocked")
+    force_n: float | None = Field(
+        default=None, gt=0, description="blocked too when the drives push the tool along its motion harder than this (N) ...",
+    )
+    force_ticks: int = Field(default=2, ge=1, description="... while it does not speed up along it, for this many ticks")
+    speeding_up_m_s2: float = Field(default=1.0, gt=0, description="the tool speeds up when its acceleration along the motion is above this")
+    force_after_m: float = Field(
+        default=0.005, ge=0,
+        description="the force guard watches once the tool has moved this far from where the skill started: a skill that "
+        "starts in contact (a back-off from the table top) first has to leave it, and its first push is not a new touch",
+    )
 
 
 class SkillConfig(BaseModel):

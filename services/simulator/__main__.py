@@ -92,6 +92,9 @@ if __name__ == "__main__":
     squeeze = os.environ.get("LFD_SIM_GRIPPER_SQUEEZE_RAD")
     parser.add_argument("--gripper-squeeze-rad", type=float, default=float(squeeze) if squeeze else None,
                         help="grip force: how far past the measured finger angle a closing gripper is driven (default 0.003; env LFD_SIM_GRIPPER_SQUEEZE_RAD)")
+    stiffness = os.environ.get("LFD_SIM_ARM_STIFFNESS_SCALE")
+    parser.add_argument("--arm-stiffness-scale", type=float, default=float(stiffness) if stiffness else None,
+                        help="the arms' joint stiffness times this, damping times its square root (default 1; env LFD_SIM_ARM_STIFFNESS_SCALE)")
     parser.add_argument("--lockstep-resend", type=float, default=0.5, help="lockstep: re-announce the clock after this many wall seconds without an answer")
     args = parser.parse_args()
     setup_logging(args)
@@ -110,6 +113,7 @@ if __name__ == "__main__":
             ground_truth_rate_hz=ground_truth_rate,
             lockstep_resend_s=args.lockstep_resend,
             gripper_squeeze_rad=args.gripper_squeeze_rad,
+            arm_stiffness_scale=args.arm_stiffness_scale,
         )
     except ValidationError as exc:
         raise SystemExit(f"simulator: bad settings: {exc.errors()[0]['loc'][0]}: {exc.errors()[0]['msg']}") from None

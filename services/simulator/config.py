@@ -26,6 +26,11 @@ class SimulatorConfig(BaseModel):
         default=None, gt=0, le=0.05,
         description="how far past the measured finger angle a closing gripper is driven (its grip force); None: sim.config's 0.003",
     )
+    arm_stiffness_scale: float | None = Field(
+        default=None, gt=0, le=10,
+        description="the arms' joint stiffness times this (damping times its square root, the same damping ratio); a soft arm "
+        "presses less hard when blocked (the real PR2's arm gains are about a tenth of sim.config's); None: sim.config's gains",
+    )
     camera_rate_hz: float = Field(default=5.0, ge=0, description="head camera frames per second of sim time (0: off)")
     color_encoding: Literal["png", "jpeg"] = Field(default="png", description="png is lossless (marker corners stay sharp)")
     ground_truth_rate_hz: float = Field(default=5.0, ge=0, description="evaluation topic rate, per second of sim time (0: off)")

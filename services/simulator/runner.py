@@ -65,6 +65,9 @@ class SimulatorRunner:
             world_config = WorldConfig()
             if cfg.gripper_squeeze_rad is not None:
                 world_config = replace(world_config, robot=replace(world_config.robot, gripper_squeeze_rad=cfg.gripper_squeeze_rad))
+            if cfg.arm_stiffness_scale is not None:
+                arm_gains = world_config.robot.arm_gains.scaled(cfg.arm_stiffness_scale)
+                world_config = replace(world_config, robot=replace(world_config.robot, arm_gains=arm_gains))
             world = World(world_config, camera=CameraConfig() if cfg.camera_rate_hz > 0 else None)
         self.core = SimulatorCore(
             world,

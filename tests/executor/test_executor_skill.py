@@ -412,3 +412,132 @@ def test_a_fast_move_that_lags_its_command_is_not_taken_for_contact(kin):
         robot.step()
     assert max(lags) > 0.005, "it did lag by more than the guard's distance"
     assert last.state == "done" and not last.detail.startswith("stopped at contact"), last.detail
+
+
+class EffortRobot(BlockedRobot):
+    """A BlockedRobot that reports its left arm's drive efforts. ``law`` 'drive': an overdamped
+    joint drive, stiffness * (target - q) - damping * qdot with the damping that makes a free
+    arm's effort zero (a blocked arm's is its spring); 'inertia': a free arm whose efforts are
+    J^T (mass * its tool's acceleration), nothing resisting it."""
+
+    def __init__(self, kin: Pr2Kinematics, floor_z: float, *, law: str = "drive", stiffness: float = 1e4, mass_kg: float = 5.0) -> None:
+        super().__init__(kin, floor_z)
+        self.law, self.stiffness, self.mass_kg = law, stiffness, mass_kg
+        self.qdot = np.zeros(7)
+        self.tools = [self.tool("left")[:3, 3]] * 3
+
+    def step(self) -> None:
+        before = self.q["left"].copy()
+        super().step()
+        self.qdot = (self.q["left"] - before) / (PERIOD_NS * 1e-9)
+        self.tools = [*self.tools[1:], self.tool("left")[:3, 3]]
+
+    def efforts(self) -> np.ndarray:
+        if self.law == "drive":
+            damping = self.stiffness * PERIOD_NS * 1e-9 / self.gain
+            return self.stiffness * (self.target["left"] - self.q["left"]) - damping * self.qdot
+        dt = PERIOD_NS * 1e-9
+        accel = (self.tools[2] - 2 * self.tools[1] + self.tools[0]) / dt**2
+        return self.kin["left"].jacobian(self.q["left"])[:3].T @ (self.mass_kg * accel)
+
+    def state(self) -> m.RobotState:
+        return super().state().model_copy(update={"joint_efforts_nm": [*self.efforts(), *[0.0] * 7]})
+
+
+def _guarded(force_n: float | None, **settings) -> SkillConfig:
+    from services.executor.skill_config import ContactStopConfig
+
+    return SkillConfig(contact_stop=ContactStopConfig(enabled=True, force_n=force_n, **settings))
+
+
+def test_the_force_guard_stops_a_press_at_the_touch_before_the_stall_guard(kin):
+    times, traj = reach_exemplar(kin, offset_m=(0.0, 0.0, -0.08))  # straight down 8 cm
+    touch_z = float(traj[0, 2]) - 0.03
+    stops = {}
+    for force_n in (None, 20.0):
+        robot = EffortRobot(kin, floor_z=touch_z)
+        plan = plan_skill(request(times, traj), robot.state(), kinematics=kin, config=_guarded(force_n))
+        assert (plan.tool_force_from_efforts is not None) == (force_n is not None)
+        runner = SkillRunner(plan, _guarded(force_n))
+        commands, statuses = run(runner, robot)
+        assert statuses[-1].state == "done" and statuses[-1].detail.startswith("stopped at contact"), statuses[-1].detail
+        assert commands[-1].source == "hold"
+        np.testing.assert_allclose(commands[-1].joint_positions_rad, robot.q["left"], atol=1e-9)
+        # how far the command had run on past the touch when the arm was held: what a held object is pushed with
+        overrun_m = touch_z - kin.torso_from_tool("left", np.asarray(commands[-2].joint_positions_rad))[2, 3]
+        stops[force_n] = (statuses[-1].detail, overrun_m)
+    assert "stalled" in stops[None][0] and "pushed" in stops[20.0][0], stops
+    assert stops[20.0][1] < 0.003 < stops[None][1], f"the force guard holds within a few mm of the touch: {stops}"
+
+
+def test_the_force_guard_leaves_a_free_move_alone_and_needs_efforts(kin):
+    times, traj = reach_exemplar(kin, offset_m=(0.0, 0.0, -0.08))
+    # free descents (the floor far below): an overdamped drive, and an arm whose efforts are its inertia's (they push it
+    # forward while it speeds up and brake it as it slows down; a push that does not speed it up is a block)
+    fast_times, fast = reach_exemplar(kin, offset_m=(0.0, 0.0, -0.08), duration_s=0.6, n=7)
+    for law in ("drive", "inertia"):
+        robot = EffortRobot(kin, floor_z=-10.0, law=law, mass_kg=20.0)
+        guarded = _guarded(10.0, speeding_up_m_s2=0.1)  # a 20 kg arm at 0.1 m/s2 is pushed with 2 N
+        plan = plan_skill(request(fast_times, fast), robot.state(), kinematics=kin, config=guarded)
+        pushes = []
+        runner = SkillRunner(plan, guarded)
+        for _ in range(2000):
+            if runner.finished:
+                break
+            tick = runner.on_state(robot.state())
+            pushes.append(float(np.linalg.norm(plan.tool_force_from_efforts[min(runner._next - 1, plan.n_ticks - 1)] @ robot.efforts())))
+            if tick.command is not None:
+                robot.apply(tick.command)
+            if tick.status is not None:
+                last = tick.status
+            robot.step()
+        assert last.state == "done" and last.detail.startswith("settled"), (law, last.detail)
+        if law == "inertia":
+            assert max(pushes) > 20.0, "its drives did push it (and brake it) harder than the guard's force"
+    # a robot state without efforts: the stall guard alone
+    robot = BlockedRobot(kin, floor_z=float(traj[0, 2]) - 0.03)
+    plan = plan_skill(request(times, traj), robot.state(), kinematics=kin, config=_guarded(20.0))
+    commands, statuses = run(SkillRunner(plan, _guarded(20.0)), robot)
+    assert "stalled" in statuses[-1].detail, statuses[-1].detail
+
+
+def test_the_wrist_roll_may_have_its_own_speed_limit():
+    """A screw's turn: the wrist roll turns 3 rad in 1 s while the shoulder moves 0.3 rad."""
+    from services.executor.skill import interpolate_to_ticks
+    from services.executor.skill_config import SkillSafetyConfig
+
+    times = np.linspace(0.0, 1.0, 11)
+    s = (1.0 - np.cos(np.pi * times)) / 2.0
+    joints = np.zeros((11, 7))
+    joints[:, 0], joints[:, 6] = 0.3 * s, 3.0 * s
+    lower, upper = np.full(7, -10.0), np.full(7, 10.0)
+    plans = {}
+    for wrist in (None, 3.0):
+        limits = SkillSafetyConfig(max_wrist_roll_speed_rad_s=wrist).joint_speed_limits_rad_s()
+        assert limits[:6].tolist() == [1.0] * 6 and limits[6] == (1.0 if wrist is None else 3.0)
+        ticks = interpolate_to_ticks(times, joints, np.full(11, 0.08), period_s=0.01, max_speed_rad_s=limits, lower_rad=lower, upper_rad=upper)
+        speeds = np.abs(np.diff(ticks.positions_rad, axis=0)).max(axis=0) / 0.01
+        assert np.all(speeds <= limits * 1.001), (wrist, speeds)
+        plans[wrist] = ticks
+    # pi/2 * 3 = 4.7 rad/s at the peak: 4.8x slower under the 1 rad/s limit, 1.6x under 3 rad/s
+    assert plans[None].time_scale == pytest.approx(4.8, rel=0.05) and plans[3.0].time_scale == pytest.approx(1.6, rel=0.05)
+    with pytest.raises(ValueError):
+        SkillSafetyConfig(max_wrist_roll_speed_rad_s=5.0)  # beyond the URDF's 3.6 rad/s
+
+
+def test_a_skill_that_starts_pressed_on_the_table_backs_off_under_the_force_guard(kin):
+    """A back-off after a missed insertion starts where the press ended, on the table top, and
+    its first samples still push down a little: the force guard waits until the tool has moved
+    5 mm (without that wait it stopped such skills at 3% of their plan in a peg-in-hole run)."""
+    times, traj = reach_exemplar(kin, offset_m=(0.0, 0.0, 0.05), duration_s=2.0, n=21)  # up 5 cm ...
+    traj[:, 2] -= 0.003 * np.sin(np.pi * np.clip(times / 0.6, 0.0, 1.0))  # ... after dipping 3 mm in its first 0.6 s
+    robot = EffortRobot(kin, floor_z=float(traj[0, 2]) - 1e-4)  # the tool starts on the table
+    plan = plan_skill(request(times, traj), robot.state(), kinematics=kin, config=_guarded(20.0))
+    commands, statuses = run(SkillRunner(plan, _guarded(20.0)), robot)
+    assert statuses[-1].detail.startswith("settled"), statuses[-1].detail
+    assert robot.tool("left")[2, 3] == pytest.approx(traj[-1, 2], abs=1e-3)
+    # the same with the guard watching from the first tick: stopped where it started
+    robot = EffortRobot(kin, floor_z=float(traj[0, 2]) - 1e-4)
+    eager = _guarded(20.0, force_after_m=0.0)
+    commands, statuses = run(SkillRunner(plan_skill(request(times, traj), robot.state(), kinematics=kin, config=eager), eager), robot)
+    assert "pushed" in statuses[-1].detail, statuses[-1].detail

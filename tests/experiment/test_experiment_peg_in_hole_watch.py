@@ -123,8 +123,11 @@ def test_the_experiments_settings_reach_the_services_through_their_environment()
     parser = argparse.ArgumentParser()
     peg_in_hole.register(parser)
     env = peg_in_hole.service_env(parser.parse_args([]))
-    assert env == {"LFD_PLANNER_CLASSIFIER_FRAME": "node", "LFD_EXECUTOR_CONTACT_STOP": "1", "LFD_SIM_GRIPPER_SQUEEZE_RAD": ""}
-    args = parser.parse_args(["--classifier-frame", "torso", "--no-contact-stop", "--gripper-squeeze-rad", "0.01", "--retry-style", "fluid"])
+    assert env == {"LFD_PLANNER_CLASSIFIER_FRAME": "node", "LFD_EXECUTOR_CONTACT_STOP": "1", "LFD_EXECUTOR_CONTACT_FORCE_N": "",
+                   "LFD_SIM_GRIPPER_SQUEEZE_RAD": "", "LFD_SIM_ARM_STIFFNESS_SCALE": ""}  # fmt: skip
+    args = parser.parse_args(["--classifier-frame", "torso", "--no-contact-stop", "--gripper-squeeze-rad", "0.01", "--retry-style", "fluid",
+                              "--contact-force", "20", "--arm-stiffness-scale", "0.3"])  # fmt: skip
     env = peg_in_hole.service_env(args)
-    assert env == {"LFD_PLANNER_CLASSIFIER_FRAME": "torso", "LFD_EXECUTOR_CONTACT_STOP": "0", "LFD_SIM_GRIPPER_SQUEEZE_RAD": "0.01"}
+    assert env == {"LFD_PLANNER_CLASSIFIER_FRAME": "torso", "LFD_EXECUTOR_CONTACT_STOP": "0", "LFD_EXECUTOR_CONTACT_FORCE_N": "20",
+                   "LFD_SIM_GRIPPER_SQUEEZE_RAD": "0.01", "LFD_SIM_ARM_STIFFNESS_SCALE": "0.3"}  # fmt: skip
     assert args.retry_style == "fluid"

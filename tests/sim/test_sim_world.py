@@ -90,3 +90,41 @@ def test_bad_use_raises_world_errors(physics_world):
     with pytest.raises(WorldError):
         physics_world.render()  # built without a camera
     assert issubclass(WorldError, SimError)
+
+
+def test_joint_efforts_are_the_drives_and_show_an_arm_pressing_on_the_table(physics_world, kinematics):
+    from sim.teachers.pick_place import top_down_pose
+
+    config = physics_world.reset("peg-in-hole", config="demo-1")
+    surface_z = float(config.pose("hole")[2, 3])
+    spot = config.pose("hole")[:3, 3] + [0.0, 0.08, 0.0]  # bare table top beside the hole
+    gains = physics_world.config.robot.arm_gains
+    forces = {}
+    for name, height_m in (("in the air", 0.06), ("pressing", -0.03)):
+        target = top_down_pose(np.array([spot[0], spot[1], surface_z + height_m]), 0.0)
+        result = kinematics.solve_ik("left", target, seed_rad=HOME_ARM_RAD["left"])
+        assert result.success
+        physics_world.step(JointTargets.for_arm("left", result.joint_positions_rad), ticks=300)
+        state = physics_world.robot_state()
+        index = [physics_world.joint_names.index(n) for n in ARM_JOINTS["left"]]
+        q, qd = state.joint_positions_rad[index], state.joint_velocities_rad_s[index]
+        tau = state.joint_efforts_nm[index]
+        expected = gains.stiffness * (physics_world.robot.joint_targets()[index] - q) - gains.damping * qd
+        np.testing.assert_allclose(tau, expected, rtol=1e-4, atol=1e-3)  # PhysX keeps the drive properties in float32
+        forces[name] = np.linalg.pinv(kinematics["left"].jacobian(q).T)[:3] @ tau
+    assert np.linalg.norm(forces["in the air"]) < 2.0, forces
+    assert forces["pressing"][2] < -50.0 and abs(forces["pressing"][2]) > 5 * np.linalg.norm(forces["pressing"][:2]), forces
+
+
+def test_scaled_drive_gains_keep_the_damping_ratio():
+    from sim.config import DriveGains
+
+    soft = DriveGains(stiffness=1e4, damping=200.0).scaled(0.25)
+    assert soft == DriveGains(stiffness=2500.0, damping=100.0)  # damping / sqrt(stiffness) unchanged
+    from pydantic import ValidationError
+
+    from services.simulator.config import SimulatorConfig
+
+    assert SimulatorConfig(arm_stiffness_scale=0.3).arm_stiffness_scale == 0.3
+    with pytest.raises(ValidationError):
+        SimulatorConfig(arm_stiffness_scale=0.0)

@@ -24,7 +24,7 @@ trial without assists, since an assist comes only where a skill ended short), th
 path the planner chose, and when it failed the ``reason``: ``a loop`` (the planner's step or
 no-progress limit), ``a missed grasp`` / ``out of reach`` (the watcher's verdict), ``a failed
 insertion`` (the leg was held, the task not done), ``misclassification`` (the planner reached
-its end node with the leg never held) or the planner's own words), ``successes``,
+its end node with the leg never held), ``timed out`` (the trial's time-out stopped the replay) or the planner's own words), ``successes``,
 ``strict_successes`` and ``assists_per_success`` (the paper's Table 1 column); the
 corrections collected (``corrections``); the automata as ``lfd fsa build`` writes them under
 ``<out>/<method>/`` (``fsa``). Exit 0 when every trial succeeded.
@@ -51,8 +51,18 @@ def register(parser: argparse.ArgumentParser) -> None:
     add_common_args(parser, trials=10)
     parser.add_argument("--demos", type=int, default=8, help="demonstrations, in the task's demonstration configurations")
     parser.add_argument("--methods", type=_methods, default=list(METHODS), metavar="M[,M...]", help=f"sequencing methods ({', '.join(METHODS)})")
+    parser.add_argument(
+        "--wrist-roll-speed", type=float, default=3.0, metavar="RAD_S",
+        help="the executor's speed limit of the wrist roll (default 3 rad/s, the URDF's 3.6 less a margin; the other joints keep "
+             "1 rad/s): the screwing is a wrist turn the teacher makes at 2-4 rad/s, and at 1 rad/s its replay took 54-106 s",
+    )  # fmt: skip
     parser.add_argument("--corrections-in", type=_names, default=["far-1", "difficult-angle-1"], metavar="C[,C...]",
                         help="contingency configurations fsa-split replays for the correction teacher to correct")  # fmt: skip
+
+
+def service_env(args: argparse.Namespace) -> dict[str, str]:
+    """The executor's wrist-roll speed limit (``--wrist-roll-speed``)."""
+    return {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": f"{args.wrist_roll_speed:g}"}
 
 
 def _names(text: str) -> list[str]:
@@ -89,6 +99,8 @@ def failure_reason(outcome) -> str:
     detail = outcome.detail
     if "no progress" in detail or "step limit" in detail:
         return "a loop"
+    if detail.startswith("timed out"):
+        return "timed out"  # the trial's time-out stopped a replay still going (a slow skill, or a loop the limits did not catch)
     if outcome.verdict is not None:
         return {"missed grasp": "a missed grasp", "stopped short": "out of reach", "gave up": detail or "the planner gave up"}[
             outcome.verdict.contingency]  # fmt: skip
@@ -130,6 +142,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     task = make_task(TASK)
     demo_names = list(task.configuration_sets()["demo"][: args.demos])
     result["task"] = TASK
+    result["wrist_roll_speed_rad_s"] = args.wrist_roll_speed
     h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result)
     print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
     seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=3600.0)

@@ -88,9 +88,19 @@ def register(parser: argparse.ArgumentParser) -> None:
              "teacher does, instead of driving the held peg into the table (it slides and tilts in the fingers)",
     )  # fmt: skip
     parser.add_argument(
+        "--contact-force", type=float, default=None, metavar="N",
+        help="the guarded moves also stop a press this hard (N) that the tool does not give to (the robot state's joint "
+             "efforts through the Jacobian), at the touch instead of once the peg has slid in the fingers (default off)",
+    )  # fmt: skip
+    parser.add_argument(
         "--gripper-squeeze-rad", type=float, default=None,
         help="the simulator's grip force (how far past the measured finger angle a closing gripper is driven; default the "
              "simulator's 0.003 rad, about 20 N per pad)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--arm-stiffness-scale", type=float, default=None,
+        help="the simulator's arm joint stiffness times this (damping times its square root; default 1): a softer arm pushes "
+             "a blocked peg less hard, so the guarded move stops it before it slides in the fingers",
     )  # fmt: skip
     parser.add_argument(
         "--classifier-frame", choices=("node", "torso"), default="node",
@@ -101,9 +111,12 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def service_env(args: argparse.Namespace) -> dict[str, str]:
     """The planner's classifier frame (``--classifier-frame``), the executor's guarded moves
-    (``--contact-stop``) and the simulator's grip (``--gripper-squeeze-rad``)."""
+    (``--contact-stop``, ``--contact-force``), the simulator's grip (``--gripper-squeeze-rad``)
+    and arm stiffness (``--arm-stiffness-scale``)."""
     env = {"LFD_PLANNER_CLASSIFIER_FRAME": args.classifier_frame, "LFD_EXECUTOR_CONTACT_STOP": "1" if args.contact_stop else "0"}
     env["LFD_SIM_GRIPPER_SQUEEZE_RAD"] = "" if args.gripper_squeeze_rad is None else f"{args.gripper_squeeze_rad:g}"
+    env["LFD_EXECUTOR_CONTACT_FORCE_N"] = "" if args.contact_force is None else f"{args.contact_force:g}"
+    env["LFD_SIM_ARM_STIFFNESS_SCALE"] = "" if args.arm_stiffness_scale is None else f"{args.arm_stiffness_scale:g}"
     return env
 
 
@@ -256,6 +269,8 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     result["classifier_frame"] = args.classifier_frame
     result["contact_stop"] = bool(args.contact_stop)
     result["gripper_squeeze_rad"] = args.gripper_squeeze_rad
+    result["arm_stiffness_scale"] = args.arm_stiffness_scale
+    result["contact_force_n"] = args.contact_force
     result["missed_insertions"] = {name: int(task.configuration(name).params["missed_insertions"]) for name in demo_names}
     result["retry_style"] = args.retry_style
     phases = h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result, teacher_params={"retry_style": args.retry_style})

@@ -72,11 +72,13 @@ def watched_replay(
     for _topic, msg in h._messages(h.results, "during a watched replay"):
         if isinstance(msg, m.PlannerStatus) and msg.stamp_ns >= event.stamp_ns and msg.state in ("done", "failed", "stopped"):
             if teacher is None and over_ns is None:
-                over_ns, out.detail = msg.stamp_ns, f"{msg.state}: {msg.detail}"
-                if msg.state == "done" or not correct:
-                    end_ns = msg.stamp_ns
-                else:  # it gave up: the person takes over at the next state, unless the leg is held already
-                    watcher.planner_gave_up(msg.stamp_ns, msg.detail)
+                over_ns = msg.stamp_ns
+                if end_ns is None:  # (a replay stopped because the trial timed out keeps that as its detail)
+                    out.detail = f"{msg.state}: {msg.detail}"
+                    if msg.state == "done" or not correct:
+                        end_ns = msg.stamp_ns
+                    else:  # it gave up: the person takes over at the next state, unless the leg is held already
+                        watcher.planner_gave_up(msg.stamp_ns, msg.detail)
         elif isinstance(msg, m.RobotState) and msg.stamp_ns >= event.stamp_ns:
             if end_ns is None and (msg.stamp_ns - event.stamp_ns) * 1e-9 > timeout_s:
                 out.detail = out.detail or f"timed out after {timeout_s:.0f} s"
