@@ -239,18 +239,24 @@ def unwrap_path(joints: np.ndarray, continuous_mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def check_joint_steps(joints: np.ndarray, safety: SkillSafetyConfig) -> None:
+def check_joint_steps(joints: np.ndarray, safety: SkillSafetyConfig, tool_turn_rad: np.ndarray | None = None) -> None:
     """Refuse a path in which some joint moves more than ``max_plan_joint_step_rad`` between two
-    consecutive plan samples (a jump to another IK branch, not a motion)."""
+    consecutive plan samples (a jump to another IK branch, not a motion). ``tool_turn_rad``
+    (K-1,): how far the planned tool turns between the samples; the wrist roll, which turns the
+    tool about its own axis, may step that far (plus 0.1 rad): a fast screwing turn is a motion."""
     if joints.shape[0] < 2:
         return
     steps = np.abs(np.diff(joints, axis=0))
-    worst = float(steps.max())
-    if worst > safety.max_plan_joint_step_rad:
-        k, j = np.unravel_index(int(np.argmax(steps)), steps.shape)
+    allowed = np.full(steps.shape, safety.max_plan_joint_step_rad)
+    if tool_turn_rad is not None:
+        allowed[:, 6] = np.maximum(allowed[:, 6], np.asarray(tool_turn_rad, dtype=float) + 0.1)
+    excess = steps - allowed
+    if float(excess.max()) > 0.0:
+        k, j = np.unravel_index(int(np.argmax(excess)), steps.shape)
+        worst = float(steps[k, j])
         raise SkillRefused(
             f"joint {j} would jump {worst:.2f} rad between plan samples {k} and {k + 1} "
-            f"(limit {safety.max_plan_joint_step_rad} rad): the IK changed branch"
+            f"(limit {float(allowed[k, j]):.2f} rad): the IK changed branch"
         )
 
 
@@ -400,7 +406,8 @@ def plan_skill(
         raise SkillRefused(f"goal unreachable: the closest IK solution is {errors[-1] * 1e3:.1f} mm off")
     arm_kin = kinematics[request.arm]
     joints = unwrap_path(fill_ik_gaps(joints, hit, safety), arm_kin.continuous_mask)
-    check_joint_steps(joints, safety)
+    rotations = Rotation.from_quat(poses[:, 3:7])
+    check_joint_steps(joints, safety, tool_turn_rad=(rotations[:-1].inv() * rotations[1:]).magnitude())
     period_ns = control_period_ns or config.control_period_ns
     ticks = interpolate_to_ticks(
         np.asarray(dmp_plan.times_s, dtype=float),

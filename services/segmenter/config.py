@@ -20,6 +20,11 @@ class FrameConfig(BaseModel):
         description="among equally large clusters of a segment in several frames, a later frame wins only when its cluster's "
         "spread (RMS distance to the mean, m) is smaller than an earlier one's by more than this",
     )  # fmt: skip
+    correction_nearest_m: float = Field(
+        default=0.15, ge=0,
+        description="a correction's segment that no cluster frames (a motion shown once: nothing to cluster with) is framed in "
+        "the object its end point is nearest to, when that is within this distance (m) of the object's origin, else the torso",
+    )  # fmt: skip
 
 
 class PreprocessConfig(BaseModel):

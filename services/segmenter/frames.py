@@ -61,6 +61,16 @@ def _clusters(points: np.ndarray, threshold: float) -> np.ndarray:
     return ids
 
 
+def nearest_object_frame(endpoint_in_frames: np.ndarray, frame_names: list[str], within_m: float) -> str:
+    """The frame of a segment shown only once (a correction's), which no cluster can give: the
+    object whose origin its end point (F, 3; in every frame, the torso first) is nearest to,
+    when within ``within_m``; else the torso (``frame_names[0]``)."""
+    distances = np.linalg.norm(np.asarray(endpoint_in_frames, float)[1:], axis=1)
+    if distances.shape[0] == 0 or float(distances.min()) > within_m:
+        return frame_names[0]
+    return frame_names[1 + int(np.argmin(distances))]
+
+
 def assign_frames(labels: np.ndarray, endpoints: np.ndarray, frame_names: list[str],
                   settings: FrameConfig = FrameConfig()) -> FrameAssignment:
     """Frame per segment.

@@ -23,7 +23,7 @@ from schemas.conversions import matrix_from_pose
 from services.segmenter.bparhmm import SamplerConfig, SegmentationResult, fit, segments_from_labels
 from services.segmenter.config import FrameConfig, PreprocessConfig, SegmenterConfig
 from services.segmenter.errors import InputDataError
-from services.segmenter.frames import NO_FRAME, assign_frames
+from services.segmenter.frames import NO_FRAME, assign_frames, nearest_object_frame
 from services.segmenter.library import SkillLibrary, library_from_result, segment_with_library
 from services.segmenter.preprocess import Normaliser, preprocess_demonstrations
 
@@ -138,6 +138,10 @@ def _arm_frames(demos, arm: str, per_demo_arm, object_frames, common: list[str],
         all_endpoints = np.concatenate([lib_ep, endpoints[:, new_cols]])
     fa = assign_frames(all_labels, all_endpoints, names, frames)
     assignments = {(d, arm, run[0]): frame for (d, run), frame in zip(keys, fa.frames[len(fa.frames) - len(keys):])}
+    for k, (d, run) in enumerate(keys):
+        # a correction shows its new motions once: no cluster can frame them (docs/algorithms.md 4)
+        if getattr(demos[d], "is_correction", False) and assignments[(d, arm, run[0])] == NO_FRAME:
+            assignments[(d, arm, run[0])] = nearest_object_frame(endpoints[k], frame_names, frames.correction_nearest_m)
     return assignments, keys, endpoints
 
 

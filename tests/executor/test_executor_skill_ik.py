@@ -124,3 +124,19 @@ def test_plan_starts_from_the_measured_continuous_joint_turn(kin):
     plan = plan_skill(_request(kin), _state(kin, q), kinematics=kin, config=SkillConfig())
     np.testing.assert_allclose(plan.commands.positions_rad[0], q)
     assert np.max(np.abs(np.diff(plan.commands.positions_rad, axis=0))) < 0.05, "no 2 pi jump to another turn"
+
+
+def test_a_fast_wrist_turn_is_a_motion_when_the_tool_turns_as_far():
+    """A screwing turn: the wrist roll steps 0.9 rad between two plan samples. Refused as a
+    branch change when the planned tool does not turn (or turns less), run when it turns as far."""
+    joints = np.zeros((3, 7))
+    joints[2, 6] = 0.9
+    safety = SkillSafetyConfig(max_plan_joint_step_rad=0.5)
+    check_joint_steps(joints, safety, tool_turn_rad=np.array([0.0, 0.9]))
+    with pytest.raises(SkillRefused, match="changed branch"):
+        check_joint_steps(joints, safety, tool_turn_rad=np.array([0.0, 0.3]))
+    with pytest.raises(SkillRefused, match="changed branch"):
+        check_joint_steps(joints, safety)
+    joints[2, 3] = 0.9  # the elbow does not turn the tool about its axis: still a jump
+    with pytest.raises(SkillRefused, match="joint 3"):
+        check_joint_steps(joints, safety, tool_turn_rad=np.array([0.0, 0.9]))

@@ -86,3 +86,42 @@ def test_a_tie_in_spread_stays_with_the_earlier_frame():
     # the margin is what decides: with none, rounding may go either way, never more than that
     b = assign_frames(labels, np.stack([in_block, home], axis=1), ["block", "torso"], FrameConfig(threshold_m=0.05))
     assert b.frames == ("block", "block"), "the earlier frame keeps a tie whichever it is"
+
+
+def test_a_segment_shown_once_is_framed_in_the_nearest_object_or_the_torso():
+    from services.segmenter.frames import nearest_object_frame
+
+    names = ["torso", "leg", "top"]
+    ends = np.array([[0.5, 0.1, 0.0], [0.02, 0.03, 0.0], [0.3, 0.0, 0.1]])  # 3.6 cm from the leg, 32 cm from the top
+    assert nearest_object_frame(ends, names, 0.15) == "leg"
+    assert nearest_object_frame(ends, names, 0.03) == "torso", "nothing near enough"
+    assert nearest_object_frame(ends[:1], names[:1], 0.15) == "torso", "no objects"
+
+
+def test_a_corrections_unclustered_segment_gets_the_nearest_objects_frame_and_a_demonstrations_does_not():
+    """The pipeline's frame pass: label 0 ends at the block in every demonstration (clustered:
+    the block's frame); label 1 is shown once, ending 2 cm beside the cup: unframed in a
+    demonstration, framed in the cup when its demonstration is a correction."""
+    from types import SimpleNamespace
+
+    from services.segmenter.pipeline import _arm_frames
+
+    rng = np.random.default_rng(2)
+    blocks = [np.array([0.6, 0.0, -0.1]) + rng.uniform(-0.1, 0.1, 3) * [1, 1, 0] for _ in range(3)]
+    cup = np.array([0.5, -0.3, -0.1])
+
+    def arm_path(block, last):
+        return [[*block, 0, 0, 0, 1, 0.08]] * 5 + [[*last, 0, 0, 0, 1, 0.08]] * 5
+
+    def run(is_correction):
+        demos = [SimpleNamespace(left=arm_path(b, b + [0.0, 0.2, 0.1]), is_correction=False) for b in blocks[:2]]
+        demos.append(SimpleNamespace(left=arm_path(blocks[2], cup + [0.02, 0.0, 0.0]), is_correction=is_correction))
+        per_demo_arm = {(d, "left"): (None, [(0, 5, 0), (5, 10, 1 if d == 2 else 2)]) for d in range(3)}
+        object_frames = [{"block": _pose(b), "cup": _pose(cup)} for b in blocks]
+        assignments, _keys, _ends = _arm_frames(demos, "left", per_demo_arm, object_frames, ["block", "cup"], FrameConfig(), None)
+        return assignments
+
+    for is_correction, expected in ((False, "none"), (True, "cup")):
+        assignments = run(is_correction)
+        assert [assignments[(d, "left", 0)] for d in range(3)] == ["block"] * 3
+        assert assignments[(2, "left", 5)] == expected, (is_correction, assignments)

@@ -22,7 +22,7 @@
 ``assisted`` (what was moved, how far and why), ``strict_success`` (succeeded with no assist: the
 trial without assists, since an assist comes only where a skill ended short), the node
 path the planner chose, and when it failed the ``reason``: ``a loop`` (the planner's step or
-no-progress limit), ``a missed grasp`` / ``out of reach`` (the watcher's verdict), ``a failed
+no-progress limit), ``a missed grasp`` / ``out of reach`` (the watcher's verdict, or a skill refused as out of reach), ``a failed
 insertion`` (the leg was held, the task not done), ``misclassification`` (the planner reached
 its end node with the leg never held), ``timed out`` (the trial's time-out stopped the replay) or the planner's own words), ``successes``,
 ``strict_successes`` and ``assists_per_success`` (the paper's Table 1 column); the
@@ -104,6 +104,8 @@ def failure_reason(outcome) -> str:
     if outcome.verdict is not None:
         return {"missed grasp": "a missed grasp", "stopped short": "out of reach", "gave up": detail or "the planner gave up"}[
             outcome.verdict.contingency]  # fmt: skip
+    if "refused" in detail:  # the planner gave up on a skill the executor would not run
+        return "out of reach" if ("unreachable" in detail or "IK failed" in detail) else detail
     if outcome.held:
         return "a failed insertion"
     if detail.startswith("done"):
