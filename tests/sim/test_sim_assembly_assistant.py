@@ -17,7 +17,7 @@ from schemas.messages import MAX_ASSIST_M, EndEffectorTarget, SimControl
 from sim.errors import SimError
 from sim.tasks.assembly import leg_from_tip, lying_leg_pose, top_from_hole, top_pose
 from sim.teachers.assembly import AssemblyTeacher
-from sim.teachers.assembly_assistant import ON_TOP_M, AssemblyAssistant
+from sim.teachers.assembly_assistant import INSERT_SLACK_M, ON_TOP_M, AssemblyAssistant
 from sim.teachers.base import OPEN_M, Segment
 from sim.teachers.runner import TargetTracker
 
@@ -95,6 +95,22 @@ def test_a_screw_resting_beside_the_hole_gets_the_top_slid_under_it():
     quiet = AssemblyAssistant()
     assert all(quiet.observe(k * 100_000_000, _robot(lying[:3, 3] + [0.0, 0.0, 0.05], 0.05), {"leg": lying, "top": top}) is None
                for k in range(7))  # fmt: skip
+
+
+def test_a_screw_resting_on_the_rim_inside_the_engagement_radius_gets_the_top_slid_under_it():
+    """The replays' case: the tip 3.3 mm off the axis, 2.5 mm above the surface, blocked by the
+    rim (the screw turned to the hole); within the screw's room (1 mm) it is left alone."""
+    top = top_pose(0.62, -0.04, 0.0)
+    hole = (top @ top_from_hole())[:3, 3]
+    for off, helped in ((np.array([0.0027, -0.0019, 0.0025]), True), (np.array([0.001, 0.0, 0.0025]), False)):
+        objects = {"leg": _leg_with_tip_at(hole + off), "top": top}
+        assistant = AssemblyAssistant()
+        out = [assistant.observe(k * 100_000_000, _robot(objects["leg"][:3, 3], 0.05), objects) for k in range(7)]
+        assists = [a for a in out if a is not None]
+        assert len(assists) == int(helped), (off, assists)
+        if helped:
+            assert assists[0].object == "top" and float(np.linalg.norm(off[:2])) > INSERT_SLACK_M
+            np.testing.assert_allclose(assists[0].offset_m, [off[0], off[1], 0.0], atol=1e-9)
 
 
 @settings(max_examples=300, deadline=None)
