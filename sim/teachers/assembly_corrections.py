@@ -8,7 +8,10 @@ configuration, as the teachers do; it never reads object poses during the run). 
 gripper holds the leg, it calls the replay wrong when
 
 - *missed grasp*: the left gripper, having been open, settles closed on nothing (below
-  ``EMPTY_GRIPPER_M``; holding the 5 cm leg leaves it near 5 cm);
+  ``EMPTY_GRIPPER_M``; holding the 5 cm leg leaves the pads 4.9 cm apart). A teacher closes an
+  empty gripper to 0; a replay commands the demonstration's opening less the executor's squeeze
+  (``gripper_squeeze_m``, 1 cm), so a replayed grasp that closes beside or above the leg
+  settles near 3.9 cm, which the first threshold (1 cm) took for the leg held;
 - *stopped short*: the left tool, having moved ``MOVED_M`` from where the replay began, stays
   still for ``STILL_S`` with the gripper open, farther than ``SHORT_OF_LEG_M`` (horizontally)
   from the leg's middle, where the grasp goes: more than an assist may move (5 cm).
@@ -39,8 +42,9 @@ from sim.tasks.base import TaskConfig
 from sim.teachers.assembly import AssemblyTeacher
 from sim.teachers.base import ObservedRobot, Segment
 
-#: a gripper closed on nothing reads below this (m); on the 5 cm leg it reads about 5 cm
-EMPTY_GRIPPER_M = 0.01
+#: a gripper closed on nothing reads below this (m): 0 when a teacher closed it, about 0.039 when a
+#: replay did (the held leg's 0.049 less the executor's 0.01 squeeze); on the 5 cm leg it reads 0.049
+EMPTY_GRIPPER_M = 0.044
 #: a gripper reads above this when open (m)
 OPEN_GRIPPER_M = 0.06
 #: a gripper has settled when it changed less than GRIPPER_SETTLED_M over GRIPPER_SETTLE_S

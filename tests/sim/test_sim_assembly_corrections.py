@@ -91,3 +91,27 @@ def test_a_replay_the_planner_gives_up_on_is_wrong_until_the_leg_is_held():
     held = AssemblyWatcher(config)
     held.held = True
     assert held.planner_gave_up(5, "skill left/0@top refused") is None, "with the leg held the rest is not the person's business"
+
+
+class _Seen:
+    """What the watcher sees of the robot: the left tool still above the leg, an opening."""
+
+    def __init__(self, opening: float) -> None:
+        self.torso_from_tool = {"left": np.eye(4), "right": np.eye(4)}
+        self.gripper_opening_m = {"left": opening, "right": 0.08}
+
+
+@pytest.mark.parametrize(("settles_at", "held"), [(0.049, True), (0.039, False), (0.0, False)])
+def test_a_gripper_settling_short_of_the_legs_width_closed_on_nothing(settles_at, held):
+    """A replay closes the gripper to the demonstration's opening less the executor's squeeze:
+    beside the leg it settles at 0.039 m, a missed grasp, where the leg holds the pads at 0.049."""
+    from sim.tasks import make_task
+
+    watcher = AssemblyWatcher(make_task("assembly").configuration("difficult-angle-1"))
+    openings = [0.08] * 10 + list(np.linspace(0.08, settles_at, 10)) + [settles_at] * 40
+    verdicts = [watcher.observe(k * 10_000_000, _Seen(o)) for k, o in enumerate(openings)]
+    assert watcher.held == held
+    if held:
+        assert watcher.verdict is None
+    else:
+        assert watcher.verdict is not None and watcher.verdict.contingency == "missed grasp" and verdicts[-1] is watcher.verdict
