@@ -32,6 +32,12 @@ def bus_config_from_args(args: argparse.Namespace, **overrides: object) -> BusCo
     return BusConfig(**values)
 
 
+def env_float(name: str) -> float | None:
+    """A number flag's default from the environment: ``float($NAME)``, None when unset or empty."""
+    value = os.environ.get(name)
+    return float(value) if value else None
+
+
 def setup_logging(args: argparse.Namespace | None = None) -> None:
     verbose = bool(getattr(args, "verbose", False)) or os.environ.get("LFD_DEBUG") == "1"
     logging.basicConfig(

@@ -14,7 +14,7 @@ import os
 from pydantic import ValidationError
 
 from robot.kinematics import Pr2Kinematics
-from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
+from services.bus.cli import add_bus_args, bus_config_from_args, env_float, setup_logging
 from services.bus.errors import BusError
 from services.bus.serve import serve
 from services.bus.signals import stop_on_signals
@@ -38,15 +38,13 @@ if __name__ == "__main__":
         "--contact-stop", action=argparse.BooleanOptionalAction, default=os.environ.get("LFD_EXECUTOR_CONTACT_STOP") == "1",
         help="guarded moves: a skill whose arm is blocked holds where it stopped and ends (default off; env LFD_EXECUTOR_CONTACT_STOP=1)",
     )  # fmt: skip
-    force = os.environ.get("LFD_EXECUTOR_CONTACT_FORCE_N")
     parser.add_argument(
-        "--contact-force", type=float, default=float(force) if force else None, metavar="N",
+        "--contact-force", type=float, default=env_float("LFD_EXECUTOR_CONTACT_FORCE_N"), metavar="N",
         help="guarded moves also stop when the drives push the tool this hard (N) and it does not give (needs joint efforts "
              "in the robot state; default off; env LFD_EXECUTOR_CONTACT_FORCE_N)",
     )  # fmt: skip
-    wrist = os.environ.get("LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S")
     parser.add_argument(
-        "--wrist-roll-speed", type=float, default=float(wrist) if wrist else None, metavar="RAD_S",
+        "--wrist-roll-speed", type=float, default=env_float("LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S"), metavar="RAD_S",
         help="the skills' speed limit of the wrist roll (default: every joint's 1 rad/s; at most the URDF's 3.6; "
              "env LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S)",
     )  # fmt: skip

@@ -46,12 +46,11 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 
 from pydantic import ValidationError
 
 from robot.errors import RobotError
-from services.bus.cli import add_bus_args, bus_config_from_args, setup_logging
+from services.bus.cli import add_bus_args, bus_config_from_args, env_float, setup_logging
 from services.bus.errors import BusError
 from services.bus.node import Node
 from services.bus.signals import stop_on_signals
@@ -89,11 +88,9 @@ if __name__ == "__main__":
     parser.add_argument("--paused", action="store_true", help="start paused at the first tick (then `step` or `resume`)")
     parser.add_argument("--camera-rate", type=float, default=5.0, help="Hz of sim time; 0 turns the camera off")
     parser.add_argument("--ground-truth-rate", type=float, help="Hz of sim time on the evaluation topic; 0 turns it off (default: the camera rate, or 5 Hz when the camera is off)")
-    squeeze = os.environ.get("LFD_SIM_GRIPPER_SQUEEZE_RAD")
-    parser.add_argument("--gripper-squeeze-rad", type=float, default=float(squeeze) if squeeze else None,
+    parser.add_argument("--gripper-squeeze-rad", type=float, default=env_float("LFD_SIM_GRIPPER_SQUEEZE_RAD"),
                         help="grip force: how far past the measured finger angle a closing gripper is driven (default 0.003; env LFD_SIM_GRIPPER_SQUEEZE_RAD)")
-    stiffness = os.environ.get("LFD_SIM_ARM_STIFFNESS_SCALE")
-    parser.add_argument("--arm-stiffness-scale", type=float, default=float(stiffness) if stiffness else None,
+    parser.add_argument("--arm-stiffness-scale", type=float, default=env_float("LFD_SIM_ARM_STIFFNESS_SCALE"),
                         help="the arms' joint stiffness times this, damping times its square root (default 1; env LFD_SIM_ARM_STIFFNESS_SCALE)")
     parser.add_argument("--lockstep-resend", type=float, default=0.5, help="lockstep: re-announce the clock after this many wall seconds without an answer")
     args = parser.parse_args()
