@@ -71,24 +71,28 @@ class SkillAlreadyDone(SkillError):
 # --------------------------------------------------------------------------- inputs
 
 
-def arm_joint_efforts(state: RobotState, arm: Arm) -> np.ndarray | None:
-    """(7,) measured drive efforts (Nm) of ``arm`` in kinematic order; None when the state has none."""
-    if state.joint_efforts_nm is None or len(state.joint_efforts_nm) != len(state.joint_names):
-        return None
+def _in_arm_order(state: RobotState, values: list[float], arm: Arm) -> np.ndarray | None:
+    """(7,) the entries of ``values`` (in ``state.joint_names`` order) for ``arm``'s joints in
+    kinematic order; None when the state lacks one of them."""
     index = {name: i for i, name in enumerate(state.joint_names)}
     if any(name not in index for name in ARM_JOINTS[arm]):
         return None
-    tau = np.array([state.joint_efforts_nm[index[name]] for name in ARM_JOINTS[arm]], dtype=float)
-    return tau if np.all(np.isfinite(tau)) else None
+    return np.array([values[index[name]] for name in ARM_JOINTS[arm]], dtype=float)
+
+
+def arm_joint_efforts(state: RobotState, arm: Arm) -> np.ndarray | None:
+    """(7,) measured drive efforts (Nm) of ``arm`` in kinematic order; None when the state has none."""
+    efforts = state.joint_efforts_nm
+    tau = None if efforts is None or len(efforts) != len(state.joint_names) else _in_arm_order(state, efforts, arm)
+    return tau if tau is not None and np.all(np.isfinite(tau)) else None
 
 
 def arm_joint_positions(state: RobotState, arm: Arm) -> np.ndarray:
     """(7,) measured angles (rad) of ``arm`` in kinematic order, from a robot state."""
-    index = {name: i for i, name in enumerate(state.joint_names)}
-    missing = [name for name in ARM_JOINTS[arm] if name not in index]
-    if missing:
+    q = _in_arm_order(state, state.joint_positions_rad, arm)
+    if q is None:
+        missing = [name for name in ARM_JOINTS[arm] if name not in state.joint_names]
         raise SkillRefused(f"robot state has no {', '.join(missing)}")
-    q = np.array([state.joint_positions_rad[index[name]] for name in ARM_JOINTS[arm]], dtype=float)
     if not np.all(np.isfinite(q)):
         raise SkillRefused(f"measured {arm} arm joints are not finite")
     return q
