@@ -99,12 +99,16 @@ def request(times, traj, *, request_id="r1", frame="torso", at_start=None, now=N
     )
 
 
-def run(runner: SkillRunner, robot: LagRobot, max_ticks: int = 2000):
+def run(runner: SkillRunner, robot: LagRobot, max_ticks: int = 2000, on_tick=None):
+    """Tick ``runner`` against ``robot`` until it finishes: (commands, statuses). ``on_tick(tick)``
+    sees each tick before its command reaches the robot (the robot still where the tick found it)."""
     commands, statuses = [], []
     for _ in range(max_ticks):
         if runner.finished:
             break
         tick = runner.on_state(robot.state())
+        if on_tick is not None:
+            on_tick(tick)
         if tick.command is not None:
             robot.apply(tick.command)
             commands.append(tick.command)
@@ -399,17 +403,13 @@ def test_a_fast_move_that_lags_its_command_is_not_taken_for_contact(kin):
     plan = plan_skill(request(times, traj), robot.state(), kinematics=kin, config=guarded)
     lags = []
     runner = SkillRunner(plan, guarded)
-    for _ in range(3000):
-        if runner.finished:
-            break
-        tick = runner.on_state(robot.state())
-        if tick.command is not None:
-            robot.apply(tick.command)
-            if runner.plan.tool_positions_m is not None and runner.phase == "executing":
-                lags.append(np.linalg.norm(plan.tool_positions_m[min(runner._next - 1, plan.n_ticks - 1)] - robot.tool("left")[:3, 3]))
-        if tick.status is not None:
-            last = tick.status
-        robot.step()
+
+    def lag(tick) -> None:
+        if tick.command is not None and runner.plan.tool_positions_m is not None and runner.phase == "executing":
+            lags.append(np.linalg.norm(plan.tool_positions_m[min(runner._next - 1, plan.n_ticks - 1)] - robot.tool("left")[:3, 3]))
+
+    _commands, statuses = run(runner, robot, max_ticks=3000, on_tick=lag)
+    last = statuses[-1]
     assert max(lags) > 0.005, "it did lag by more than the guard's distance"
     assert last.state == "done" and not last.detail.startswith("stopped at contact"), last.detail
 
@@ -481,16 +481,12 @@ def test_the_force_guard_leaves_a_free_move_alone_and_needs_efforts(kin):
         plan = plan_skill(request(fast_times, fast), robot.state(), kinematics=kin, config=guarded)
         pushes = []
         runner = SkillRunner(plan, guarded)
-        for _ in range(2000):
-            if runner.finished:
-                break
-            tick = runner.on_state(robot.state())
+
+        def push(_tick) -> None:  # called within this iteration only
             pushes.append(float(np.linalg.norm(plan.tool_force_from_efforts[min(runner._next - 1, plan.n_ticks - 1)] @ robot.efforts())))
-            if tick.command is not None:
-                robot.apply(tick.command)
-            if tick.status is not None:
-                last = tick.status
-            robot.step()
+
+        _commands, statuses = run(runner, robot, on_tick=push)
+        last = statuses[-1]
         assert last.state == "done" and last.detail.startswith("settled"), (law, last.detail)
         if law == "inertia":
             assert max(pushes) > 20.0, "its drives did push it (and brake it) harder than the guard's force"
