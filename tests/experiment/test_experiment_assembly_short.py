@@ -3,28 +3,19 @@ segmentation, one correction (fsa-split replayed with the far leg, the correctio
 watching), integration, and one trial per method; the result's layout and the correction
 in fsa-ic's automaton."""
 
-import json
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
 from schemas.messages import MAX_ASSIST_M
+from tests.experiment.cli_runs import experiment_result, run_experiment
 from tools.experiments.assembly import METHODS
-from tools.launcher import REPO_ROOT
 
 
 @pytest.mark.slow
 def test_a_short_assembly_run_collects_a_correction_integrates_it_and_runs_one_trial_per_method(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "experiment", "assembly", "--demos", "2", "--trials", "1", "--chains", "2",
-         "--iters", "150", "--corrections-in", "far-1", "--seed", "0", "--out", str(tmp_path)],
-        cwd=REPO_ROOT, capture_output=True, text=True, timeout=2400,
-    )  # fmt: skip
-    assert (tmp_path / "result.json").exists(), out.stderr[-3000:]
-    result = json.loads((tmp_path / "result.json").read_text())
-    assert "error" not in result, out.stderr[-3000:]
+    out = run_experiment("assembly", ["--demos", "2", "--trials", "1", "--chains", "2", "--iters", "150", "--corrections-in", "far-1",
+                                      "--seed", "0"], tmp_path, timeout_s=2400)  # fmt: skip
+    result = experiment_result(out, tmp_path)
     assert [d["config"] for d in result["demonstrations"]] == ["demo-1", "demo-2"]
     assert all(d["success"] for d in result["demonstrations"]), result["demonstrations"]
 

@@ -2,28 +2,19 @@
 (three of them with missed insertions), a quick segmentation, the automaton, and one trial in a
 novel configuration with the camera error of its first insertion; the result's layout."""
 
-import json
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
 from sim.tasks import make_task
+from tests.experiment.cli_runs import experiment_result, run_experiment
 from tools.experiments.peg_in_hole import MISS_ERROR_M
-from tools.launcher import REPO_ROOT
 
 
 @pytest.mark.slow
 def test_a_short_peg_in_hole_run_records_demonstrations_with_misses_and_a_trial_with_its_attempts(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "experiment", "peg-in-hole", "--demos", "4", "--trials", "1",
-         "--chains", "2", "--iters", "150", "--seed", "0", "--out", str(tmp_path)],
-        cwd=REPO_ROOT, capture_output=True, text=True, timeout=1500,
-    )  # fmt: skip
-    assert (tmp_path / "result.json").exists(), out.stderr[-3000:]
-    result = json.loads((tmp_path / "result.json").read_text())
-    assert "error" not in result, out.stderr[-3000:]
+    out = run_experiment("peg-in-hole", ["--demos", "4", "--trials", "1", "--chains", "2", "--iters", "150", "--seed", "0"],
+                         tmp_path, timeout_s=1500)
+    result = experiment_result(out, tmp_path)
     task = make_task("peg-in-hole")
     configs = [d["config"] for d in result["demonstrations"]]
     assert configs == ["paper-1", "paper-2", "paper-3", "paper-4"] and all(d["success"] for d in result["demonstrations"])

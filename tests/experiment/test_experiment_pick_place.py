@@ -2,9 +2,6 @@
 demonstrations and performs it in two novel configurations (judged by the simulator)."""
 
 import json
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,38 +9,17 @@ import pytest
 
 from schemas import messages as m
 from schemas import topics as T
-from tools.launcher import REPO_ROOT
+from tests.experiment.cli_runs import experiment_result, run_experiment
 
 DEMOS, TRIALS = 5, 2
-
-
-def _experiment(out_dir: Path, timeout_s: float) -> subprocess.CompletedProcess:
-    """Run `lfd experiment`; past ``timeout_s`` it gets SIGTERM, which it handles by taking its
-    stack down and writing what it did (subprocess.run's timeout would SIGKILL it and leave
-    the seven services it started running)."""
-    cmd = [sys.executable, "-m", "tools.cli", "experiment", "pick-place", "--demos", str(DEMOS), "--trials", str(TRIALS),
-           "--seed", "0", "--out", str(out_dir)]
-    proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        stdout, stderr = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            stdout, stderr = proc.communicate(timeout=120)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            stdout, stderr = proc.communicate()
-        raise AssertionError(f"lfd experiment took over {timeout_s:.0f} s; stderr: {stderr[-3000:]}") from None
-    return subprocess.CompletedProcess(cmd, proc.returncode, stdout, stderr)
 
 
 @pytest.mark.slow
 def test_pick_place_is_learned_and_replayed_in_novel_configurations(tmp_path):
     # The experiment's own sampler settings (the paper's 10 chains x 1000 sweeps): with 2 x 150
     # a chain can leave a whole demonstration as one skill, which Algorithm 1 may then replay.
-    out = _experiment(tmp_path, timeout_s=1500)
-    result = json.loads((tmp_path / "result.json").read_text())
-    assert "error" not in result, out.stderr[-3000:]
+    out = run_experiment("pick-place", ["--demos", str(DEMOS), "--trials", str(TRIALS), "--seed", "0"], tmp_path, timeout_s=1500)
+    result = experiment_result(out, tmp_path)
     assert all(d["success"] for d in result["demonstrations"]), "the teacher demonstrates successfully"
     assert result["trials"] == TRIALS
     assert result["successes"] == TRIALS, json.dumps(result["trial_results"], indent=1)

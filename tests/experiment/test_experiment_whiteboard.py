@@ -3,25 +3,19 @@ paper's seven demonstrations (two configurations) and draws the X in one novel c
 judged by the simulator (the X inside the "robot" box, nothing in the other two)."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
-from tools.launcher import REPO_ROOT
+from tests.experiment.cli_runs import experiment_result, run_experiment
 
 
 @pytest.mark.slow
 @pytest.mark.skip(reason="issue 13, open: from 4 demonstrations in 2 configurations the drawing's frame comes out as "
                          "checkbox_nobody, not checkbox_robot (2 of 2 runs here, with either orientation feature)")
 def test_whiteboard_survey_is_learned_and_replayed_in_a_novel_configuration(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "experiment", "whiteboard", "--demos", "4", "--trials", "1",
-         "--chains", "4", "--iters", "300", "--seed", "0", "--out", str(tmp_path), "--no-figure"],
-        cwd=REPO_ROOT, capture_output=True, text=True, timeout=1200,
-    )
-    result = json.loads((tmp_path / "result.json").read_text())
-    assert "error" not in result, out.stderr[-3000:]
+    out = run_experiment("whiteboard", ["--demos", "4", "--trials", "1", "--chains", "4", "--iters", "300", "--seed", "0", "--no-figure"],
+                         tmp_path, timeout_s=1200)
+    result = experiment_result(out, tmp_path)
     assert [d["config"] for d in result["demonstrations"]] == ["demo-1", "demo-1", "demo-2", "demo-2"]
     assert all(d["success"] for d in result["demonstrations"]), "the teacher demonstrates successfully"
     frames = {s["frame"] for d in result["segmentation"] for s in d["segments"]}
