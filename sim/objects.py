@@ -21,19 +21,34 @@ MARKER_MIPMAP_LEVELS = 1
 
 logger = logging.getLogger(__name__)
 
+#: (4, 4) rotation taking x onto z (and z onto -x): a SAPIEN cylinder's axis onto a box's z.
+_X_ONTO_Z = np.array([[0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
 
 @dataclass(frozen=True)
 class BoxPart:
-    """A box of an object: half extents (3,) in m, placed by ``object_from_box`` (4, 4)."""
+    """A box of an object: half extents (3,) in m, placed by ``object_from_box`` (4, 4).
+
+    ``cylinder``: the physics and the render use the cylinder inscribed in the box instead (axis
+    along the box's z, radius the smaller of its x and y half extents), a bolt, say; the
+    viewers, which draw boxes, draw the box around it."""
 
     half_extents_m: tuple[float, float, float]
     object_from_box: np.ndarray = field(default_factory=lambda: np.eye(4))
     color_rgba: tuple[float, float, float, float] | None = None  # None: the object's colour
     collision: bool = True
+    cylinder: bool = False
 
     def __post_init__(self) -> None:
         if len(self.half_extents_m) != 3 or min(self.half_extents_m) <= 0:
             raise TaskError(f"box half extents must be 3 positive lengths, got {self.half_extents_m}")
+
+    @property
+    def volume_m3(self) -> float:
+        hx, hy, hz = self.half_extents_m
+        if self.cylinder:
+            return float(np.pi * min(hx, hy) ** 2 * 2.0 * hz)
+        return 8.0 * hx * hy * hz
 
 
 @dataclass(frozen=True)
@@ -160,13 +175,23 @@ def build_object(
     builder.set_name(spec.name)
     mu = friction if spec.friction is None else float(spec.friction)
     material = sapien.physx.PhysxMaterial(mu, mu, restitution)
-    volume_m3 = sum(8.0 * float(np.prod(b.half_extents_m)) for b in spec.boxes if b.collision)
+    volume_m3 = sum(b.volume_m3 for b in spec.boxes if b.collision)
     density_kg_m3 = 1000.0 if spec.is_static or volume_m3 <= 0 else float(spec.mass_kg) / volume_m3
     for box in spec.boxes:
+        colour = _material(box.color_rgba or spec.color_rgba)
+        if box.cylinder:
+            # SAPIEN's cylinders run along their x axis: turn it onto the box's z
+            pose = sapien.Pose(np.asarray(box.object_from_box, dtype=float) @ _X_ONTO_Z)
+            radius_m, half_length_m = min(box.half_extents_m[:2]), box.half_extents_m[2]
+            if box.collision:
+                builder.add_cylinder_collision(pose=pose, radius=radius_m, half_length=half_length_m, material=material,
+                                               density=density_kg_m3)
+            builder.add_cylinder_visual(pose=pose, radius=radius_m, half_length=half_length_m, material=colour)
+            continue
         pose = sapien.Pose(np.asarray(box.object_from_box, dtype=float))
         if box.collision:
             builder.add_box_collision(pose=pose, half_size=box.half_extents_m, material=material, density=density_kg_m3)
-        builder.add_box_visual(pose=pose, half_size=box.half_extents_m, material=_material(box.color_rgba or spec.color_rgba))
+        builder.add_box_visual(pose=pose, half_size=box.half_extents_m, material=colour)
     if spec.is_static:
         builder.set_physx_body_type("static")
     else:

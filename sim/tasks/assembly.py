@@ -3,10 +3,11 @@
 Objects (torso frame, z up):
 
 - ``top``: the table top, a 26 x 26 x 2.5 cm plate (1.2 kg) lying on the table, with a
-  square 2 x 2 cm through hole at ``HOLE_IN_TOP_M`` (the table below closes it). ArUco
-  markers 40 and 41 on its upper face.
-- ``leg``: a 5 x 5 x 24 cm leg (0.15 kg) lying on the table, with a 1.2 x 1.2 x 1.8 cm screw
-  protruding from one end. Leg frame: origin at the leg body's centre, z along the leg from
+  square 2 x 2 cm through hole at ``HOLE_IN_TOP_M`` (the table below closes it), its rim
+  chamfered 2 mm at 45 degrees (``HOLE_CHAMFER_M``, a lead-in). ArUco markers 40 and 41 on
+  its upper face.
+- ``leg``: a 5 x 5 x 24 cm leg (0.15 kg) lying on the table, with a round screw (a bolt,
+  12 mm across, 1.8 cm long) protruding from one end. Leg frame: origin at the leg body's centre, z along the leg from
   the screw end to the free end, x the face that is up while it lies (markers 43 and 42,
   in that order from the free end: the order both decode in at the far family's grazing
   view). Its configuration yaw is the direction its free end points.
@@ -88,8 +89,13 @@ logger = logging.getLogger(__name__)
 #: Leg body half extents, leg frame (z along the leg).
 LEG_HALF_M = (0.025, 0.025, 0.12)
 LEG_MASS_KG = 0.15
-#: Screw half extents; it protrudes from the leg's -z end.
+#: The screw's bounding box (half extents); it protrudes from the leg's -z end, a cylinder of
+#: radius SCREW_RADIUS_M. A round screw enters the square hole off its axis by up to
+#: HOLE_HALF_M - SCREW_RADIUS_M whatever its turn; the chamfer leads in 2 mm more (a square
+#: screw turned 33 degrees, as the teacher carries it, had 1.7 mm of room: replays with the leg
+#: tilted 1-1.5 degrees in the fingers came to rest on the rim).
 SCREW_HALF_M = (0.006, 0.006, 0.009)
+SCREW_RADIUS_M = SCREW_HALF_M[0]
 SCREW_LENGTH_M = 2.0 * SCREW_HALF_M[2]
 #: Table top plate half extents and mass.
 TOP_HALF_M = (0.13, 0.13, 0.0125)
@@ -97,6 +103,8 @@ TOP_MASS_KG = 1.2
 #: Hole centre in the top's frame (x, y) and the hole's half side (square, through).
 HOLE_IN_TOP_M = (-0.05, 0.02)
 HOLE_HALF_M = 0.010
+#: The hole's rim is chamfered at 45 degrees this deep (m): a lead-in, as a drilled hole has.
+HOLE_CHAMFER_M = 0.002
 #: Where the holding arm presses on the top, in the top's frame (x, y).
 HOLD_POINT_IN_TOP_M = (-0.07, 0.11)
 LEG_COLOR = (0.92, 0.90, 0.85, 1.0)
@@ -386,22 +394,50 @@ def _anchor_pose(axial_m: float) -> "object":
 
 
 def _top_spec(pose: np.ndarray) -> ObjectSpec:
-    """The plate as four slabs around the hole (the table closes it from below)."""
+    """The plate as slabs around the hole (the table closes it from below), the hole's rim
+    chamfered: a lower layer of four slabs around the 2 x 2 cm hole, an upper layer
+    ``HOLE_CHAMFER_M`` thick around a hole that much wider, and in that band four boxes turned
+    45 degrees about the rim's edges whose faces are the chamfer (the union is the plate with a
+    45-degree lead-in; the four corners of the band keep a notch ``HOLE_CHAMFER_M`` square)."""
     hx, hy = HOLE_IN_TOP_M
     ax, ay, az = TOP_HALF_M
-    h = HOLE_HALF_M
+    c = HOLE_CHAMFER_M
 
-    def slab(x0: float, x1: float, y0: float, y1: float) -> BoxPart:
+    def slab(x0: float, x1: float, y0: float, y1: float, z0: float, z1: float) -> BoxPart:
         box = np.eye(4)
-        box[:3, 3] = (0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0)
-        return BoxPart((0.5 * (x1 - x0), 0.5 * (y1 - y0), az), object_from_box=box)
+        box[:3, 3] = (0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (z0 + z1))
+        return BoxPart((0.5 * (x1 - x0), 0.5 * (y1 - y0), 0.5 * (z1 - z0)), object_from_box=box)
 
-    boxes = (
-        slab(-ax, hx - h, -ay, ay),  # robot side of the hole
-        slab(hx + h, ax, -ay, ay),  # far side
-        slab(hx - h, hx + h, -ay, hy - h),  # right of it
-        slab(hx - h, hx + h, hy + h, ay),  # left of it
-    )
+    def ring(h: float, z0: float, z1: float) -> tuple[BoxPart, ...]:
+        return (
+            slab(-ax, hx - h, -ay, ay, z0, z1),  # robot side of the hole
+            slab(hx + h, ax, -ay, ay, z0, z1),  # far side
+            slab(hx - h, hx + h, -ay, hy - h, z0, z1),  # right of it
+            slab(hx - h, hx + h, hy + h, ay, z0, z1),  # left of it
+        )
+
+    def wedge(outward: np.ndarray) -> BoxPart:
+        """The chamfer of the rim edge on the ``outward`` side (a unit x or y direction)."""
+        along = np.array([-outward[1], outward[0], 0.0])
+        down_out = (outward + np.array([0.0, 0.0, -1.0])) / np.sqrt(2.0)  # into the material
+        face_normal = np.cross(along, down_out)
+        box = np.eye(4)
+        box[:3, :3] = np.column_stack([along, down_out, face_normal])
+        if np.linalg.det(box[:3, :3]) < 0:
+            box[:3, 2] = -face_normal
+        side = c * np.sqrt(2.0)
+        # the chamfer runs from (rim + c outward, surface) to (rim, surface - c); the box's
+        # face lies on it and the box extends into the material by its own side
+        mid_face = np.array([hx, hy, az]) + (HOLE_HALF_M + 0.5 * c) * outward + np.array([0.0, 0.0, -0.5 * c])
+        box[:3, 3] = mid_face + 0.5 * side * down_out
+        return BoxPart((HOLE_HALF_M, 0.5 * side, 0.5 * side), object_from_box=box)
+
+    if c > 0:
+        boxes = ring(HOLE_HALF_M, -az, az - c) + ring(HOLE_HALF_M + c, az - c, az) + tuple(
+            wedge(np.array(d)) for d in ((-1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 1.0, 0.0))
+        )
+    else:
+        boxes = ring(HOLE_HALF_M, -az, az)
     markers = tuple(
         face_marker(marker_id=mid, size_m=TOP_MARKER_SIZE_M, face="+z", half_extents_m=TOP_HALF_M, offset_m=offset)
         for mid, offset in zip(TOP_MARKER_IDS, TOP_MARKER_OFFSETS_M, strict=True)
@@ -420,7 +456,7 @@ def _leg_spec(pose: np.ndarray) -> ObjectSpec:
     )
     return ObjectSpec(
         name="leg",
-        boxes=(BoxPart(LEG_HALF_M), BoxPart(SCREW_HALF_M, object_from_box=screw, color_rgba=SCREW_COLOR)),
+        boxes=(BoxPart(LEG_HALF_M), BoxPart(SCREW_HALF_M, object_from_box=screw, color_rgba=SCREW_COLOR, cylinder=True)),
         color_rgba=LEG_COLOR,
         torso_from_object=pose,
         mass_kg=LEG_MASS_KG,

@@ -16,10 +16,9 @@ short of where the task needs it and a small move by hand mends that, it moves a
   within 30 degrees of vertical) and the screw tip has come to rest on the top (at most
   ``ON_TOP_M`` above its surface, for ``STILL_S``: not in the hole) off the hole's axis by more
   than ``INSERT_SLACK_M`` and by at most the assist limit: the top is slid under the tip. The
-  square screw enters the square hole off its axis by at most 4 mm when their sides are
-  parallel and 1.5 mm when it is turned 45 degrees; a tip resting 2.4-4.9 mm off the axis,
-  2.2-2.8 mm above the surface, was measured in replays (the leg tilted 1-1.5 degrees in the
-  fingers), and the next skill let go of the leg there.
+  round screw enters the square hole off its axis by up to 4 mm (more from the rim's chamfer);
+  with the square screw it had, tips resting 2.4-4.9 mm off the axis were measured in replays
+  (the leg tilted 1-1.5 degrees in the fingers), and the next skill let go of the leg there.
 
 The moves are horizontal, of an object nobody holds (the leg before the fingers close on it,
 the top before the right arm presses on it), each at most ``MAX_ASSIST_M``, and at most one per
@@ -34,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from schemas.messages import MAX_ASSIST_M
-from sim.tasks.assembly import HOLE_HALF_M, LEG_HALF_M, SCREW_HALF_M, leg_from_tip, top_from_hole
+from sim.tasks.assembly import HOLE_HALF_M, LEG_HALF_M, SCREW_RADIUS_M, leg_from_tip, top_from_hole
 from sim.teachers.base import ObservedRobot
 
 #: the fingers are over the leg when the tool is at most this far above its centre (m)
@@ -44,9 +43,9 @@ ABOVE_LEG_M = 0.06
 GRASP_SLACK_M = 0.01
 #: the screw tip rests on the top when at most this far above its surface (m) ...
 ON_TOP_M = 0.01
-#: ... and off the hole's axis by more than this: the square screw (half width SCREW_HALF_M) turned
-#: 45 degrees in the square hole (half width HOLE_HALF_M) has this much room (m)
-INSERT_SLACK_M = HOLE_HALF_M - float(np.hypot(SCREW_HALF_M[0], SCREW_HALF_M[1]))
+#: ... and off the hole's axis by more than this: the round screw's room in the square hole
+#: (half width HOLE_HALF_M) along its sides (m)
+INSERT_SLACK_M = HOLE_HALF_M - SCREW_RADIUS_M
 #: ... moving slower than STILL_SPEED_M_S for STILL_S (s)
 STILL_SPEED_M_S = 0.01
 STILL_S = 0.5

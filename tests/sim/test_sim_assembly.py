@@ -155,6 +155,29 @@ def test_only_turning_seats_the_leg(physics_world, kinematics, turn):
         assert abs(physics_world.task_state["twist_rad"]) < 0.3
 
 
+class _MisaimedTeacher(AssemblyTeacher):
+    """The teacher, aiming the screw ``offset_m`` (x, y) off the hole's axis."""
+
+    def __init__(self, *args, offset_m: tuple[float, float], **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._offset_m = offset_m
+
+    def _plan_insert(self, arm, hole, tool_from_tip):
+        misaimed = hole.copy()
+        misaimed[:2, 3] += self._offset_m
+        return super()._plan_insert(arm, misaimed, tool_from_tip)
+
+
+@pytest.mark.parametrize("offset_mm", [(4.5, 0.0), (0.0, -5.0)], ids=["4.5mm-x", "5mm-y"])
+def test_the_chamfered_hole_takes_a_screw_aimed_off_its_axis(physics_world, kinematics, offset_mm):
+    """Replays bring the tip a few mm off the axis (the leg tilts in the fingers): the round
+    screw has 4 mm of room in the square hole and the rim's chamfer leads it in from further."""
+    config = physics_world.reset("assembly", config="straight-2")
+    teacher = _MisaimedTeacher(config, seed=3, offset_m=(offset_mm[0] * 1e-3, offset_mm[1] * 1e-3))
+    run = run_teacher(physics_world, teacher, kinematics)
+    assert run.success and physics_world.task_state["engagements"] >= 1
+
+
 def test_wrist_turns_through_several_revolutions(physics_world):
     """Continuous-joint targets beyond +-2 pi (PhysX wraps the angle there) still track."""
     physics_world.reset("assembly", config="demo-1")

@@ -98,11 +98,11 @@ def test_a_screw_resting_beside_the_hole_gets_the_top_slid_under_it():
 
 
 def test_a_screw_resting_on_the_rim_inside_the_engagement_radius_gets_the_top_slid_under_it():
-    """The replays' case: the tip 3.3 mm off the axis, 2.5 mm above the surface, blocked by the
-    rim (the screw turned to the hole); within the screw's room (1 mm) it is left alone."""
+    """A tip 4.6 mm off the axis, 2.5 mm above the surface, blocked by the rim, within the
+    thread's engagement radius; within the screw's room in the hole (1 mm) it is left alone."""
     top = top_pose(0.62, -0.04, 0.0)
     hole = (top @ top_from_hole())[:3, 3]
-    for off, helped in ((np.array([0.0027, -0.0019, 0.0025]), True), (np.array([0.001, 0.0, 0.0025]), False)):
+    for off, helped in ((np.array([0.0039, -0.0024, 0.0025]), True), (np.array([0.001, 0.0, 0.0025]), False)):
         objects = {"leg": _leg_with_tip_at(hole + off), "top": top}
         assistant = AssemblyAssistant()
         out = [assistant.observe(k * 100_000_000, _robot(objects["leg"][:3, 3], 0.05), objects) for k in range(7)]
