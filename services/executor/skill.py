@@ -43,7 +43,7 @@ from scipy.spatial.transform import Rotation
 
 from robot.errors import KinematicsError
 from robot.kinematics import IkOptions, Pr2Kinematics
-from robot.model import ARM_JOINTS, GRIPPER_OPENING_MAX_M
+from robot.model import ARM_JOINTS, CONTINUOUS_ARM_JOINTS, GRIPPER_OPENING_MAX_M
 from robot.transforms import quaternion_angles_rad, wrap_near
 from schemas.conversions import matrix_from_pose
 from schemas.messages import TORSO_FRAME, Arm, DmpPlan, ExecutorStatus, JointCommand, RobotState, SkillRequest, TeleopEvent
@@ -607,7 +607,7 @@ class SkillRunner:
         measured = arm_joint_positions(state, self.plan.arm)
         applied = self._sent.pop(state.stamp_ns - self.plan.period_ns, None)
         if applied is not None:
-            self.max_tracking_error_rad = max(self.max_tracking_error_rad, float(np.max(np.abs(measured - applied[0]))))
+            self.max_tracking_error_rad = max(self.max_tracking_error_rad, joint_error_rad(measured, applied[0], self.plan.arm))
         for stamp in [s for s in self._sent if s < state.stamp_ns - self.plan.period_ns]:
             del self._sent[stamp]
         if self.phase == "stopped":
@@ -639,7 +639,7 @@ class SkillRunner:
                 status = self._status(state.stamp_ns, "executing")
             return SkillTick(command=self._command(state.stamp_ns, self._last_rad, self._last_gripper_m, "skill"), status=status)
         # settling: hold the final sample until the arm is there (or the timeout)
-        error = float(np.max(np.abs(measured - self._last_rad)))
+        error = joint_error_rad(measured, self._last_rad, self.plan.arm)
         waited_s = self._settle_ticks * self.plan.period_ns * 1e-9
         if error <= self.config.settle_tolerance_rad or waited_s >= self.config.settle_timeout_s:
             self.phase = "done"
@@ -653,6 +653,16 @@ class SkillRunner:
         self._settle_ticks += 1
         self._sent[state.stamp_ns + self.plan.period_ns] = (self._last_rad.copy(), self.plan.n_ticks - 1)
         return SkillTick(command=self._command(state.stamp_ns, self._last_rad, float(self._last_gripper_m), "skill"))
+
+
+def joint_error_rad(measured_rad: np.ndarray, commanded_rad: np.ndarray, arm: Arm) -> float:
+    """Largest |measured - commanded| (rad) over an arm's 7 joints, the continuous rolls compared
+    modulo 2 pi: the simulator reports them wrapped while a screwing skill commands them turns
+    on (a wrist 2 turns past its start read 4 pi off and waited out the settle time-out)."""
+    diff = np.asarray(measured_rad, dtype=float) - np.asarray(commanded_rad, dtype=float)
+    rolls = np.isin(ARM_JOINTS[arm], CONTINUOUS_ARM_JOINTS[arm])
+    diff[rolls] = (diff[rolls] + np.pi) % (2.0 * np.pi) - np.pi
+    return float(np.max(np.abs(diff)))
 
 
 def _position_error_m(state: RobotState, plan: SkillPlan) -> float:

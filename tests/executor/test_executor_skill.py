@@ -18,7 +18,7 @@ from schemas.geometry import Pose
 from services.executor.config import ExecutorConfig
 from services.executor.core import ExecutorCore
 from services.executor.dmp import shift_goal_pose
-from services.executor.skill import SkillRefused, SkillRunner, check_plan_excursion, plan_skill
+from services.executor.skill import SkillRefused, SkillRunner, check_plan_excursion, joint_error_rad, plan_skill
 from services.executor.skill_config import SkillConfig, SkillSafetyConfig
 
 PERIOD_NS = 10_000_000
@@ -537,3 +537,17 @@ def test_a_skill_that_starts_pressed_on_the_table_backs_off_under_the_force_guar
     eager = _guarded(20.0, force_after_m=0.0)
     commands, statuses = run(SkillRunner(plan_skill(request(times, traj), robot.state(), kinematics=kin, config=eager), eager), robot)
     assert "pushed" in statuses[-1].detail, statuses[-1].detail
+
+
+def test_joint_error_compares_the_continuous_rolls_modulo_a_turn():
+    """A wrist commanded two turns on reads as its wrapped angle: that is no error; an upper-arm
+    or roll error is still seen (joints in ARM_JOINTS order: the forearm roll is 5th, the wrist
+    roll 7th)."""
+    commanded = np.array([0.1, 0.2, 0.3, -0.4, 0.5, -0.6, -4.0 * np.pi + 0.05])
+    measured = commanded.copy()
+    measured[6] = 0.05  # the same physical angle
+    assert joint_error_rad(measured, commanded, "left") == pytest.approx(0.0, abs=1e-9)
+    measured[4] += 2.0 * np.pi + 0.01  # forearm roll a turn and 0.01 rad off
+    assert joint_error_rad(measured, commanded, "left") == pytest.approx(0.01, abs=1e-9)
+    measured[1] += 0.3  # shoulder lift: no wrapping
+    assert joint_error_rad(measured, commanded, "right") == pytest.approx(0.3, abs=1e-9)
