@@ -21,7 +21,7 @@ from services.bus.signals import stop_on_signals
 from services.executor.acks import with_acks
 from services.executor.config import ExecutorConfig
 from services.executor.core import ExecutorCore
-from services.executor.skill_config import ContactStopConfig, SkillConfig, SkillSafetyConfig
+from services.executor.skill_config import ContactStopConfig, SkillConfig, SkillSafetyConfig, skill_dmp
 
 log = logging.getLogger("executor")
 
@@ -48,6 +48,11 @@ if __name__ == "__main__":
         help="the skills' speed limit of the wrist roll (default: every joint's 1 rad/s; at most the URDF's 3.6; "
              "env LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S)",
     )  # fmt: skip
+    parser.add_argument(
+        "--phase-convergence", type=float, default=env_float("LFD_EXECUTOR_PHASE_CONVERGENCE"), metavar="FRACTION",
+        help="how far the skills' DMP phase has decayed at the demonstration's end (default the paper's 0.95; the assembly "
+             "experiment uses 0.999, docs/algorithms.md 8.10; env LFD_EXECUTOR_PHASE_CONVERGENCE)",
+    )  # fmt: skip
     add_bus_args(parser)
     args = parser.parse_args()
     setup_logging(args)
@@ -55,6 +60,7 @@ if __name__ == "__main__":
         skill = SkillConfig(
             contact_stop=ContactStopConfig(enabled=args.contact_stop, force_n=args.contact_force),
             safety=SkillSafetyConfig(max_wrist_roll_speed_rad_s=args.wrist_roll_speed),
+            dmp=skill_dmp(args.phase_convergence),
         )
     except ValidationError as exc:
         raise SystemExit(f"executor: bad settings: {exc.errors()[0]['loc'][0]}: {exc.errors()[0]['msg']}") from None

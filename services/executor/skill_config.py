@@ -14,8 +14,15 @@ from pydantic import BaseModel, ConfigDict, Field
 from services.executor.dmp import DmpConfig, PoseDmpConfig
 
 
-def _skill_dmp() -> PoseDmpConfig:
+def _skill_dmp(phase_convergence: float | None = None) -> PoseDmpConfig:
     """The pose DMP of a skill: the forcing term scaled by the goal offset (paper eq. 5).
+
+    ``phase_convergence`` (None: the paper's 95 %, :class:`DmpConfig`): how far the phase has
+    decayed at the demonstration's end. What is left of a new start's offset from the
+    demonstrated one at that time is 1 minus it: a skill started 30 cm away from where its
+    demonstrations started still has some 15 mm to go at 95 %, while its demonstrated descent is
+    over (the assembly's insertion after a grasp turned 90 degrees landed its screw on the rim;
+    docs/algorithms.md 8.10).
 
     Unscaled forcing (the DMP library's default) keeps the demonstration's absolute shape: with
     the goal moved 20-30 cm, a reach whose last part is a vertical descent starts descending
@@ -35,8 +42,14 @@ def _skill_dmp() -> PoseDmpConfig:
             goal_offset_guard=0.02,
             goal_offset_min_range_fraction=0.9,
             goal_offset_max_ratio=3.0,
+            **({} if phase_convergence is None else {"phase_convergence": phase_convergence}),
         )
     )
+
+
+def skill_dmp(phase_convergence: float | None = None) -> PoseDmpConfig:
+    """The skills' pose DMP settings (see :func:`_skill_dmp`), validated."""
+    return _skill_dmp(phase_convergence)
 
 
 class SkillIkConfig(BaseModel):

@@ -551,3 +551,17 @@ def test_joint_error_compares_the_continuous_rolls_modulo_a_turn():
     assert joint_error_rad(measured, commanded, "left") == pytest.approx(0.01, abs=1e-9)
     measured[1] += 0.3  # shoulder lift: no wrapping
     assert joint_error_rad(measured, commanded, "right") == pytest.approx(0.3, abs=1e-9)
+
+
+def test_the_skills_phase_convergence_is_a_setting_and_validated():
+    """The paper's 95 % by default; a faster one leaves less of a new start's offset at tau
+    (alpha = -ln(1 - c)); out of (0, 1) is refused."""
+    from pydantic import ValidationError
+
+    from services.executor.skill_config import skill_dmp
+
+    assert skill_dmp().dmp.phase_convergence == pytest.approx(0.95)
+    assert skill_dmp(0.999).dmp.alpha == pytest.approx(-np.log(0.001))
+    assert skill_dmp(0.999).dmp.forcing_scaling == skill_dmp().dmp.forcing_scaling == "goal_offset"
+    with pytest.raises(ValidationError):
+        skill_dmp(1.0)

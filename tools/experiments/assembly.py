@@ -56,13 +56,20 @@ def register(parser: argparse.ArgumentParser) -> None:
         help="the executor's speed limit of the wrist roll (default 3 rad/s, the URDF's 3.6 less a margin; the other joints keep "
              "1 rad/s): the screwing is a wrist turn the teacher makes at 2-4 rad/s, and at 1 rad/s its replay took 54-106 s",
     )  # fmt: skip
+    parser.add_argument(
+        "--phase-convergence", type=float, default=0.999, metavar="FRACTION",
+        help="the executor's DMP phase convergence at the demonstration's end (default 0.999; the paper's 0.95 leaves 5%% of a "
+             "new start's offset at that time, and an insertion started far from the demonstrated start lands on the rim: "
+             "docs/algorithms.md 8.10)",
+    )  # fmt: skip
     parser.add_argument("--corrections-in", type=_names, default=["far-1", "difficult-angle-1"], metavar="C[,C...]",
                         help="contingency configurations fsa-split replays for the correction teacher to correct")  # fmt: skip
 
 
 def service_env(args: argparse.Namespace) -> dict[str, str]:
-    """The executor's wrist-roll speed limit (``--wrist-roll-speed``)."""
-    return {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": f"{args.wrist_roll_speed:g}"}
+    """The executor's wrist-roll speed limit (``--wrist-roll-speed``) and DMP phase convergence (``--phase-convergence``)."""
+    return {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": f"{args.wrist_roll_speed:g}",
+            "LFD_EXECUTOR_PHASE_CONVERGENCE": f"{args.phase_convergence:g}"}
 
 
 def _names(text: str) -> list[str]:
@@ -145,6 +152,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     demo_names = list(task.configuration_sets()["demo"][: args.demos])
     result["task"] = TASK
     result["wrist_roll_speed_rad_s"] = args.wrist_roll_speed
+    result["phase_convergence"] = args.phase_convergence
     h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result)
     print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
     seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=3600.0)
