@@ -655,13 +655,17 @@ class SkillRunner:
         return SkillTick(command=self._command(state.stamp_ns, self._last_rad, float(self._last_gripper_m), "skill"))
 
 
+#: (7,) per arm: which of its joints (ARM_JOINTS order) are continuous rolls
+_ROLL_JOINTS: dict[Arm, np.ndarray] = {arm: np.isin(ARM_JOINTS[arm], CONTINUOUS_ARM_JOINTS[arm]) for arm in ARM_JOINTS}
+
+
 def joint_error_rad(measured_rad: np.ndarray, commanded_rad: np.ndarray, arm: Arm) -> float:
     """Largest |measured - commanded| (rad) over an arm's 7 joints, the continuous rolls compared
     modulo 2 pi: the simulator reports them wrapped while a screwing skill commands them turns
     on (a wrist 2 turns past its start read 4 pi off and waited out the settle time-out)."""
     diff = np.asarray(measured_rad, dtype=float) - np.asarray(commanded_rad, dtype=float)
-    rolls = np.isin(ARM_JOINTS[arm], CONTINUOUS_ARM_JOINTS[arm])
-    diff[rolls] = (diff[rolls] + np.pi) % (2.0 * np.pi) - np.pi
+    rolls = _ROLL_JOINTS[arm]
+    diff[rolls] = wrap_near(diff[rolls])
     return float(np.max(np.abs(diff)))
 
 

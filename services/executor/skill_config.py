@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from services.executor.dmp import DmpConfig, PoseDmpConfig
 
 
-def _skill_dmp(phase_convergence: float | None = None) -> PoseDmpConfig:
+def skill_dmp(phase_convergence: float | None = None) -> PoseDmpConfig:
     """The pose DMP of a skill: the forcing term scaled by the goal offset (paper eq. 5).
 
     ``phase_convergence`` (None: the paper's 95 %, :class:`DmpConfig`): how far the phase has
@@ -45,11 +45,6 @@ def _skill_dmp(phase_convergence: float | None = None) -> PoseDmpConfig:
             **({} if phase_convergence is None else {"phase_convergence": phase_convergence}),
         )
     )
-
-
-def skill_dmp(phase_convergence: float | None = None) -> PoseDmpConfig:
-    """The skills' pose DMP settings (see :func:`_skill_dmp`), validated."""
-    return _skill_dmp(phase_convergence)
 
 
 class SkillIkConfig(BaseModel):
@@ -164,7 +159,7 @@ class SkillConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    dmp: PoseDmpConfig = Field(default_factory=_skill_dmp, description="the pose DMP fitted on each exemplar (see _skill_dmp)")
+    dmp: PoseDmpConfig = Field(default_factory=skill_dmp, description="the pose DMP fitted on each exemplar (see skill_dmp)")
     ik: SkillIkConfig = Field(default_factory=SkillIkConfig)
     safety: SkillSafetyConfig = Field(default_factory=SkillSafetyConfig)
     gripper_squeeze_m: float = Field(

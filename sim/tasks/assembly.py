@@ -420,11 +420,8 @@ def _top_spec(pose: np.ndarray) -> ObjectSpec:
         """The chamfer of the rim edge on the ``outward`` side (a unit x or y direction)."""
         along = np.array([-outward[1], outward[0], 0.0])
         down_out = (outward + np.array([0.0, 0.0, -1.0])) / np.sqrt(2.0)  # into the material
-        face_normal = np.cross(along, down_out)
         box = np.eye(4)
-        box[:3, :3] = np.column_stack([along, down_out, face_normal])
-        if np.linalg.det(box[:3, :3]) < 0:
-            box[:3, 2] = -face_normal
+        box[:3, :3] = np.column_stack([along, down_out, np.cross(along, down_out)])  # right-handed
         side = c * np.sqrt(2.0)
         # the chamfer runs from (rim + c outward, surface) to (rim, surface - c); the box's
         # face lies on it and the box extends into the material by its own side
