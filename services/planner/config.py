@@ -62,6 +62,14 @@ class ReplayConfig(BaseModel):
     skill_timeout_s: float = Field(
         default=120.0, gt=0, description="sim time a skill may take before the replay fails for want of an answer from the executor"
     )
+    retry_refused: bool = Field(
+        default=True,
+        description=(
+            "a skill the executor refuses (nothing commanded: e.g. its goal out of reach) is replaced by the next-nearest "
+            "runnable exemplar of the same node, for the methods that choose among exemplars (asm, fsa-*); false: a refusal "
+            "fails the replay, as before"
+        ),
+    )
     max_steps: int = Field(default=40, ge=1, description="skills one replay may run before it stops (FSA loops are allowed up to this)")
     max_node_repeats: int = Field(
         default=3,

@@ -97,14 +97,29 @@ class LearningData:
     demos: Mapping[str, m.Demonstration]
 
 
+#: an exemplar as a skill request names it: (demo_id, arm, segment_index)
+ExemplarKey = tuple[str, str, int]
+
+
+def exemplar_key(request: m.SkillRequest) -> ExemplarKey:
+    """The exemplar a skill request replays, as :data:`ExemplarKey`."""
+    ex = request.exemplar
+    return (ex.demo_id, ex.arm, ex.segment_index)
+
+
 class PolicyRun(ABC):
     """One replay of a policy."""
 
     fsa: m.TaskFSA
+    #: whether :meth:`decide` honours ``refused``: a policy that chooses among exemplars can
+    #: offer another one when the executor refuses the one it chose (the planner core's rule)
+    offers_alternatives: ClassVar[bool] = False
 
     @abstractmethod
-    def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
-        """The decision at ``node`` (``start`` first) given ``now``; :class:`ReplayError` when none can be made."""
+    def decide(self, node: str, now: Now, *, request_id: str, refused: frozenset[ExemplarKey] = frozenset()) -> Choice:
+        """The decision at ``node`` (``start`` first) given ``now``, never choosing an exemplar in
+        ``refused`` (those the executor refused at this decision); :class:`ReplayError` when
+        none can be made."""
 
 
 class Policy(ABC):
@@ -145,7 +160,7 @@ class _SequenceRun(PolicyRun):
         self.fsa = sequence_fsa(plan, fsa_id=f"{replay_id}:{plan.demo_id}", stamp_ns=stamp_ns)
         self.order = [START, *(f"s{k}" for k in range(len(plan.requests))), END]
 
-    def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
+    def decide(self, node: str, now: Now, *, request_id: str, refused: frozenset[ExemplarKey] = frozenset()) -> Choice:
         k = self.order.index(node)
         chosen = self.order[k + 1]
         if chosen == END:
@@ -199,9 +214,9 @@ def _learn(data: LearningData, config: ReplayConfig, *, split: bool, uses_correc
 class _Executable:
     """Which exemplars can run now, and their skill requests (shared by the FSA and ASM runs)."""
 
-    def __init__(self, learned: LearnedFsa, data: LearningData, now: Now) -> None:
+    def __init__(self, learned: LearnedFsa, data: LearningData, now: Now, *, refused: frozenset[ExemplarKey] = frozenset()) -> None:
         assert data.segmentation is not None
-        self.learned, self.data = learned, data
+        self.learned, self.data, self.refused = learned, data, refused
         self.seen_now: dict[str, Pose] = seen_object_poses(now.objects)
         self.starts = data.segmentation.object_poses_at_start
         self.cut = learned.cut_exemplars
@@ -213,6 +228,8 @@ class _Executable:
     def reason(self, k: int) -> str:
         """'' when exemplar ``k`` can run now, else why not."""
         e = self.learned.graph.exemplars[k]
+        if (e.demo_id, e.arm, e.segment_index) in self.refused:
+            return "refused by the executor"
         if k in self.cut:
             return "cut short by a correction's takeover"
         demo = self.data.demos.get(e.demo_id)
@@ -256,10 +273,12 @@ def _features(learned: LearnedFsa, observation: Observation, *, frame: tuple[str
 
 
 class _FsaRun(PolicyRun):
+    offers_alternatives = True
+
     def __init__(self, learned: LearnedFsa, data: LearningData, fsa: m.TaskFSA, *, tie: float) -> None:
         self.learned, self.data, self.fsa, self.tie = learned, data, fsa, tie
 
-    def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
+    def decide(self, node: str, now: Now, *, request_id: str, refused: frozenset[ExemplarKey] = frozenset()) -> Choice:
         graph, learned = self.learned.graph, self.learned
         observation = _observation(now)
         x = _features(learned, observation)
@@ -276,7 +295,7 @@ class _FsaRun(PolicyRun):
         features = tuple(float(v) for v in x)
         if chosen == END:
             return Choice(node_id=node, rule=rule, candidates=candidates, chosen=END, features=features)
-        executable = _Executable(learned, self.data, now)
+        executable = _Executable(learned, self.data, now, refused=refused)
         assert learned.observations is not None
         try:
             k, dist, n_runnable = choose_exemplar(
@@ -341,13 +360,15 @@ class FsaIcPolicy(FsaPolicy):
 
 
 class _AsmRun(PolicyRun):
+    offers_alternatives = True
+
     def __init__(self, policy: AsmPolicy, fsa: m.TaskFSA) -> None:
         self.policy, self.fsa = policy, fsa
 
-    def decide(self, node: str, now: Now, *, request_id: str) -> Choice:
+    def decide(self, node: str, now: Now, *, request_id: str, refused: frozenset[ExemplarKey] = frozenset()) -> Choice:
         p = self.policy
         x = _features(p.learned, _observation(now))
-        executable = _Executable(p.learned, p.data, now)
+        executable = _Executable(p.learned, p.data, now, refused=refused)
         per: dict[str, float] = {}
         chosen: tuple[str, int | None, float] | None = None
         for dist, i in p.memory.ranked(x):

@@ -21,8 +21,15 @@ stamps alone, and ``lfd replay --into planner --compare`` reproduces every decis
 decision is stamped with the later of the two; it fails after ``observation_timeout_s``
 without one.
 
-The replay ends 'done' at the end node; 'failed' when a skill is refused or fails, no
-decision can be made, a limit is reached (``max_steps`` skills, ``max_node_repeats`` runs of
+A skill the executor *refuses* (nothing was commanded: its goal is out of reach, its plan
+strays) is, for the policies that choose among exemplars (``asm``, ``fsa-*``), replaced by the
+decision made again from the same node and observation with that exemplar (and any refused
+before it at this decision) left out: the next-nearest runnable exemplar of the node the
+classifier chose (``ReplayConfig.retry_refused``; docs/algorithms.md section 8.5). A refused
+request is not counted as a skill run.
+
+The replay ends 'done' at the end node; 'failed' when a skill fails, is refused with no other
+exemplar left (or by a policy that has no other: ``sequence``), no decision can be made, a limit is reached (``max_steps`` skills, ``max_node_repeats`` runs of
 one node in a row: a policy repeating a node without progress, ``max_replay_s`` of sim time)
 the executor does not answer within ``skill_timeout_s``, or the executor or the simulator leaves
 the bus (the router's Presence); 'stopped' on a stop event or when
@@ -43,7 +50,7 @@ from schemas import topics as T
 from services.planner.config import ReplayConfig
 from services.planner.errors import PlannerError
 from services.planner.fsa.construction import END, START
-from services.planner.policies import POLICIES, Choice, LearningData, Now, Policy, PolicyRun
+from services.planner.policies import POLICIES, Choice, LearningData, Now, Policy, PolicyRun, exemplar_key
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +76,13 @@ class _Run:
     current: m.SkillRequest | None = None
     sent_ns: int = 0
     waiting_since_ns: int | None = None  #: a decision waits for an observation stamped at or after this
+    #: the decision that sent ``current``: the node it left, that node's repeat count, and its observation
+    decided_from: str = START
+    decided_repeats: int = 0
+    decided_now: Now | None = None
+    #: exemplars the executor refused at this decision (retried with another, see the module docstring)
+    refused: frozenset = frozenset()
+    refusals: int = 0  #: refused requests in this replay (not counted as skills run)
 
     @property
     def fsa_id(self) -> str:
@@ -226,8 +240,10 @@ class PlannerCore:
             detail += f", {len(fsa.corrections)} corrections ({', '.join(f'{c.attach_node} -> {c.next_node}' for c in fsa.corrections)})"
         return detail
 
-    def _step(self, now: Now) -> list[Output]:
-        """Decide at the current node and send the chosen skill (or end the replay)."""
+    def _step(self, now: Now, *, refusal: str = "") -> list[Output]:
+        """Decide at the current node and send the chosen skill (or end the replay); ``refusal``
+        (the executor's refusal of the last choice, which this decision replaces) prefixes the
+        failure when no other exemplar can run."""
         run = self.run
         assert run is not None
         cfg = self.config
@@ -235,9 +251,9 @@ class PlannerCore:
             return self._end("failed", f"time limit: {cfg.max_replay_s:.0f} s of sim time without reaching the end", now.stamp_ns, node_id=run.node_id)
         request_id = f"{run.replay_id}-{run.steps}"
         try:
-            choice = run.policy_run.decide(run.node_id, now, request_id=request_id)
+            choice = run.policy_run.decide(run.node_id, now, request_id=request_id, refused=run.refused)
         except PlannerError as exc:
-            return self._end("failed", f"no decision at node {run.node_id}: {exc}", now.stamp_ns, node_id=run.node_id)
+            return self._end("failed", f"{refusal}no decision at node {run.node_id}: {exc}", now.stamp_ns, node_id=run.node_id)
 
         def decision(sent: bool) -> Output:
             msg = choice.message(fsa_id=run.fsa_id, method=run.method, replay_id=run.replay_id, step=run.steps, stamp_ns=now.stamp_ns, sent=sent)
@@ -245,7 +261,7 @@ class PlannerCore:
 
         if choice.chosen == END:
             return [decision(False), *self._end("done", self._done_detail(run), now.stamp_ns)]
-        if run.steps >= cfg.max_steps:  # the end may still be chosen at the limit; another skill may not
+        if run.steps - run.refusals >= cfg.max_steps:  # the end may still be chosen at the limit; another skill may not
             why = f"step limit: {cfg.max_steps} skills run without reaching the end"
             return [decision(False), *self._end("failed", why, now.stamp_ns, node_id=run.node_id)]
         repeats = run.repeats + 1 if choice.chosen == run.node_id else 1
@@ -254,10 +270,12 @@ class PlannerCore:
             return [decision(False), *self._end("failed", why, now.stamp_ns, node_id=run.node_id)]
         assert choice.request is not None
         out: list[Output] = [decision(True)]
+        run.decided_from, run.decided_repeats, run.decided_now = run.node_id, run.repeats, now
         run.node_id, run.repeats, run.steps = choice.chosen, repeats, run.steps + 1
         run.history.append(choice.chosen)
         run.current, run.sent_ns = choice.request, now.stamp_ns
-        return out + [self._status("running", self._skill_detail(run, choice), stamp_ns=now.stamp_ns, node_id=choice.chosen), (T.SKILL_REQUEST, choice.request)]
+        detail = f"{refusal}{self._skill_detail(run, choice)}"
+        return out + [self._status("running", detail, stamp_ns=now.stamp_ns, node_id=choice.chosen), (T.SKILL_REQUEST, choice.request)]
 
     @staticmethod
     def _skill_detail(run: _Run, choice: Choice) -> str:
@@ -277,7 +295,8 @@ class PlannerCore:
         plan = getattr(run.policy_run, "plan", None)
         if plan is not None:
             return f"all {len(plan.requests)} skills of {plan.demo_id} done"
-        return f"end node reached after {run.steps} skills ({' -> '.join(run.history)})"
+        refused = f"; {run.refusals} refused and replaced" if run.refusals else ""
+        return f"end node reached after {run.steps - run.refusals} skills ({' -> '.join(run.history)}){refused}"
 
     def _on_executor(self, status: m.ExecutorStatus) -> list[Output]:
         run = self.run
@@ -285,13 +304,29 @@ class PlannerCore:
             return []
         skill = f"skill {run.current.skill} ({status.request_id})"
         if status.state == "done":
-            run.current = None
+            run.current, run.refused = None, frozenset()
             return self._decide_at(status.stamp_ns)
+        if status.state == "refused" and self.config.retry_refused and run.policy_run.offers_alternatives:
+            return self._retry(status, f"{skill} refused: {status.detail}; ")
         if status.state in ("refused", "failed"):
             return self._end("failed", f"{skill} {status.state}: {status.detail}", status.stamp_ns)
         if status.state == "stopped":
             return self._end("stopped", f"{skill} stopped: {status.detail}", status.stamp_ns)
         return []
+
+    def _retry(self, status: m.ExecutorStatus, refusal: str) -> list[Output]:
+        """The executor refused the chosen exemplar (nothing was commanded): decide again from the
+        same node with the same observation, restamped, that exemplar excluded."""
+        run = self.run
+        assert run is not None and run.current is not None and run.decided_now is not None
+        run.refused = run.refused | {exemplar_key(run.current)}
+        run.refusals += 1
+        run.node_id, run.repeats = run.decided_from, run.decided_repeats
+        run.history.pop()
+        run.current = None
+        log.info("replay %s: %s", run.replay_id, refusal.rstrip("; "))
+        then = run.decided_now
+        return self._step(Now(state=then.state, objects=then.objects, stamp_ns=max(then.stamp_ns, status.stamp_ns)), refusal=refusal)
 
     def _on_presence(self, presence: m.Presence) -> list[Output]:
         """A replay cannot go on without the executor or the simulator: their loss fails it
