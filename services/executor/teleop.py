@@ -57,10 +57,22 @@ class TeleopTracker:
                 track.goal_rad = None
             return ExecutorStatus(stamp_ns=event.stamp_ns, state="stopped", detail="stop event")
         if event.kind == "resume" or (event.kind == "demo_start" and self.stopped):
+            self._freeze_now()
             self.stopped = False
             detail = "resumed" if event.kind == "resume" else "a demonstration started: following its targets"
             return ExecutorStatus(stamp_ns=event.stamp_ns, state="teleop", detail=detail)
         return None
+
+    def _freeze_now(self) -> None:
+        """A stop's freeze that no tick applied yet (a correction's ``stop`` and ``demo_start``
+        arrive together, and a lockstep demonstration holds the tick back for its first target):
+        the commands restart from the last measured arms, not from whatever they were before."""
+        if not self._freeze_pending or self._last_state is None:
+            return
+        for arm, track in self._arms.items():
+            if track.command_rad is not None:
+                track.command_rad = self._measured(self._last_state, arm)
+        self._freeze_pending = False
 
     def on_target(self, target: EndEffectorTarget) -> ExecutorStatus | None:
         """Solve IK for a new target; a refusal (unreachable, stopped) comes back as a status."""
@@ -89,7 +101,13 @@ class TeleopTracker:
                 arm=target.arm,
                 detail=f"IK: target unreachable ({result.position_error_m * 1000:.1f} mm off); holding",
             )
-        track.goal_rad = result.joint_positions_rad
+        goal = result.joint_positions_rad
+        if track.goal_rad is None and track.command_rad is not None:
+            # Seeded from the measured arm, whose rolls the simulator reports wrapped: put the
+            # goal's rolls on the commands' branch, or the ramp would turn the wrist through
+            # the whole turns between them (the same pose; seconds of spinning at the speed limit).
+            goal = self.kinematics[target.arm].unwrap_near(goal, track.command_rad)
+        track.goal_rad = goal
         return None
 
     def on_state(self, state: RobotState, control_period_ns: int | None = None) -> JointCommand | None:

@@ -103,3 +103,53 @@ def test_a_correction_stop_then_demo_start_hands_the_arm_to_the_person(kin):
     assert status is not None and status.state == "teleop"
     assert tracker.on_target(_target_at(kin, "left", q["left"], 40_000_000, dz=0.05)) is None
     assert tracker.on_state(_state(kin, 50_000_000, q)).source == "teleop"
+
+
+def _wrapped(q_right: np.ndarray) -> np.ndarray:
+    """The arm as the simulator reports it: continuous rolls wrapped into [-2 pi, 2 pi] (PhysX)."""
+    out = np.asarray(q_right, dtype=float).copy()
+    for i in (4, 6):  # forearm and wrist roll
+        out[i] = (out[i] + 2.0 * np.pi) % (4.0 * np.pi) - 2.0 * np.pi
+    return out
+
+
+def test_a_takeover_after_the_wrist_turned_several_times_does_not_spin_it_back(kin):
+    # A teacher screws with the right wrist (four turns in sixths), then a correction takes
+    # over: stop and demo_start arrive with no tick between them. The person's first target is
+    # where the arm is; the wrist must stay put, not unwind the four turns at the speed limit.
+    q = {a: TOP_DOWN_SEED[a].copy() for a in ("left", "right")}
+    tracker = TeleopTracker(kin)
+    stamp = 0
+    commanded = q["right"].copy()
+
+    def tick():
+        nonlocal stamp, commanded
+        stamp += 10_000_000
+        seen = {"left": q["left"], "right": _wrapped(commanded)}
+        cmd = tracker.on_state(_state(kin, stamp, seen))
+        if cmd is not None and cmd.joint_names:
+            names = list(cmd.joint_names)
+            commanded = np.array([cmd.joint_positions_rad[names.index(n)] for n in ARM_JOINTS["right"]])
+        return cmd
+
+    tick()
+    for k in range(1, 25):
+        turned = TOP_DOWN_SEED["right"].copy()
+        turned[6] += k * np.pi / 3.0
+        assert tracker.on_target(_target_at(kin, "right", turned, stamp)) is None
+        for _ in range(40):
+            tick()
+    assert commanded[6] - TOP_DOWN_SEED["right"][6] > 7.0 * np.pi, "about four turns, continuous"
+    assert abs(_wrapped(commanded)[6] - commanded[6]) > 6.0, "the simulator's reading is turns away from the command"
+    tracker.on_event(m.TeleopEvent(stamp_ns=stamp, kind="stop", is_correction=True))
+    tracker.on_event(m.TeleopEvent(stamp_ns=stamp, kind="demo_start", is_correction=True))
+    measured = _wrapped(commanded)
+    assert tracker.on_target(_target_at(kin, "right", measured, stamp)) is None
+    first = tick()
+    names = list(first.joint_names)
+    np.testing.assert_allclose([first.joint_positions_rad[names.index(n)] for n in ARM_JOINTS["right"]], measured, atol=0.031,
+                               err_msg="the person's commands start from the measured arm")
+    start = commanded.copy()
+    for _ in range(100):
+        tick()
+    assert np.max(np.abs(commanded - start)) < 0.05, f"the arm moved {np.round(commanded - start, 3)} rad for a target where it is"
