@@ -6,7 +6,9 @@ segmentation and the demonstrations) and then runs replays: :meth:`Policy.begin`
 current node and the current observation: which node next and, unless that is the end, the
 skill request of the chosen exemplar. The planner core (:mod:`services.planner.replay`)
 sends the request, waits for the executor and asks again; it also enforces the step, repeat
-and time limits, so every policy gets them.
+and time limits, so every policy gets them. When the executor refuses a request, the core asks
+again with that exemplar in ``refused``; the policies that choose among exemplars
+(:attr:`PolicyRun.offers_alternatives`) then choose the next one.
 
 - ``sequence``: Algorithm 1 (paper 3.2.4): the nearest demonstration's skills in a fixed order.
 - ``asm``: the associative skill memory baseline (Pastor et al. 2012, as the paper ran it):
