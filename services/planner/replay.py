@@ -29,8 +29,9 @@ classifier chose (``ReplayConfig.retry_refused``; docs/algorithms.md section 8.5
 request is not counted as a skill run.
 
 The replay ends 'done' at the end node; 'failed' when a skill fails, is refused with no other
-exemplar left (or by a policy that has no other: ``sequence``), no decision can be made, a limit is reached (``max_steps`` skills, ``max_node_repeats`` runs of
-one node in a row: a policy repeating a node without progress, ``max_replay_s`` of sim time)
+exemplar left (or by a policy that has no other: ``sequence``), no decision can be made, a
+limit is reached (``max_steps`` skills, ``max_node_repeats`` runs of one node in a row: a
+policy repeating a node without progress, ``max_replay_s`` of sim time),
 the executor does not answer within ``skill_timeout_s``, or the executor or the simulator leaves
 the bus (the router's Presence); 'stopped' on a stop event or when
 the executor reports the skill stopped. Loops the automaton allows are run (up to those
