@@ -66,8 +66,8 @@ class ReplayConfig(BaseModel):
         default=True,
         description=(
             "a skill the executor refuses (nothing commanded: e.g. its goal out of reach) is replaced by the next-nearest "
-            "runnable exemplar of the same node, for the methods that choose among exemplars (asm, fsa-*); false: a refusal "
-            "fails the replay, as before"
+            "runnable exemplar of the same node that entered it along the same edge (the fsa-* methods); false: a refusal "
+            "fails the replay, as it does for sequence and asm"
         ),
     )
     max_steps: int = Field(default=40, ge=1, description="skills one replay may run before it stops (FSA loops are allowed up to this)")

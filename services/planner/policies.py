@@ -7,8 +7,10 @@ current node and the current observation: which node next and, unless that is th
 skill request of the chosen exemplar. The planner core (:mod:`services.planner.replay`)
 sends the request, waits for the executor and asks again; it also enforces the step, repeat
 and time limits, so every policy gets them. When the executor refuses a request, the core asks
-again with that exemplar in ``refused``; the policies that choose among exemplars
-(:attr:`PolicyRun.offers_alternatives`) then choose the next one.
+again with that exemplar in ``refused``; the FSA policies (:attr:`PolicyRun.offers_alternatives`)
+then choose the next exemplar of the same node that entered it along the same edge. The
+associative skill memory, a flat memory whose next-nearest exemplar may be any motion, and
+Algorithm 1 fail on a refusal as the paper's baselines would.
 
 - ``sequence``: Algorithm 1 (paper 3.2.4): the nearest demonstration's skills in a fixed order.
 - ``asm``: the associative skill memory baseline (Pastor et al. 2012, as the paper ran it):
@@ -301,8 +303,9 @@ class _FsaRun(PolicyRun):
         assert learned.observations is not None
         try:
             k, dist, n_runnable = choose_exemplar(
-                graph, chosen, x, learned.observations.first, runnable=executable.reason, entered_from=node, tie=self.tie
-            )
+                graph, chosen, x, learned.observations.first, runnable=executable.reason, entered_from=node,
+                edge_only=bool(refused), tie=self.tie,
+            )  # fmt: skip
         except FsaError as exc:
             raise ReplayError(str(exc)) from None
         request = executable.request(k, request_id=request_id, stamp_ns=now.stamp_ns)
@@ -362,8 +365,6 @@ class FsaIcPolicy(FsaPolicy):
 
 
 class _AsmRun(PolicyRun):
-    offers_alternatives = True
-
     def __init__(self, policy: AsmPolicy, fsa: m.TaskFSA) -> None:
         self.policy, self.fsa = policy, fsa
 

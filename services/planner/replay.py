@@ -22,14 +22,14 @@ decision is stamped with the later of the two; it fails after ``observation_time
 without one.
 
 A skill the executor *refuses* (nothing was commanded: its goal is out of reach, its plan
-strays) is, for the policies that choose among exemplars (``asm``, ``fsa-*``), replaced by the
-decision made again from the same node and observation with that exemplar (and any refused
-before it at this decision) left out: the next-nearest runnable exemplar of the node the
-classifier chose (``ReplayConfig.retry_refused``; docs/algorithms.md section 8.5). A refused
-request is not counted as a skill run.
+strays) is, for the FSA policies (``fsa-*``), replaced by the decision made again from the same
+node and observation with that exemplar (and any refused before it at this decision) left out:
+the next-nearest runnable exemplar of the node the classifier chose, among those that entered
+it along the same edge (``ReplayConfig.retry_refused``; docs/algorithms.md section 8.5). A
+refused request is not counted as a skill run.
 
 The replay ends 'done' at the end node; 'failed' when a skill fails, is refused with no other
-exemplar left (or by a policy that has no other: ``sequence``), no decision can be made, a
+exemplar left (or by a policy without that rule: ``sequence``, ``asm``), no decision can be made, a
 limit is reached (``max_steps`` skills, ``max_node_repeats`` runs of one node in a row: a
 policy repeating a node without progress, ``max_replay_s`` of sim time),
 the executor does not answer within ``skill_timeout_s``, or the executor or the simulator leaves

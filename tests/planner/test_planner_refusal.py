@@ -1,7 +1,7 @@
 """A skill the executor refuses is replaced by another exemplar of the same node (planner core
-and the FSA/ASM policies, no simulator): the next decision leaves out what was refused, the
-replay fails only when no exemplar is left, and Algorithm 1 (one exemplar per step) still fails
-at once."""
+and the FSA policies, no simulator): the next decision leaves out what was refused, takes only
+exemplars that entered the node along the same edge, and the replay fails only when none is
+left; Algorithm 1 and the associative skill memory still fail at once."""
 
 from __future__ import annotations
 
@@ -69,15 +69,6 @@ def test_a_refused_exemplar_is_replaced_by_another_of_the_same_node(method: str)
     assert len(retried) == 2 and all("goal unreachable" in d for d in retried)
 
 
-def test_the_associative_skill_memory_also_tries_the_next_exemplar() -> None:
-    # in this scene the memory never chooses the end (its end examples look like the start), so
-    # only the first three requests are looked at
-    _seen, requests = _run(core(_rows()), "asm", refuse=lambda _r, n: n < 2)
-    assert [r.exemplar.segment_index for r in requests[:3]] == [0, 0, 0]
-    assert len({_key(r) for r in requests[:3]}) == 3
-    assert requests[3].exemplar.segment_index == 1, "the third exemplar ran, and the memory went on"
-
-
 def test_when_every_exemplar_of_the_node_is_refused_the_replay_fails_with_the_reasons() -> None:
     seen, requests = _run(core(_rows()), "fsa-split", refuse=lambda r, _n: r.exemplar.segment_index == 0)
     final = _final(seen)
@@ -89,8 +80,23 @@ def test_when_every_exemplar_of_the_node_is_refused_the_replay_fails_with_the_re
 def test_with_retry_off_or_under_algorithm_1_a_refusal_fails_the_replay() -> None:
     seen, requests = _run(core(_rows(), retry_refused=False), "fsa-split", refuse=lambda _r, n: n == 0)
     assert _final(seen).state == "failed" and "goal unreachable" in _final(seen).detail and len(requests) == 1
-    seen, requests = _run(core(_rows()), "sequence", refuse=lambda _r, n: n == 0)
-    assert _final(seen).state == "failed" and len(requests) == 1
+    for baseline in ("sequence", "asm"):
+        seen, requests = _run(core(_rows()), baseline, refuse=lambda _r, n: n == 0)
+        assert _final(seen).state == "failed" and "goal unreachable" in _final(seen).detail and len(requests) == 1, baseline
+
+
+def test_a_refused_exemplar_is_replaced_only_by_one_that_entered_the_node_along_the_same_edge() -> None:
+    # Without splitting, node 0 holds the first move out (after start) and the move out again
+    # (after node 1). Refusing the first visit's exemplars must not send the second visit's:
+    # the same motion category, another motion of the task.
+    rows = {}
+    for k in range(2):
+        d, bounds = demo(f"d{k}", [at(0.1 + 0.02 * k), at(0.0), at(0.3), at(0.0)])
+        rows[d.demo_id] = (d, bounds, [0, 1, 0, 1])
+    seen, requests = _run(core(rows), "fsa-basic", refuse=lambda r, _n: r.exemplar.segment_index == 0)
+    assert _final(seen).state == "failed", _final(seen).detail
+    assert [r.exemplar.segment_index for r in requests] == [0, 0], "the second visit's exemplars (segment 2) are not tried"
+    assert "2 x refused by the executor" in _final(seen).detail
 
 
 def test_refused_requests_are_not_counted_as_skills_run() -> None:

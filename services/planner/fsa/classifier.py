@@ -169,6 +169,7 @@ def choose_exemplar(
     *,
     runnable: Callable[[int], str],
     entered_from: str | None = None,
+    edge_only: bool = False,
     tie: float = 0.0,
 ) -> tuple[int, float, int]:
     """The exemplar of ``node`` whose first observation (rows of ``first``) is nearest to ``x``
@@ -179,7 +180,8 @@ def choose_exemplar(
     node in their demonstration come first: a node that merges several visits of one motion
     category (a loop the splitting kept) holds segments that do different things, and the
     edge the replay takes says which of them it is in. The others are chosen from only when
-    none of those can run (docs/algorithms.md section 8.5).
+    none of those can run (docs/algorithms.md section 8.5); with ``edge_only``, never (a refused
+    exemplar's replacement must be the same visit of the node, not another motion that shares it).
 
     ``tie`` (feature units, >= 0): the runnable exemplars whose first observation is within
     ``tie`` of the nearest one's are as near as the observation can tell; among them the
@@ -192,7 +194,7 @@ def choose_exemplar(
     if entered_from is not None:
         came = tuple(k for k in members if graph.prev(k) == entered_from)
         if came and len(came) < len(members):
-            groups = [came, members]
+            groups = [came] if edge_only else [came, members]
     reasons: dict[str, int] = {}
     if not tie >= 0.0:
         raise FsaError(f"the exemplar tie margin must be >= 0, not {tie}")
