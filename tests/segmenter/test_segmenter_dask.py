@@ -32,9 +32,22 @@ distributed = pytest.importorskip("distributed")
 TIMEOUT_S = 3.0
 
 
+def _local_cluster(**kwargs):
+    """A LocalCluster, its start tried up to three times: distributed gives its IO-loop thread
+    10 s to start and raises a bare AssertionError when a loaded machine is slower (seen once in
+    a clean-clone CI; the test passed alone in 16 s). What these tests check starts after it."""
+    for attempt in range(3):
+        try:
+            return distributed.LocalCluster(**kwargs)
+        except AssertionError:
+            if attempt == 2:
+                raise
+            time.sleep(2.0)
+
+
 @pytest.fixture(scope="module")
 def cluster():
-    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0") as c:
+    with _local_cluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0") as c:
         yield c
 
 
@@ -130,7 +143,7 @@ def _host_without_the_project(directory) -> dict[str, str]:
 
 def test_no_workers_and_a_worker_without_the_project_fail_clearly(tmp_path, sequences):
     # a host that cannot import this project: the check says so
-    with distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=":0") as empty:
+    with _local_cluster(n_workers=0, processes=True, dashboard_address=":0") as empty:
         config = SamplerConfig(chains=2, iterations=5, executor="dask", dask_scheduler=empty.scheduler_address,
                                dask_connect_timeout_s=TIMEOUT_S)
         started = time.monotonic()
