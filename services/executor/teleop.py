@@ -101,13 +101,7 @@ class TeleopTracker:
                 arm=target.arm,
                 detail=f"IK: target unreachable ({result.position_error_m * 1000:.1f} mm off); holding",
             )
-        goal = result.joint_positions_rad
-        if track.goal_rad is None and track.command_rad is not None:
-            # Seeded from the measured arm, whose rolls the simulator reports wrapped: put the
-            # goal's rolls on the commands' branch, or the ramp would turn the wrist through
-            # the whole turns between them (the same pose; seconds of spinning at the speed limit).
-            goal = self.kinematics[target.arm].unwrap_near(goal, track.command_rad)
-        track.goal_rad = goal
+        track.goal_rad = result.joint_positions_rad
         return None
 
     def on_state(self, state: RobotState, control_period_ns: int | None = None) -> JointCommand | None:

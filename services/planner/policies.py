@@ -105,10 +105,9 @@ class LearningData:
 ExemplarKey = tuple[str, str, int]
 
 
-def exemplar_key(request: m.SkillRequest) -> ExemplarKey:
-    """The exemplar a skill request replays, as :data:`ExemplarKey`."""
-    ex = request.exemplar
-    return (ex.demo_id, ex.arm, ex.segment_index)
+def exemplar_key(exemplar: Exemplar | m.ExemplarRef) -> ExemplarKey:
+    """An automaton's exemplar, or the one a skill request names (``request.exemplar``), as :data:`ExemplarKey`."""
+    return (exemplar.demo_id, exemplar.arm, exemplar.segment_index)
 
 
 class PolicyRun(ABC):
@@ -232,7 +231,7 @@ class _Executable:
     def reason(self, k: int) -> str:
         """'' when exemplar ``k`` can run now, else why not."""
         e = self.learned.graph.exemplars[k]
-        if (e.demo_id, e.arm, e.segment_index) in self.refused:
+        if exemplar_key(e) in self.refused:
             return "refused by the executor"
         if k in self.cut:
             return "cut short by a correction's takeover"

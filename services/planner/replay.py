@@ -320,7 +320,7 @@ class PlannerCore:
         same node with the same observation, restamped, that exemplar excluded."""
         run = self.run
         assert run is not None and run.current is not None and run.decided_now is not None
-        run.refused = run.refused | {exemplar_key(run.current)}
+        run.refused = run.refused | {exemplar_key(run.current.exemplar)}
         run.refusals += 1
         run.node_id, run.repeats = run.decided_from, run.decided_repeats
         run.history.pop()

@@ -9,6 +9,7 @@ import pytest
 
 from schemas import messages as m
 from schemas import topics as T
+from services.planner.policies import exemplar_key
 from services.planner.replay import PlannerCore
 from tests.planner.fsa_scenes import HOME, at, core, demo, objects, observe, state
 
@@ -47,10 +48,6 @@ def _run(planner: PlannerCore, method: str, refuse) -> tuple[list, list[m.SkillR
     return seen, requests
 
 
-def _key(request: m.SkillRequest) -> tuple[str, str, int]:
-    return (request.exemplar.demo_id, request.exemplar.arm, request.exemplar.segment_index)
-
-
 def _final(seen) -> m.PlannerStatus:
     return [msg for topic, msg in seen if topic is T.PLANNER_STATUS][-1]
 
@@ -61,7 +58,7 @@ def test_a_refused_exemplar_is_replaced_by_another_of_the_same_node(method: str)
     assert _final(seen).state == "done", _final(seen).detail
     first_skill = [r for r in requests if r.exemplar.segment_index == 0]
     assert len(first_skill) == 3, "two refusals, then a third exemplar of the same node"
-    assert len({_key(r) for r in first_skill}) == 3, "no refused exemplar is sent again"
+    assert len({exemplar_key(r.exemplar) for r in first_skill}) == 3, "no refused exemplar is sent again"
     assert len({r.request_id for r in requests}) == len(requests), "every request has its own id"
     decisions = [msg for topic, msg in seen if topic is T.PLANNER_DECISION]
     assert [d.node_id for d in decisions[:3]] == ["start"] * 3 and len({d.chosen for d in decisions[:3]}) == 1
