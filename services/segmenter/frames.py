@@ -8,6 +8,12 @@ clusters of several frames, the frame whose cluster is largest; among equally la
 tightest (the smallest RMS distance of the cluster's points to their mean), unless an earlier
 frame is within ``FrameConfig.tighter_by_m`` of it (docs/algorithms.md section 4 says why); else
 'none'. Labels whose segments use different frames become distinct (label, frame) skills.
+
+Segments can be marked as not voting (a correction's): the clusters that frame the voting
+segments are found among the voting segments alone, and a segment that does not vote is framed
+by the clusters it would join were it the only one added. A correction then never reframes the
+demonstrations (docs/algorithms.md section 4 says what went wrong when it did). A label with no
+voting segment at all (a motion only corrections show) is clustered among all of its segments.
 """
 
 from __future__ import annotations
@@ -71,12 +77,32 @@ def nearest_object_frame(endpoint_in_frames: np.ndarray, frame_names: list[str],
     return frame_names[1 + int(np.argmin(distances))]
 
 
+def _cluster_stats(points: np.ndarray, settings: FrameConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Per point (n, 3): the size of its single-linkage cluster (0 when the cluster is smaller
+    than ``min_cluster``) and the cluster's spread (RMS distance of its points to their mean, m;
+    inf when dropped)."""
+    size = np.zeros(points.shape[0], np.int64)
+    spread = np.full(points.shape[0], np.inf)
+    cid = _clusters(points, settings.threshold_m)
+    for c in np.unique(cid):
+        members = cid == c
+        n = int(members.sum())
+        if n < settings.min_cluster:
+            continue
+        size[members] = n
+        centred = points[members] - points[members].mean(axis=0)
+        spread[members] = float(np.sqrt(np.mean(np.sum(centred**2, axis=1))))
+    return size, spread
+
+
 def assign_frames(labels: np.ndarray, endpoints: np.ndarray, frame_names: list[str],
-                  settings: FrameConfig = FrameConfig()) -> FrameAssignment:
+                  settings: FrameConfig = FrameConfig(), *, votes: np.ndarray | None = None) -> FrameAssignment:
     """Frame per segment.
 
     labels (S,) skill label of each segment; endpoints (S, F, 3) the final position (m) of
-    each segment expressed in each of the F frames named by ``frame_names``.
+    each segment expressed in each of the F frames named by ``frame_names``; votes (S,) bool,
+    False for a segment whose end point must not change the others' frames (a correction's;
+    default: every segment votes).
     """
     labels = np.asarray(labels)
     ep = np.asarray(endpoints, float)
@@ -86,23 +112,25 @@ def assign_frames(labels: np.ndarray, endpoints: np.ndarray, frame_names: list[s
     if not np.all(np.isfinite(ep)):
         raise InputDataError("endpoints contain NaN or inf")
     S, F = labels.shape[0], len(frame_names)
+    voting = np.ones(S, bool) if votes is None else np.asarray(votes, bool)
+    if voting.shape != (S,):
+        raise InputDataError(f"votes must be ({S},), got {voting.shape}")
     # cluster size of each segment in each frame (0 when its cluster is dropped), and the
     # cluster's spread (RMS distance of its points to their mean, m)
     size = np.zeros((S, F), np.int64)
     spread = np.full((S, F), np.inf)
     for lab in np.unique(labels):
         idx = np.flatnonzero(labels == lab)
+        voters = idx[voting[idx]]
+        if voters.shape[0] == 0:  # a motion only non-voting segments show: they are all the evidence
+            voters = idx
+        others = np.setdiff1d(idx, voters)
         for f in range(F):
-            points = ep[idx, f]
-            cid = _clusters(points, settings.threshold_m)
-            for c in np.unique(cid):
-                members = cid == c
-                n = int(members.sum())
-                if n < settings.min_cluster:
-                    continue
-                size[idx[members], f] = n
-                centred = points[members] - points[members].mean(axis=0)
-                spread[idx[members], f] = float(np.sqrt(np.mean(np.sum(centred**2, axis=1))))
+            size[voters, f], spread[voters, f] = _cluster_stats(ep[voters, f], settings)
+            for s in others:  # each as if it were the only one added to the voters
+                group = np.append(voters, s)
+                n, sd = _cluster_stats(ep[group, f], settings)
+                size[s, f], spread[s, f] = n[-1], sd[-1]
     frames = []
     for s in range(S):
         good = np.flatnonzero(size[s] > 0)

@@ -126,7 +126,8 @@ def _arm_frames(demos, arm: str, per_demo_arm, object_frames, common: list[str],
         return {}, keys, np.zeros((0, len(frame_names), 3))
     endpoints = _endpoints(demos, keys, object_frames, common, arm)
     labels = np.array([run[2] for _, run in keys])
-    names, all_labels, all_endpoints = frame_names, labels, endpoints
+    votes = np.array([not getattr(demos[d], "is_correction", False) for d, _run in keys])
+    names, all_labels, all_endpoints, all_votes = frame_names, labels, endpoints, votes
     exemplars = library.meta.get("exemplars") if library is not None else None
     if exemplars:
         # the library's segments are more examples of its skills: cluster with them
@@ -136,7 +137,9 @@ def _arm_frames(demos, arm: str, per_demo_arm, object_frames, common: list[str],
         lib_ep = np.asarray(exemplars["endpoints"], float).reshape(-1, len(exemplars["frame_names"]), 3)[:, lib_cols]
         all_labels = np.concatenate([np.asarray(exemplars["labels"], np.int64), labels])
         all_endpoints = np.concatenate([lib_ep, endpoints[:, new_cols]])
-    fa = assign_frames(all_labels, all_endpoints, names, frames)
+        all_votes = np.concatenate([np.ones(lib_ep.shape[0], bool), votes])
+    # a correction's segments are framed by the demonstrations' clusters but do not change them (docs/algorithms.md 4)
+    fa = assign_frames(all_labels, all_endpoints, names, frames, votes=all_votes)
     assignments = {(d, arm, run[0]): frame for (d, run), frame in zip(keys, fa.frames[len(fa.frames) - len(keys):])}
     for k, (d, run) in enumerate(keys):
         # a correction shows its new motions once: no cluster can frame them (docs/algorithms.md 4)

@@ -125,3 +125,57 @@ def test_a_corrections_unclustered_segment_gets_the_nearest_objects_frame_and_a_
         assignments = run(is_correction)
         assert [assignments[(d, "left", 0)] for d in range(3)] == ["block"] * 3
         assert assignments[(2, "left", 5)] == expected, (is_correction, assignments)
+
+
+def test_a_corrections_end_point_does_not_reframe_the_demonstrations():
+    """The assembly integration: eight grasps end within millimetres in the leg's frame and
+    chain over 4 cm in the torso's (equally large clusters: the leg is tighter and wins). A
+    correction's grasp after it pulled the leg ends where the others do in the torso frame but
+    10 cm off in the frame of the leg's start pose. Voting, it makes the torso's cluster the
+    larger one, and every grasp goes to the torso; not voting, the eight stay in the leg and the
+    correction's is framed by the cluster it joins, the torso's."""
+    rng = np.random.default_rng(5)
+    torso = np.array([0.55, 0.26, 0.10]) + rng.uniform(-0.02, 0.02, size=(9, 3))
+    leg = np.array([0.0, 0.0, 0.08]) + rng.normal(0, 0.001, size=(9, 3))
+    leg[8] += [0.10, 0.0, 0.0]  # the correction's: the leg had been pulled 10 cm
+    ep = np.stack([torso, leg], axis=1)
+    labels = np.zeros(9, int)
+    names = ["torso", "leg"]
+    everyone = assign_frames(labels, ep, names, FrameConfig())
+    assert everyone.frames == ("torso",) * 9, "the paper's rule with the correction voting"
+    votes = np.array([True] * 8 + [False])
+    a = assign_frames(labels, ep, names, FrameConfig(), votes=votes)
+    assert a.frames == ("leg",) * 8 + ("torso",)
+    assert assign_frames(labels[:8], ep[:8], names, FrameConfig()).frames == a.frames[:8], "as without the correction"
+    # a correction that repeats the demonstrations in their frame joins them there
+    ep_same = ep.copy()
+    ep_same[8, 1] = leg[0]
+    assert assign_frames(labels, ep_same, names, FrameConfig(), votes=votes).frames == ("leg",) * 9
+    # a label only corrections show is clustered among them; a non-voting singleton is unframed
+    two = assign_frames(np.array([1, 1, 2]), ep[[0, 1, 5]], names, FrameConfig(), votes=np.array([False, False, False]))
+    assert two.frames[:2] != ("none", "none") and two.frames[2] == "none"
+    with pytest.raises(InputDataError):
+        assign_frames(labels, ep, names, FrameConfig(), votes=np.ones(3, bool))
+
+
+def test_the_pipelines_frame_pass_does_not_let_a_correction_reframe_the_demonstrations():
+    """Three demonstrations grasp a block that lies within 2 cm of one place (their grasps
+    chain in the torso frame, and are tight in the block's); the correction's block had been
+    pushed 10 cm before its grasp, which ends among the others in the torso frame. The three stay
+    in the block's frame, the correction's grasp goes to the torso."""
+    from types import SimpleNamespace
+
+    from services.segmenter.pipeline import _arm_frames
+
+    rng = np.random.default_rng(4)
+    blocks = [np.array([0.6, 0.0, -0.1]) + rng.uniform(-0.01, 0.01, 3) * [1, 1, 0] for _ in range(4)]
+    start = [*blocks[:3], blocks[3] + [0.0, 0.1, 0.0]]  # the correction's block at its start, before the push
+
+    def arm_path(end):
+        return [[0.3, 0.3, 0.1, 0, 0, 0, 1, 0.08]] * 5 + [[*end, 0, 0, 0, 1, 0.08]] * 5
+
+    demos = [SimpleNamespace(left=arm_path(b + [0.0, 0.0, 0.05]), is_correction=d == 3) for d, b in enumerate(blocks)]
+    per_demo_arm = {(d, "left"): (None, [(0, 5, 1), (5, 10, 0)]) for d in range(4)}
+    object_frames = [{"block": _pose(b)} for b in start]
+    assignments, _keys, _ends = _arm_frames(demos, "left", per_demo_arm, object_frames, ["block"], FrameConfig(), None)
+    assert [assignments[(d, "left", 5)] for d in range(4)] == ["block"] * 3 + ["torso"], assignments
