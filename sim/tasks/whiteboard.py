@@ -16,7 +16,8 @@ and no ink lies in the other two boxes.
 Configurations: ``demo-1`` .. ``demo-3``, ``overhead-1`` (the paper's seventh demonstration,
 a different task: pick the pen up and lift it above the robot's head; success: the pen is held
 above ``OVERHEAD_MIN_Z_M`` and nothing is drawn), ``seed-<n>``. The set ``paper-demos`` is the
-paper's seven demonstrations: two in each of the three configurations, then the overhead one.
+paper's seven demonstrations: two in each of the three configurations (the three in turn, twice),
+then the overhead one.
 """
 
 from __future__ import annotations
@@ -126,7 +127,11 @@ class WhiteboardTask(Task):
     def configuration_sets(self) -> dict[str, tuple[str, ...]]:
         sets = super().configuration_sets()
         sets["demo"] = ("demo-1", "demo-2", "demo-3")
-        sets["paper-demos"] = ("demo-1", "demo-1", "demo-2", "demo-2", "demo-3", "demo-3", "overhead-1")
+        # the paper's seven, the three configurations in turn: any three of the first four show every
+        # configuration's box layout. In demo-1 and demo-2 alike the "nobody" box is printed one row
+        # after the "robot" box, so from those two alone the X is as well explained by the "nobody"
+        # box's frame as by the "robot" box's, and the earlier frame (checkbox_nobody) took it
+        sets["paper-demos"] = ("demo-1", "demo-2", "demo-3", "demo-1", "demo-2", "demo-3", "overhead-1")
         return sets
 
     def sample(self, seed: int) -> TaskConfig:

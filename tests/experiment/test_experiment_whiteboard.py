@@ -1,5 +1,5 @@
 """The paper's experiment 3, short: the real stack learns the whiteboard survey from four of the
-paper's seven demonstrations (two configurations) and draws the X in one novel configuration,
+paper's seven demonstrations (all three configurations) and draws the X in one novel configuration,
 judged by the simulator (the X inside the "robot" box, nothing in the other two)."""
 
 import json
@@ -10,13 +10,14 @@ from tests.experiment.cli_runs import experiment_result, run_experiment
 
 
 @pytest.mark.slow
-@pytest.mark.skip(reason="issue 13, open: from 4 demonstrations in 2 configurations the drawing's frame comes out as "
-                         "checkbox_nobody, not checkbox_robot (2 of 2 runs here, with either orientation feature)")
+@pytest.mark.skip(reason="issue 13, open: the X is now grounded in checkbox_robot (the demonstrations interleave the "
+                         "configurations), but in the one run here the replayed strokes skimmed the board (the pen tip 0.4-2.7 mm "
+                         "above it at 5 Hz, the teacher's 0-0.5 mm) and the predicate saw too little ink")
 def test_whiteboard_survey_is_learned_and_replayed_in_a_novel_configuration(tmp_path):
     out = run_experiment("whiteboard", ["--demos", "4", "--trials", "1", "--chains", "4", "--iters", "300", "--seed", "0", "--no-figure"],
                          tmp_path, timeout_s=1200)
     result = experiment_result(out, tmp_path)
-    assert [d["config"] for d in result["demonstrations"]] == ["demo-1", "demo-1", "demo-2", "demo-2"]
+    assert [d["config"] for d in result["demonstrations"]] == ["demo-1", "demo-2", "demo-3", "demo-1"]
     assert all(d["success"] for d in result["demonstrations"]), "the teacher demonstrates successfully"
     frames = {s["frame"] for d in result["segmentation"] for s in d["segments"]}
     assert {"holder", "checkbox_robot", "torso"} <= frames, "skills are grounded in the marker box, the robot box and the torso"

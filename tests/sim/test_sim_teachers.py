@@ -153,6 +153,34 @@ def test_whiteboard_checkbox_markers_follow_their_labels():
     assert len(orders) == 3, "the demonstrations put the robot box in different rows"
 
 
+def test_whiteboard_short_demonstration_sets_tell_the_robot_box_from_the_others():
+    """Frame detection sees the X's end point in every checkbox's frame: from the first 3 and
+    the first 4 of the paper's demonstrations it must cluster in the robot box's frame alone.
+    In demo-1 and demo-2 the "nobody" box is printed one row after the "robot" box in both, so
+    those two alone (the set's first four before it was interleaved) cannot tell them apart."""
+    from services.segmenter.config import FrameConfig
+    from services.segmenter.frames import assign_frames, points_in_frames
+    from sim.tasks import make_task
+    from sim.tasks.whiteboard import LABELS, checkbox_name
+
+    task = make_task("whiteboard")
+    names = [checkbox_name(label) for label in sorted(LABELS)]  # the segmenter's frame order
+
+    def x_frames(configs):
+        ends = []
+        for name in configs:
+            config = task.configuration(name)
+            boxes = np.stack([task.checkbox_pose(config, label) for label in sorted(LABELS)])
+            end = task.checkbox_pose(config, "robot")[:3, 3] + [0.0, 0.0, 0.02]  # lifted off the X's last stroke
+            ends.append(points_in_frames(end, boxes))
+        return set(assign_frames(np.zeros(len(configs), int), np.stack(ends), names, FrameConfig()).frames)
+
+    paper = task.configuration_sets()["paper-demos"]
+    for n in (3, 4, 6):
+        assert x_frames(paper[:n]) == {"checkbox_robot"}, paper[:n]
+    assert x_frames(["demo-1", "demo-1", "demo-2", "demo-2"]) == {"checkbox_nobody"}, "the ambiguity the order avoids"
+
+
 def test_whiteboard_overhead_demonstration_lifts_the_pen_above_the_head(physics_world, kinematics):
     """The paper's seventh demonstration: pick the pen up and lift it above the head (no ink)."""
     from sim.tasks.whiteboard import OVERHEAD_MIN_Z_M
