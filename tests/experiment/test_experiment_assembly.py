@@ -139,6 +139,11 @@ def test_trial_configurations_have_the_papers_families_and_depend_on_the_seed() 
         (wr.WatchedOutcome(success=False, detail="failed: skill right/2@top (r) refused: joint 6 would jump", held=True),
          "failed: skill right/2@top (r) refused: joint 6 would jump"),
         (wr.WatchedOutcome(success=False, detail="done: x"), "misclassification"),
+        # the watcher calls an end reached before the leg was ever held "gave up"; the automaton chose the end
+        (wr.WatchedOutcome(success=False, detail="done: end node reached after 10 skills (left-0 -> end)",
+                           verdict=Verdict("gave up", 0, "")), "misclassification"),
+        (wr.WatchedOutcome(success=False, detail="failed: no decision at node left-1: ...", verdict=Verdict("gave up", 0, "")),
+         "failed: no decision at node left-1: ..."),
         (wr.WatchedOutcome(success=False, detail="failed: no decision at node left-1: ..."), "failed: no decision at node left-1: ..."),
     ],
 )

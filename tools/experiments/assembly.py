@@ -109,6 +109,8 @@ def failure_reason(outcome) -> str:
     if detail.startswith("timed out"):
         return "timed out"  # the trial's time-out stopped a replay still going (a slow skill, or a loop the limits did not catch)
     if outcome.verdict is not None:
+        if outcome.verdict.contingency == "gave up" and detail.startswith("done"):
+            return "misclassification"  # the automaton went to its end with the leg never held
         return {"missed grasp": "a missed grasp", "stopped short": "out of reach", "gave up": detail or "the planner gave up"}[
             outcome.verdict.contingency]  # fmt: skip
     if "refused" in detail:  # the planner gave up on a skill the executor would not run
