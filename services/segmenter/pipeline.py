@@ -126,7 +126,7 @@ def _arm_frames(demos, arm: str, per_demo_arm, object_frames, common: list[str],
         return {}, keys, np.zeros((0, len(frame_names), 3))
     endpoints = _endpoints(demos, keys, object_frames, common, arm)
     labels = np.array([run[2] for _, run in keys])
-    votes = np.array([not getattr(demos[d], "is_correction", False) for d, _run in keys])
+    votes = np.array([not getattr(demos[d], "is_correction", False) for d, _run in keys])  # False: a correction's
     names, all_labels, all_endpoints, all_votes = frame_names, labels, endpoints, votes
     exemplars = library.meta.get("exemplars") if library is not None else None
     if exemplars:
@@ -143,7 +143,7 @@ def _arm_frames(demos, arm: str, per_demo_arm, object_frames, common: list[str],
     assignments = {(d, arm, run[0]): frame for (d, run), frame in zip(keys, fa.frames[len(fa.frames) - len(keys):])}
     for k, (d, run) in enumerate(keys):
         # a correction shows its new motions once: no cluster can frame them (docs/algorithms.md 4)
-        if getattr(demos[d], "is_correction", False) and assignments[(d, arm, run[0])] == NO_FRAME:
+        if not votes[k] and assignments[(d, arm, run[0])] == NO_FRAME:
             assignments[(d, arm, run[0])] = nearest_object_frame(endpoints[k], frame_names, frames.correction_nearest_m)
     return assignments, keys, endpoints
 
