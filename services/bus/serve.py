@@ -31,7 +31,8 @@ def serve(
 
     ``on_start`` returns messages to publish once, first (a restarted service's report of what
     it lost), each after waiting up to ``start_wait_s`` for a subscriber; ``after_each`` runs
-    after every input (journalling)."""
+    after every input is handled and before its outputs are published (a write-ahead journal:
+    whoever sees an output may kill the service at once, and the journal already holds it)."""
     with Node(service, bus) as node:
         publishers = {t.key: node.publisher(t) for t in produced_by(service)}
         inbox = node.inbox(consumed_by(service))
@@ -41,8 +42,9 @@ def serve(
                 publishers[topic.key].publish(out)
         log.info("%s ready", service)
         for _topic, msg in inbox.messages(stop):
-            for topic, out in handle(msg):
-                publishers[topic.key].publish(out)
+            outputs = list(handle(msg))
             if after_each is not None:
                 after_each()
+            for topic, out in outputs:
+                publishers[topic.key].publish(out)
     log.info("%s stopped", service)
