@@ -84,6 +84,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="any sampler setting (a SamplerConfig field; VALUE is JSON or a plain string), repeatable")
     parser.add_argument("--preprocess", dest="preprocess", action="append", default=[], metavar="KEY=VALUE",
                         help="sessions only: a preprocessing setting (a PreprocessConfig field, e.g. orientation=quaternion), repeatable")
+    parser.add_argument("--grasp-split", type=float, default=None, metavar="M",
+                        help="sessions only: cut a segment where a grasp ends when the tool then travels farther than M metres "
+                             "(FrameConfig.grasp_split_m, docs/algorithms.md 4; default the segmenter's, 0: off)")
     parser.add_argument("--phases", metavar="RESULT.json", default=None,
                         help="sessions only: score the paper's skills against the teacher's phases "
                              "stored in this lfd experiment result (adds paper_skills to the output)")
@@ -136,8 +139,8 @@ def run(args: argparse.Namespace) -> int:
             print("lfd segment: give either numeric matrix files or session .mcap files, not both", file=sys.stderr)
             return 2
         return _run_sessions(args)
-    if args.phases or args.preprocess:
-        print("lfd segment: --phases and --preprocess are for recorded sessions (.mcap), not matrix files", file=sys.stderr)
+    if args.phases or args.preprocess or args.grasp_split is not None:
+        print("lfd segment: --phases, --preprocess and --grasp-split are for recorded sessions (.mcap), not matrix files", file=sys.stderr)
         return 2
     try:
         sequences, names = [], []
@@ -215,7 +218,12 @@ def _run_sessions(args: argparse.Namespace) -> int:
         config = sampler_config(service.sampler.model_dump(), args.settings, order=args.order,
                                 iterations=args.iters, chains=args.chains, workers=args.workers)
         preprocess = preprocess_config(service.preprocess.model_dump(), args.preprocess)
-        seg = segment_demonstrations(demos, sampler=config, preprocess=preprocess, frames=service.frames,
+        frames = service.frames
+        if args.grasp_split is not None:
+            if args.grasp_split < 0:
+                raise InputDataError("--grasp-split must be at least 0")
+            frames = frames.model_copy(update={"grasp_split_m": args.grasp_split})
+        seg = segment_demonstrations(demos, sampler=config, preprocess=preprocess, frames=frames,
                                      min_segment_samples=service.min_segment_samples, seed=args.seed,
                                      chain_choice=service.chain_choice)
     except SegmenterError as exc:
@@ -231,6 +239,7 @@ def _run_sessions(args: argparse.Namespace) -> int:
         "chain_log_probs": seg.chain_log_probabilities,
         "config": config.model_dump(mode="json"),
         "preprocess": preprocess.model_dump(mode="json"),
+        "frames": frames.model_dump(mode="json"),
         "inputs": [
             {
                 "file": f"{source_of[ds.demo_id]}#{ds.demo_id}/{ds.arm}",

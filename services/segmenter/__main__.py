@@ -109,8 +109,14 @@ if __name__ == "__main__":
                              "default $LFD_SEGMENTER_EXECUTOR or local")
     parser.add_argument("--dask-scheduler", metavar="ADDRESS", default=os.environ.get("LFD_DASK_SCHEDULER") or None,
                         help="the Dask scheduler, e.g. tcp://host-c:8786 (default $LFD_DASK_SCHEDULER)")
+    parser.add_argument("--grasp-split", type=float, metavar="M", default=float(os.environ.get("LFD_SEGMENTER_GRASP_SPLIT_M") or 0.0),
+                        help="cut a segment where a grasp ends when the tool then travels farther than M metres "
+                             "(FrameConfig.grasp_split_m, docs/algorithms.md 4; default $LFD_SEGMENTER_GRASP_SPLIT_M or 0: off)")
     args = parser.parse_args()
     setup_logging(args)
+    if args.grasp_split < 0:
+        parser.error("--grasp-split must be at least 0")
+    cfg.frames = cfg.frames.model_copy(update={"grasp_split_m": args.grasp_split})
     cfg.bus = bus_config_from_args(args)
     cfg.seed = args.seed
     try:

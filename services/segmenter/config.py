@@ -25,6 +25,12 @@ class FrameConfig(BaseModel):
         description="a correction's segment that no cluster frames (a motion shown once: nothing to cluster with) is framed in "
         "the object its end point is nearest to, when that is within this distance (m) of the object's origin, else the torso",
     )  # fmt: skip
+    grasp_split_m: float = Field(
+        default=0.0, ge=0,
+        description="a segment in which the gripper closes with the tool at rest and the tool then travels farther than this (m) "
+        "is cut where the closing ends, the part after the grasp a skill of its own (its label's 'after a grasp' twin): the "
+        "approach and the grasp are about the object grasped, the carry about where it goes (docs/algorithms.md 4; 0: off)",
+    )  # fmt: skip
 
 
 class PreprocessConfig(BaseModel):

@@ -116,6 +116,75 @@ def _arm_labels(demos, data, arm: str, stream_labels: list[np.ndarray], min_segm
     return out
 
 
+#: a grasp (:func:`gripper_closings`): the gripper's opening shrinks faster than this (m/s; the
+#: teachers close at about 0.1 m/s, a held object's jitter is under 0.005 m/s) ...
+GRIPPER_CLOSING_M_S = 0.02
+#: ... while the tool is at rest, slower than this (m/s): an empty hand may close on the move
+GRASP_TOOL_SPEED_M_S = 0.01
+
+
+def gripper_closings(demo: m.Demonstration, arm: str) -> list[tuple[int, int]]:
+    """The grasps of ``arm`` in ``demo``: sample ranges ``(first, last)`` over which its gripper
+    closes (faster than :data:`GRIPPER_CLOSING_M_S`) with the tool at rest (slower than
+    :data:`GRASP_TOOL_SPEED_M_S`) while the arm is demonstrated."""
+    samples = np.asarray(getattr(demo, arm), float)
+    if samples.shape[0] < 2:
+        return []
+    dt_s = np.maximum(np.diff(np.asarray(demo.times_ns, np.int64)) / 1e9, 1e-9)
+    active = np.asarray(demo.active_arm) == arm
+    tool_speed = np.linalg.norm(np.diff(samples[:, :3], axis=0), axis=1) / dt_s
+    closing = (-np.diff(samples[:, 7]) / dt_s > GRIPPER_CLOSING_M_S) & (tool_speed < GRASP_TOOL_SPEED_M_S) & active[1:] & active[:-1]
+    out, k = [], 0
+    while k < closing.shape[0]:  # step k goes from sample k to k + 1
+        if not closing[k]:
+            k += 1
+            continue
+        j = k
+        while j < closing.shape[0] and closing[j]:
+            j += 1
+        out.append((k, j))  # the closing spans samples k .. j
+        k = j
+    return out
+
+
+def split_at_grasps(demos, per_demo_arm, arm: str, travel_m: float, min_segment_samples: int):
+    """``per_demo_arm`` ({(demo, arm): (labels, runs)}, :func:`_arm_labels`) with every segment in
+    which a grasp ends and the tool then travels farther than ``travel_m`` to the segment's end cut
+    where the grasp ends (docs/algorithms.md 4). The part after the cut gets label ``base + label``
+    (``base`` one past the arm's largest label), the same in every demonstration, so the carries
+    after the grasps of one skill are one skill again. Each part keeps at least
+    ``min_segment_samples``; a segment is cut at its first such grasp only."""
+    if travel_m <= 0:
+        return per_demo_arm
+    base = 1 + max((label for (_d, a), (_l, runs) in per_demo_arm.items() if a == arm for _s, _e, label in runs), default=-1)
+    out = {}
+    for (d, a), (labels, runs) in per_demo_arm.items():
+        if a != arm:
+            out[(d, a)] = (labels, runs)
+            continue
+        tool = np.asarray(getattr(demos[d], arm), float)[:, :3]
+        cut_at: dict[int, int] = {}
+        for _first, last in gripper_closings(demos[d], arm):
+            cut = last + 1  # the first sample after the closing: the grasp is the part before it
+            for k, (start, end, _label) in enumerate(runs):
+                if (k not in cut_at and start + min_segment_samples <= cut <= end - min_segment_samples
+                        and np.linalg.norm(tool[end - 1] - tool[cut - 1]) > travel_m):
+                    cut_at[k] = cut
+        if not cut_at:
+            out[(d, a)] = (labels, runs)
+            continue
+        labels = np.array(labels, copy=True)
+        new_runs = []
+        for k, (start, end, label) in enumerate(runs):
+            if k in cut_at:
+                labels[cut_at[k]:end] = base + label
+                new_runs += [(start, cut_at[k], label), (cut_at[k], end, base + label)]
+            else:
+                new_runs.append((start, end, label))
+        out[(d, a)] = (labels, new_runs)
+    return out
+
+
 def _arm_frames(demos, arm: str, per_demo_arm, object_frames, common: list[str], frames: FrameConfig,
                 library: SkillLibrary | None):
     """Frame detection over every segment of one arm across demonstrations (and the library's
@@ -189,6 +258,7 @@ def _fit_arms(demos, prepared, *, sampler: SamplerConfig, seed: int, min_segment
             scored = []
             for index, log_prob, labels, ids in candidates:
                 arm_demo = _arm_labels(demos, data, arm, in_library_numbering(labels, ids), min_segment_samples)
+                arm_demo = split_at_grasps(demos, arm_demo, arm, frames.grasp_split_m, min_segment_samples)
                 assignments, _k, _e = _arm_frames(demos, arm, arm_demo, object_frames, common, frames, library)
                 scored.append((round(framed_share(arm_demo, assignments), 9), log_prob, -index, index))
             return max(scored)[3]
@@ -204,6 +274,7 @@ def _fit_arms(demos, prepared, *, sampler: SamplerConfig, seed: int, min_segment
         ids = [f.library_id for f in sorted(result.features, key=lambda f: f.label)]
         fits[arm] = (result, ArmResult(arm, float(result.log_prob), [float(t.log_prob) for t in result.traces]))  # type: ignore[arg-type]
         arm_demo = _arm_labels(demos, data, arm, in_library_numbering(result.labels, ids), min_segment_samples)
+        arm_demo = split_at_grasps(demos, arm_demo, arm, frames.grasp_split_m, min_segment_samples)
         per_demo.update(arm_demo)
         arm_frames[arm] = _arm_frames(demos, arm, arm_demo, object_frames, common, frames, library)
     return per_demo, fits, arm_frames
@@ -241,6 +312,8 @@ def _segment(demos, *, sampler, preprocess, frames, min_segment_samples, seed, p
     segments' keys (demo index, run), their end points in every frame and the frame names."""
     if not demos:
         raise InputDataError("no demonstrations to segment")
+    if libraries and frames.grasp_split_m > 0:
+        raise InputDataError("segmenting against a skill library keeps its skills: the grasp split (FrameConfig.grasp_split_m) must be 0")
     raw = [
         (np.asarray(d.times_ns, np.int64), np.asarray(d.left, float), np.asarray(d.right, float), np.asarray(d.active_arm))
         for d in demos
@@ -336,6 +409,8 @@ def segment_and_build_library(
     """:func:`segment_demonstrations`, and the result frozen as a skill library per arm
     (docs/algorithms.md section 3): the fitted skills in label order (skill ``i`` is label ``i``),
     the arm's normaliser, and as exemplars every segment's label and end point in each frame."""
+    if frames.grasp_split_m > 0:
+        raise InputDataError("a skill library keeps the sampler's skills: build it without the grasp split (FrameConfig.grasp_split_m 0)")
     seg, prepared, fits, arm_segments, frame_names = _segment(
         demos, sampler=sampler, preprocess=preprocess, frames=frames, min_segment_samples=min_segment_samples,
         seed=seed, progress=progress, libraries=None, chain_choice=chain_choice)

@@ -75,7 +75,7 @@ def test_body_collects_corrections_integrates_and_runs_every_method(tmp_path: Pa
     h = StubHarness()
     args = argparse.Namespace(demos=8, chains=1, iters=1, seed=3, out_dir=tmp_path, methods=list(assembly.METHODS), trials=10,
                               corrections_in=["far-1", "difficult-angle-1"], perception_settle=1.0, trial_timeout=100.0, wrist_roll_speed=3.0,
-                              phase_convergence=0.999)  # fmt: skip
+                              phase_convergence=0.999, grasp_split=0.05)  # fmt: skip
     result: dict = {}
     assembly.body(h, args, result)
 
@@ -151,10 +151,12 @@ def test_failure_reasons(outcome, reason) -> None:
     assert assembly.failure_reason(outcome) == reason
 
 
-def test_the_wrist_roll_speed_and_phase_convergence_reach_the_executor_through_its_environment() -> None:
+def test_the_wrist_roll_speed_phase_convergence_and_grasp_split_reach_the_services_through_their_environment() -> None:
     parser = argparse.ArgumentParser()
     assembly.register(parser)
     assert assembly.service_env(parser.parse_args([])) == {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": "3",
-                                                          "LFD_EXECUTOR_PHASE_CONVERGENCE": "0.999"}
-    env = assembly.service_env(parser.parse_args(["--wrist-roll-speed", "1", "--phase-convergence", "0.95"]))
-    assert env == {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": "1", "LFD_EXECUTOR_PHASE_CONVERGENCE": "0.95"}
+                                                          "LFD_EXECUTOR_PHASE_CONVERGENCE": "0.999",
+                                                          "LFD_SEGMENTER_GRASP_SPLIT_M": "0.05"}
+    env = assembly.service_env(parser.parse_args(["--wrist-roll-speed", "1", "--phase-convergence", "0.95", "--grasp-split", "0"]))
+    assert env == {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": "1", "LFD_EXECUTOR_PHASE_CONVERGENCE": "0.95",
+                   "LFD_SEGMENTER_GRASP_SPLIT_M": "0"}

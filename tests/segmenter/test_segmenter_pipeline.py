@@ -252,3 +252,19 @@ def test_lfd_segment_takes_preprocessing_settings_for_a_session(tmp_path, capsys
     assert "orientation" in capsys.readouterr().err
     assert main([*base, "--preprocess", "idle_min_s"]) == 2
     assert "--preprocess needs KEY=VALUE" in capsys.readouterr().err
+
+
+def test_lfd_segment_takes_the_grasp_split_for_a_session(tmp_path, capsys):
+    import json
+
+    from tools.cli import main
+
+    session = _write_session(tmp_path, session_id="g", n_demos=2, seed=3)
+    out = tmp_path / "r.json"
+    base = ["segment", str(session), "--chains", "1", "--iters", "5", "--workers", "1", "--out", str(out)]
+    assert main(base) == 0
+    assert json.loads(out.read_text())["frames"]["grasp_split_m"] == 0.0, "off unless asked for"
+    assert main([*base, "--grasp-split", "0.05"]) == 0
+    assert json.loads(out.read_text())["frames"]["grasp_split_m"] == 0.05
+    assert main([*base, "--grasp-split", "-1"]) == 2
+    assert "--grasp-split must be at least 0" in capsys.readouterr().err

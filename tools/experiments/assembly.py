@@ -62,14 +62,22 @@ def register(parser: argparse.ArgumentParser) -> None:
              "new start's offset at that time, and an insertion started far from the demonstrated start lands on the rim: "
              "docs/algorithms.md 8.10)",
     )  # fmt: skip
+    parser.add_argument(
+        "--grasp-split", type=float, default=0.05, metavar="M",
+        help="the segmenter cuts a segment where a grasp ends when the tool then travels farther than M metres (default 0.05, "
+             "the frame clusters' radius; 0: off, the paper's): the descent onto the leg and the carry to the top were one skill "
+             "framed in the top in some chains, and replayed there the fingers closed off the leg (docs/algorithms.md 4)",
+    )  # fmt: skip
     parser.add_argument("--corrections-in", type=_names, default=["far-1", "difficult-angle-1"], metavar="C[,C...]",
                         help="contingency configurations fsa-split replays for the correction teacher to correct")  # fmt: skip
 
 
 def service_env(args: argparse.Namespace) -> dict[str, str]:
-    """The executor's wrist-roll speed limit (``--wrist-roll-speed``) and DMP phase convergence (``--phase-convergence``)."""
+    """The executor's wrist-roll speed limit (``--wrist-roll-speed``) and DMP phase convergence (``--phase-convergence``),
+    and the segmenter's grasp split (``--grasp-split``)."""
     return {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": f"{args.wrist_roll_speed:g}",
-            "LFD_EXECUTOR_PHASE_CONVERGENCE": f"{args.phase_convergence:g}"}
+            "LFD_EXECUTOR_PHASE_CONVERGENCE": f"{args.phase_convergence:g}",
+            "LFD_SEGMENTER_GRASP_SPLIT_M": f"{args.grasp_split:g}"}
 
 
 def _names(text: str) -> list[str]:
@@ -155,6 +163,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     result["task"] = TASK
     result["wrist_roll_speed_rad_s"] = args.wrist_roll_speed
     result["phase_convergence"] = args.phase_convergence
+    result["grasp_split_m"] = args.grasp_split
     h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result)
     print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
     seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=3600.0)
