@@ -86,7 +86,8 @@ def main(cfg: SegmenterConfig) -> None:
                     pub.wait_for_subscribers(5.0)
                 kept.requests[request.request_id] = request
                 core.segment(request)
-        log.info("segmenter ready")
+        log.info("segmenter ready: %d chains x %d sweeps, chain choice %s, grasp split %s", cfg.sampler.chains, cfg.sampler.iterations,
+                 cfg.chain_choice, f"{cfg.frames.grasp_split_m:g} m" if cfg.frames.grasp_split_m > 0 else "off")
         for _topic, msg in inbox.messages(stop):
             if kept is not None:
                 kept.saw(msg)

@@ -151,8 +151,11 @@ class SegmenterCore:
                     detail=f"{len(chosen)} demonstrations, seed {seed}; then {sampler.chains} chains x {sampler.iterations} sweeps per arm "
                     "(a machine's first run compiles the sampler first: 1-2 min)",
                 )
-                seg, libraries = segment_and_build_library(chosen, **settings, progress=on_progress)
-                self._keep_library(self._library_key(chosen, seed, sampler), libraries)
+                if cfg.frames.grasp_split_m > 0:  # its labels are not the sampler's skills: no library (docs/algorithms.md 4)
+                    seg = segment_demonstrations(chosen, **settings, progress=on_progress)
+                else:
+                    seg, libraries = segment_and_build_library(chosen, **settings, progress=on_progress)
+                    self._keep_library(self._library_key(chosen, seed, sampler), libraries)
         except SegmentationCancelled as exc:
             log.info("segmentation %s %s", req.request_id, exc)
             report("failed", detail=str(exc))

@@ -106,3 +106,21 @@ def test_the_split_needs_the_sampler_s_own_skills_for_a_library() -> None:
     seg, libraries = segment_and_build_library(demos, sampler=sampler)
     with pytest.raises(InputDataError, match="grasp split"):
         segment_demonstrations(demos, sampler=sampler, frames=FrameConfig(grasp_split_m=0.05), libraries=libraries)
+
+
+def test_the_segmenter_service_segments_with_the_split_and_refuses_a_library_request_with_a_reason() -> None:
+    from services.segmenter.service import SegmenterCore
+
+    cfg = SegmenterConfig()
+    cfg.sampler = cfg.sampler.model_copy(update={"chains": 1, "iterations": 5, "workers": 1})
+    cfg.frames = cfg.frames.model_copy(update={"grasp_split_m": 0.05})
+    out: list = []
+    core = SegmenterCore(cfg, emit=lambda _topic, msg: out.append(msg))
+    core.demos = [_demo("a", (0.6, 0.1), (0.5, -0.1)), _demo("b", (0.65, 0.05), (0.45, -0.12))]
+    core.segment(m.SegmentRequest(stamp_ns=0, request_id="r1", seed=5))
+    assert out[-1].phase == "done", out[-1]
+    assert any(isinstance(msg, m.Segmentation) and msg.request_id == "r1" for msg in out)
+    assert core.libraries == {}, "the split's labels are not the sampler's skills: no library is kept"
+    out.clear()
+    core.segment(m.SegmentRequest(stamp_ns=1, request_id="r2", seed=5, library_demo_ids=["a"], demo_ids=["b"]))
+    assert out[-1].phase == "failed" and "grasp split" in out[-1].detail, out[-1]
