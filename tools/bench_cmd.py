@@ -20,6 +20,7 @@ BENCHMARKS: dict[str, str] = {
     "dmp": "tools.bench_dmp",
     "fsa": "tools.bench_fsa",
     "skills": "tools.bench_skills",
+    "integration": "tools.bench_integration",
 }
 
 
