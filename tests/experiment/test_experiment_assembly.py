@@ -145,6 +145,11 @@ def test_trial_configurations_have_the_papers_families_and_depend_on_the_seed() 
         (wr.WatchedOutcome(success=False, detail="failed: no decision at node left-1: ...", verdict=Verdict("gave up", 0, "")),
          "failed: no decision at node left-1: ..."),
         (wr.WatchedOutcome(success=False, detail="failed: no decision at node left-1: ..."), "failed: no decision at node left-1: ..."),
+        # the end reached with refused exemplars replaced on the way (seed 1's far fsa-basic trial): the automaton chose the end
+        (wr.WatchedOutcome(success=False, detail="done: end node reached after 15 skills (left-0 -> end); 8 refused and replaced"),
+         "misclassification"),
+        (wr.WatchedOutcome(success=False, detail="done: end node reached after 14 skills (left-0 -> end); 1 refused and replaced",
+                           held=True), "a failed insertion"),
     ],
 )
 def test_failure_reasons(outcome, reason) -> None:

@@ -121,7 +121,7 @@ def failure_reason(outcome) -> str:
             return "misclassification"  # the automaton went to its end with the leg never held
         return {"missed grasp": "a missed grasp", "stopped short": "out of reach", "gave up": detail or "the planner gave up"}[
             outcome.verdict.contingency]  # fmt: skip
-    if "refused" in detail:  # the planner gave up on a skill the executor would not run
+    if "refused" in detail and not detail.startswith("done"):  # the planner gave up on a skill the executor would not run
         return "out of reach" if ("unreachable" in detail or "IK failed" in detail) else detail
     if outcome.held:
         return "a failed insertion"
