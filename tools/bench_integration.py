@@ -37,10 +37,20 @@ def register(parser: argparse.ArgumentParser) -> None:
 def _demonstrations(files: list[str]) -> list:
     from tools.segment_cmd import load_demonstrations
 
+    from services.segmenter.errors import InputDataError
+
     seen: dict[str, object] = {}
+    empty = []
     for f in files:
-        for demo in load_demonstrations(f):
+        try:
+            demos = load_demonstrations(f)
+        except InputDataError as exc:  # a rotated part may hold none: the session's others do
+            empty.append(str(exc))
+            continue
+        for demo in demos:
             seen.setdefault(demo.demo_id, demo)
+    if not seen:
+        raise InputDataError("; ".join(empty))
     return list(seen.values())
 
 
