@@ -35,9 +35,8 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def _demonstrations(files: list[str]) -> list:
-    from tools.segment_cmd import load_demonstrations
-
     from services.segmenter.errors import InputDataError
+    from tools.segment_cmd import load_demonstrations
 
     seen: dict[str, object] = {}
     empty = []

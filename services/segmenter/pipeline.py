@@ -195,7 +195,7 @@ def _arm_frames(demos, arm: str, per_demo_arm, object_frames, common: list[str],
         return {}, keys, np.zeros((0, len(frame_names), 3))
     endpoints = _endpoints(demos, keys, object_frames, common, arm)
     labels = np.array([run[2] for _, run in keys])
-    votes = np.array([not getattr(demos[d], "is_correction", False) for d, _run in keys])  # False: a correction's
+    votes = np.array([not getattr(demos[d], "is_correction", False) for d, _run in keys])  # a correction's segments do not vote
     names, all_labels, all_endpoints, all_votes = frame_names, labels, endpoints, votes
     exemplars = library.meta.get("exemplars") if library is not None else None
     if exemplars:
@@ -254,11 +254,15 @@ def _fit_arms(demos, prepared, *, sampler: SamplerConfig, seed: int, min_segment
             mapping = np.array([position[i] if i is not None else next(new) for i in ids], np.int64)
             return [mapping[lab] for lab in labels]
 
-        def choose(candidates, arm=arm, data=data, library=library):
+        def arm_segments(labels: list[np.ndarray], ids: list[str | None], arm=arm, data=data, library=library):
+            """A chain's labels as segments of every demonstration, cut at grasps (the chooser and the kept chain alike)."""
+            arm_demo = _arm_labels(demos, data, arm, in_library_numbering(labels, ids, library), min_segment_samples)
+            return split_at_grasps(demos, arm_demo, arm, frames.grasp_split_m, min_segment_samples)
+
+        def choose(candidates, arm=arm, library=library):
             scored = []
             for index, log_prob, labels, ids in candidates:
-                arm_demo = _arm_labels(demos, data, arm, in_library_numbering(labels, ids), min_segment_samples)
-                arm_demo = split_at_grasps(demos, arm_demo, arm, frames.grasp_split_m, min_segment_samples)
+                arm_demo = arm_segments(labels, ids)
                 assignments, _k, _e = _arm_frames(demos, arm, arm_demo, object_frames, common, frames, library)
                 scored.append((round(framed_share(arm_demo, assignments), 9), log_prob, -index, index))
             return max(scored)[3]
@@ -273,8 +277,7 @@ def _fit_arms(demos, prepared, *, sampler: SamplerConfig, seed: int, min_segment
                                           seed=_arm_seed(seed, arm), progress=arm_progress, choose=chooser)
         ids = [f.library_id for f in sorted(result.features, key=lambda f: f.label)]
         fits[arm] = (result, ArmResult(arm, float(result.log_prob), [float(t.log_prob) for t in result.traces]))  # type: ignore[arg-type]
-        arm_demo = _arm_labels(demos, data, arm, in_library_numbering(result.labels, ids), min_segment_samples)
-        arm_demo = split_at_grasps(demos, arm_demo, arm, frames.grasp_split_m, min_segment_samples)
+        arm_demo = arm_segments(result.labels, ids)
         per_demo.update(arm_demo)
         arm_frames[arm] = _arm_frames(demos, arm, arm_demo, object_frames, common, frames, library)
     return per_demo, fits, arm_frames
