@@ -504,6 +504,12 @@ class PlannerDecision(Message):
     rule: Literal["nearest-neighbour", "single-successor", "fixed-order"]
     candidates: list[DecisionCandidate]
     chosen: str = Field(description="the next node ('end': the replay is done)")
+    passed: list[str] = Field(
+        default_factory=list,
+        description="nodes passed through on the way to ``chosen``, in order, without running: each holds only segments a "
+        "correction's takeover cut short, so the decision went on from it (``rule`` and ``candidates`` are the last one's)",
+        json_schema_extra={"since": "1.6"},
+    )
     exemplar: ExemplarRef | None = Field(default=None, description="the exemplar to run (None at the end)")
     exemplar_distance: float | None = Field(default=None, description="distance of its first observation to the current one")
     exemplar_candidates: int = Field(default=0, ge=0, description="exemplars of the chosen node that could run now")

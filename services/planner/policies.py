@@ -24,7 +24,8 @@ Algorithm 1 fail on a refusal as the paper's baselines would.
   4.2.4, docs/algorithms.md section 8.8): every correction demonstration, segmented with the
   rest, is a sequence of the automaton like any demonstration; its branch leaves the node
   where the person took over, whose classifier learns when to take it; the segment its
-  takeover cut short is never run as a skill. The other methods leave corrections out.
+  takeover cut short is never run as a skill (a node of only such segments is passed
+  through: the decision goes on from it). The other methods leave corrections out.
 """
 
 from __future__ import annotations
@@ -80,13 +81,14 @@ class Choice:
     exemplar_candidates: int = 0
     features: tuple[float, ...] = ()
     skill: str | None = None  #: the chosen node's skill name, for status lines
+    passed: tuple[str, ...] = ()  #: nodes passed through on the way to ``chosen`` (only cut-short exemplars)
 
     def message(self, *, fsa_id: str, method: m.SequencingMethod, replay_id: str, step: int, stamp_ns: int, sent: bool = True) -> m.PlannerDecision:
         """The decision as published; ``sent=False`` (a limit ended the replay) names no request."""
         return m.PlannerDecision(
             stamp_ns=stamp_ns, fsa_id=fsa_id, method=method, replay_id=replay_id, step=step, node_id=self.node_id,
             rule=self.rule,  # type: ignore[arg-type]
-            candidates=[m.DecisionCandidate(node_id=n, distance=d) for n, d in self.candidates], chosen=self.chosen,
+            candidates=[m.DecisionCandidate(node_id=n, distance=d) for n, d in self.candidates], chosen=self.chosen, passed=list(self.passed),
             exemplar=self.request.exemplar if self.request is not None else None, exemplar_distance=self.exemplar_distance,
             exemplar_candidates=self.exemplar_candidates, request_id=self.request.request_id if sent and self.request is not None else None,
             features=list(self.features),
@@ -281,28 +283,45 @@ class _FsaRun(PolicyRun):
     def __init__(self, learned: LearnedFsa, data: LearningData, fsa: m.TaskFSA, *, tie: float) -> None:
         self.learned, self.data, self.fsa, self.tie = learned, data, fsa, tie
 
-    def decide(self, node: str, now: Now, *, request_id: str, refused: frozenset[ExemplarKey] = frozenset()) -> Choice:
+    def _successor(self, node: str, observation: Observation, x: np.ndarray) -> tuple[str, str, tuple[tuple[str, float | None], ...]]:
+        """(the successor of ``node`` to take, the rule, the candidates with their distances)."""
         graph, learned = self.learned.graph, self.learned
-        observation = _observation(now)
-        x = _features(learned, observation)
         children = graph.children(node)
         if not children:
             raise ReplayError(f"node {node} has no successor")
         if len(children) == 1:
-            chosen, rule, candidates = children[0], "single-successor", ((children[0], None),)
-        else:
-            assert learned.classifiers is not None and learned.observations is not None
-            frame = learned.observations.frames.get(node)  # (arm, object) of the classifier's frame (none: the torso)
-            chosen, per = learned.classifiers[node].classify(x if frame is None else _features(learned, observation, frame=frame))
-            rule, candidates = "nearest-neighbour", tuple((c.label, c.distance) for c in per)
+            return children[0], "single-successor", ((children[0], None),)
+        assert learned.classifiers is not None and learned.observations is not None
+        frame = learned.observations.frames.get(node)  # (arm, object) of the classifier's frame (none: the torso)
+        chosen, per = learned.classifiers[node].classify(x if frame is None else _features(learned, observation, frame=frame))
+        return chosen, "nearest-neighbour", tuple((c.label, c.distance) for c in per)
+
+    def _only_cut(self, node: str) -> bool:
+        """Whether every exemplar of ``node`` is a segment a correction's takeover cut short."""
+        members = self.learned.graph.members.get(node, ())
+        return bool(members) and all(k in self.learned.cut_exemplars for k in members)
+
+    def decide(self, node: str, now: Now, *, request_id: str, refused: frozenset[ExemplarKey] = frozenset()) -> Choice:
+        graph, learned = self.learned.graph, self.learned
+        observation = _observation(now)
+        x = _features(learned, observation)
+        chosen, rule, candidates = self._successor(node, observation, x)
+        # A node made only of segments a takeover cut short is where a correction's person took
+        # over; the replay goes on from it as the person did (docs/algorithms.md section 8.8)
+        passed: list[str] = []
+        while chosen != END and self._only_cut(chosen):
+            if chosen in passed:
+                raise ReplayError(f"no decision at node {node}: the cut-short nodes {' -> '.join(passed)} lead back to {chosen}")
+            passed.append(chosen)
+            chosen, rule, candidates = self._successor(chosen, observation, x)
         features = tuple(float(v) for v in x)
         if chosen == END:
-            return Choice(node_id=node, rule=rule, candidates=candidates, chosen=END, features=features)
+            return Choice(node_id=node, rule=rule, candidates=candidates, chosen=END, features=features, passed=tuple(passed))
         executable = _Executable(learned, self.data, now, refused=refused)
         assert learned.observations is not None
         try:
             k, dist, n_runnable = choose_exemplar(
-                graph, chosen, x, learned.observations.first, runnable=executable.reason, entered_from=node,
+                graph, chosen, x, learned.observations.first, runnable=executable.reason, entered_from=passed[-1] if passed else node,
                 edge_only=bool(refused), tie=self.tie,
             )  # fmt: skip
         except FsaError as exc:
@@ -310,7 +329,7 @@ class _FsaRun(PolicyRun):
         request = executable.request(k, request_id=request_id, stamp_ns=now.stamp_ns)
         return Choice(
             node_id=node, rule=rule, candidates=candidates, chosen=chosen, request=request, exemplar_distance=dist,
-            exemplar_candidates=n_runnable, features=features, skill=f"{graph.exemplars[k].category}",
+            exemplar_candidates=n_runnable, features=features, skill=f"{graph.exemplars[k].category}", passed=tuple(passed),
         )  # fmt: skip
 
 

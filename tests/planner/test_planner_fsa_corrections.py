@@ -20,6 +20,7 @@ from services.planner.fsa.learned import learn_fsa
 from services.planner.replay import PlannerCore
 from tests.planner.fsa_scenes import BLOCK, HOME, FakeExecutor, segmentation
 from tests.planner.fsa_scenes import core as make_core
+from tools.experiments.watched_replay import decision_path
 
 Q = [0.0, 0.0, 0.0, 1.0]
 OPEN, HELD, EMPTY = 0.08, 0.04, 0.0  #: gripper openings (m): open, closed on the leg, closed on nothing
@@ -223,3 +224,45 @@ def test_a_correction_without_a_takeover_stamp_is_the_persons_from_its_start():
     attached = attachments(learn_fsa(segmentation({"d1": (d1, b1, [0, 1]), "c1": (c1, b2, [0, 1])}), {"d1": d1, "c1": c1}, split=True).graph,
                            {"d1": d1, "c1": c1})  # fmt: skip
     assert [(a.takeover_sample, a.attach_node, a.cut_exemplar, a.replay_node) for a in attached] == [(0, "start", None, None)]
+
+
+FAR_BLOCK = [0.7, 0.0, -0.2, 0.0, 0.0, 0.0, 1.0]  #: a block 10 cm beyond the demonstrations' (the correction's and the trial's)
+
+
+def far_scene() -> dict:
+    """The demonstrations of :func:`scene`, and a correction whose robot reached as they did,
+    then stood (the grasp it could not run); the person took over two samples later and reached
+    10 cm further on, all in one segment the segmenter gave a label of its own (4), then grasped,
+    lifted and placed there. The node of label 4 holds only the segment the takeover cut."""
+    rows = scene(with_correction=False)
+    steps = [(reach(), 5), (reach(0.1), 5), (grasped(0.1), 5), (lifted(0.1), 5), (placed(0.1), 5)]
+    demo, bounds = chain("c1", steps, takeover=7, node="left-1")
+    demo = demo.model_copy(update={"object_poses": {"block": [FAR_BLOCK] * len(demo.times_ns)}})
+    rows["c1"] = (demo, bounds, [0, 4, 1, 2, 3])
+    return rows
+
+
+def test_a_node_of_only_cut_segments_is_passed_through_to_the_persons_next_segment():
+    world = GraspWorld()
+    world.block = FAR_BLOCK
+    outputs = world.run(make_core(far_scene()), "fsa-ic")
+    fsa = _of(outputs, m.TaskFSA)[0]
+    (correction,) = fsa.corrections
+    assert correction.attach_node == "left-4" and correction.cut_exemplar == m.ExemplarRef(demo_id="c1", arm="left", segment_index=1)
+    assert [n.node_id for n in fsa.nodes if n.exemplars == [correction.cut_exemplar]] == ["left-4"]
+    decisions = _of(outputs, m.PlannerDecision)
+    branch = decisions[1]
+    assert (branch.node_id, branch.passed, branch.rule) == ("left-0", ["left-4"], "single-successor")
+    assert branch.chosen == correction.next_node
+    # the person's grasp, lift and place run; the cut segment never does
+    assert [(r.exemplar.demo_id, r.exemplar.segment_index) for r in world.requests] == [("c1", 0), ("c1", 2), ("c1", 3), ("c1", 4)]
+    assert world.delivered and _of(outputs, m.PlannerStatus)[-1].state == "done"
+    assert decision_path(decisions)[:3] == ["left-0", "left-4", correction.next_node]
+
+
+def test_the_same_world_without_the_correction_runs_the_demonstrations_nodes():
+    world = GraspWorld()
+    world.block = FAR_BLOCK
+    outputs = world.run(make_core(far_scene()), "fsa-split")
+    assert all(not d.passed for d in _of(outputs, m.PlannerDecision))
+    assert "left-4" not in _path(outputs)

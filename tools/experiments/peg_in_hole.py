@@ -48,7 +48,7 @@ from tools.experiments.harness import (
     write_automata,
 )
 from tools.experiments.pick_place import methods_arg
-from tools.experiments.watched_replay import decision_inbox, decision_record, decisions_since
+from tools.experiments.watched_replay import decision_inbox, decision_path, decision_record, decisions_since
 
 TASK = "peg-in-hole"
 DESCRIPTION = "the paper's section 4.3.3: peg-in-hole from 3 clean and 8 retrying demonstrations, the first insertion made to miss"
@@ -251,7 +251,7 @@ def insertion_replay(h: Harness, config: TaskConfig, *, decisions: Inbox, method
                 if watch.error_on:  # the replay ended before the peg came down: the next trial starts clean anyway (a reset clears it)
                     h.client.sim_control(m.SimControl(stamp_ns=msg.stamp_ns, command="camera_error", offset_m=(0.0, 0.0, 0.0)))
                 taken = decisions_since(decisions, event.stamp_ns)
-                return InsertionOutcome(success=msg.success, detail=detail, watch=watch, path=[d.chosen for d in taken],
+                return InsertionOutcome(success=msg.success, detail=detail, watch=watch, path=decision_path(taken),
                                         decisions=[decision_record(d) for d in taken])  # fmt: skip
     raise ExperimentError("the simulator went quiet during a replay")
 

@@ -112,16 +112,25 @@ def watched_replay(
         elif isinstance(msg, m.GroundTruthPoses) and msg.stamp_ns >= end_ns + int(settle_s * 1e9):
             out.success, out.verdict, out.held = msg.success, watcher.verdict, watcher.held
             taken = decisions_since(decisions, event.stamp_ns)
-            out.path = [d.chosen for d in taken]
+            out.path = decision_path(taken)
             out.decisions = [decision_record(d) for d in taken]
             return out
     raise ExperimentError("the simulator went quiet during a watched replay")
 
 
 def decision_record(d: m.PlannerDecision) -> dict:
-    """A decision as a trial keeps it: node, rule, chosen and each candidate's distance (None: not classified)."""
-    return {"node": d.node_id, "rule": d.rule, "chosen": d.chosen,
-            "candidates": {c.node_id: None if c.distance is None else round(c.distance, 4) for c in d.candidates}}  # fmt: skip
+    """A decision as a trial keeps it: node, rule, chosen, each candidate's distance (None: not
+    classified) and the nodes passed through on the way (only when there were any)."""
+    out = {"node": d.node_id, "rule": d.rule, "chosen": d.chosen,
+           "candidates": {c.node_id: None if c.distance is None else round(c.distance, 4) for c in d.candidates}}  # fmt: skip
+    if d.passed:
+        out["passed"] = list(d.passed)
+    return out
+
+
+def decision_path(decisions: list[m.PlannerDecision]) -> list[str]:
+    """The nodes a replay went through, in order: each decision's passed-through nodes, then its chosen one."""
+    return [node for d in decisions for node in (*d.passed, d.chosen)]
 
 
 def decisions_since(inbox: Inbox, stamp_ns: int) -> list[m.PlannerDecision]:
