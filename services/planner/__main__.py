@@ -4,7 +4,7 @@ One thread takes the inbox in bus order (demonstrations, segmentations, object p
 state, teleop events, executor status); :class:`services.planner.replay.PlannerCore` decides,
 so the outputs (task FSA, decisions, skill requests, planner status) are a function of the
 ordered inputs. ``--default-method`` sets how a replay_task without a method is sequenced, ``--classifier-frame``
-the frame of the FSA's transition classifiers.
+the frame of the FSA's transition classifiers, ``--held-aim`` whether a carried object is aimed rather than the tool.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from services.bus.signals import stop_on_signals
 from services.planner.acks import with_acks
 from services.planner.config import FsaConfig, PlannerConfig, ReplayConfig
 from services.planner.fsa.observation import ClassifierFrame, FeatureConfig
+from services.planner.grip import HeldAimConfig
 from services.planner.replay import PlannerCore
 
 log = logging.getLogger("planner")
@@ -75,11 +76,19 @@ if __name__ == "__main__":
         default=os.environ.get("LFD_PLANNER_CLASSIFIER_FRAME") or FeatureConfig().classifier_frame,
         help="the frame the FSA's transition classifiers see the observation in (default %(default)s; env LFD_PLANNER_CLASSIFIER_FRAME)",
     )  # fmt: skip
+    parser.add_argument(
+        "--held-aim", action=argparse.BooleanOptionalAction, default=os.environ.get("LFD_PLANNER_HELD_AIM", "0") == "1",
+        help="move the tool so a carried object, as perception sees it in the hand, follows the demonstration "
+             "(docs/algorithms.md 8.12; default off; env LFD_PLANNER_HELD_AIM=1)",
+    )  # fmt: skip
     add_bus_args(parser)
     args = parser.parse_args()
     setup_logging(args)
     fsa = FsaConfig(features=FeatureConfig(classifier_frame=args.classifier_frame))
+    replay = ReplayConfig(default_method=args.default_method, fsa=fsa, held_aim=HeldAimConfig(enabled=args.held_aim))
+    log.info("planner settings: default method %s, classifier frame %s, held-object aim %s", args.default_method, args.classifier_frame,
+             "on" if args.held_aim else "off")  # fmt: skip
     try:
-        main(PlannerConfig(bus=bus_config_from_args(args), replay=ReplayConfig(default_method=args.default_method, fsa=fsa)))
+        main(PlannerConfig(bus=bus_config_from_args(args), replay=replay))
     except BusError as exc:
         raise SystemExit(f"planner: {exc}") from None

@@ -7,6 +7,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from schemas.messages import SequencingMethod
 from services.bus.config import BusConfig
 from services.planner.fsa.observation import FeatureConfig
+from services.planner.grip import HeldAimConfig
 
 
 class FsaConfig(BaseModel):
@@ -81,6 +82,9 @@ class ReplayConfig(BaseModel):
         default=10.0, gt=0, description="sim time a decision waits for a robot state and object poses stamped at or after its moment"
     )
     fsa: FsaConfig = Field(default_factory=FsaConfig)
+    held_aim: HeldAimConfig = Field(
+        default_factory=HeldAimConfig, description="aim a carried object rather than the tool (docs/algorithms.md section 8.12); off by default"
+    )
 
 
 class PlannerConfig(BaseModel):

@@ -44,13 +44,14 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from schemas import messages as m
 from schemas import topics as T
 from services.planner.config import ReplayConfig
 from services.planner.errors import PlannerError
 from services.planner.fsa.construction import END, START
+from services.planner.grip import GripTracker, aim_request
 from services.planner.policies import POLICIES, Choice, LearningData, Now, Policy, PolicyRun, exemplar_key
 
 log = logging.getLogger(__name__)
@@ -122,6 +123,12 @@ class PlannerCore:
     #: the latest robot states and object poses, in arrival (= stamp) order: a waiting decision's observation is among them
     recent_states: deque = field(default_factory=lambda: deque(maxlen=400))
     recent_objects: deque = field(default_factory=lambda: deque(maxlen=50))
+    #: what each gripper holds, as perception sees it (aiming a carried object, ``ReplayConfig.held_aim``)
+    grips: GripTracker | None = None
+
+    def __post_init__(self) -> None:
+        if self.grips is None:
+            self.grips = GripTracker(self.config.held_aim)
 
     def handle(self, msg: m.Message) -> list[Output]:
         self.now_ns = max(self.now_ns, msg.stamp_ns)
@@ -137,6 +144,8 @@ class PlannerCore:
         elif isinstance(msg, m.ObjectPoses):
             self.objects = msg
             self.recent_objects.append(msg)
+            assert self.grips is not None
+            self.grips.on_objects(msg)
             return self._observe()
         elif isinstance(msg, m.TeleopEvent):
             return self._on_event(msg)
@@ -145,6 +154,8 @@ class PlannerCore:
         elif isinstance(msg, m.RobotState):
             self.state = msg
             self.recent_states.append(msg)
+            assert self.grips is not None
+            self.grips.on_state(msg)
             return self._observe() or self._check_timeout(msg.stamp_ns)
         elif isinstance(msg, m.Clock):
             return self._check_timeout(msg.stamp_ns)
@@ -270,13 +281,40 @@ class PlannerCore:
             why = f"no progress: node {choice.chosen} chosen {repeats} times in a row (limit {cfg.max_node_repeats})"
             return [decision(False), *self._end("failed", why, now.stamp_ns, node_id=run.node_id)]
         assert choice.request is not None
+        aimed = ""
+        if cfg.held_aim.enabled:
+            choice, aimed = self._aim(choice, now)
         out: list[Output] = [decision(True)]
         run.decided_from, run.decided_repeats, run.decided_now = run.node_id, run.repeats, now
         run.node_id, run.repeats, run.steps = choice.chosen, repeats, run.steps + 1
         run.history.append(choice.chosen)
         run.current, run.sent_ns = choice.request, now.stamp_ns
-        detail = f"{refusal}{self._skill_detail(run, choice)}"
+        detail = f"{refusal}{self._skill_detail(run, choice)}{aimed}"
         return out + [self._status("running", detail, stamp_ns=now.stamp_ns, node_id=choice.chosen), (T.SKILL_REQUEST, choice.request)]
+
+    def _aim(self, choice: Choice, now: Now) -> tuple[Choice, str]:
+        """The choice with its request aimed for the object its arm carries (docs/algorithms.md
+        section 8.12), and a note for the status line ('' when no aim was made)."""
+        request = choice.request
+        assert request is not None and request.exemplar is not None and self.grips is not None
+        ex = request.exemplar
+        demo = self.demos.get(ex.demo_id)
+        segments = next(
+            (d.segments for d in (self.segmentation.demos if self.segmentation else []) if d.demo_id == ex.demo_id and d.arm == ex.arm), None
+        )  # fmt: skip
+        if demo is None or segments is None or not 0 <= ex.segment_index < len(segments):
+            return choice, ""
+        stamps = [s.stamp_ns for s in (now.state, now.objects) if s is not None]
+        until_ns = min(stamps) if stamps else now.stamp_ns
+        aimed, aim, why = aim_request(
+            request, demo, segments[ex.segment_index], self.grips.grips(until_ns), stamp_ns=until_ns, config=self.config.held_aim
+        )  # fmt: skip
+        if aim is None:
+            quiet = why in ("carries nothing", "not in an object's frame")
+            (log.debug if quiet else log.info)("request %s: no aim: %s", request.request_id, why)
+            return choice, "" if quiet else f"; not aimed: {why}"
+        log.info("request %s: %s", request.request_id, aim.describe())
+        return replace(choice, request=aimed), f"; {aim.describe()}"
 
     @staticmethod
     def _skill_detail(run: _Run, choice: Choice) -> str:

@@ -75,7 +75,7 @@ def test_body_collects_corrections_integrates_and_runs_every_method(tmp_path: Pa
     h = StubHarness()
     args = argparse.Namespace(demos=8, chains=1, iters=1, seed=3, out_dir=tmp_path, methods=list(assembly.METHODS), trials=10,
                               corrections_in=["far-1", "difficult-angle-1"], perception_settle=1.0, trial_timeout=100.0, wrist_roll_speed=3.0,
-                              phase_convergence=0.999, grasp_split=0.05)  # fmt: skip
+                              phase_convergence=0.999, grasp_split=0.05, held_aim=True)  # fmt: skip
     result: dict = {}
     assembly.body(h, args, result)
 
@@ -161,7 +161,8 @@ def test_the_wrist_roll_speed_phase_convergence_and_grasp_split_reach_the_servic
     assembly.register(parser)
     assert assembly.service_env(parser.parse_args([])) == {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": "3",
                                                           "LFD_EXECUTOR_PHASE_CONVERGENCE": "0.999",
-                                                          "LFD_SEGMENTER_GRASP_SPLIT_M": "0.05"}
-    env = assembly.service_env(parser.parse_args(["--wrist-roll-speed", "1", "--phase-convergence", "0.95", "--grasp-split", "0"]))
+                                                          "LFD_SEGMENTER_GRASP_SPLIT_M": "0.05", "LFD_PLANNER_HELD_AIM": "1"}
+    env = assembly.service_env(parser.parse_args(["--wrist-roll-speed", "1", "--phase-convergence", "0.95", "--grasp-split", "0",
+                                                  "--no-held-aim"]))  # fmt: skip
     assert env == {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": "1", "LFD_EXECUTOR_PHASE_CONVERGENCE": "0.95",
-                   "LFD_SEGMENTER_GRASP_SPLIT_M": "0"}
+                   "LFD_SEGMENTER_GRASP_SPLIT_M": "0", "LFD_PLANNER_HELD_AIM": "0"}

@@ -68,16 +68,23 @@ def register(parser: argparse.ArgumentParser) -> None:
              "the frame clusters' radius; 0: off, the paper's): the descent onto the leg and the carry to the top were one skill "
              "framed in the top in some chains, and replayed there the fingers closed off the leg (docs/algorithms.md 4)",
     )  # fmt: skip
+    parser.add_argument(
+        "--held-aim", action=argparse.BooleanOptionalAction, default=True,
+        help="the planner moves the tool so the leg, as perception sees it in the hand, follows the demonstration (default on; "
+             "--no-held-aim: the tool follows it, the paper's): a leg grasped 4-5 mm further along left the screw above the "
+             "thread's engagement depth (docs/algorithms.md 8.12)",
+    )  # fmt: skip
     parser.add_argument("--corrections-in", type=_names, default=["far-1", "difficult-angle-1"], metavar="C[,C...]",
                         help="contingency configurations fsa-split replays for the correction teacher to correct")  # fmt: skip
 
 
 def service_env(args: argparse.Namespace) -> dict[str, str]:
     """The executor's wrist-roll speed limit (``--wrist-roll-speed``) and DMP phase convergence (``--phase-convergence``),
-    and the segmenter's grasp split (``--grasp-split``)."""
+    the segmenter's grasp split (``--grasp-split``) and the planner's held-object aim (``--held-aim``)."""
     return {"LFD_EXECUTOR_WRIST_ROLL_SPEED_RAD_S": f"{args.wrist_roll_speed:g}",
             "LFD_EXECUTOR_PHASE_CONVERGENCE": f"{args.phase_convergence:g}",
-            "LFD_SEGMENTER_GRASP_SPLIT_M": f"{args.grasp_split:g}"}
+            "LFD_SEGMENTER_GRASP_SPLIT_M": f"{args.grasp_split:g}",
+            "LFD_PLANNER_HELD_AIM": "1" if args.held_aim else "0"}
 
 
 def _names(text: str) -> list[str]:
@@ -164,6 +171,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     result["wrist_roll_speed_rad_s"] = args.wrist_roll_speed
     result["phase_convergence"] = args.phase_convergence
     result["grasp_split_m"] = args.grasp_split
+    result["held_aim"] = args.held_aim
     h.demonstrate(TASK, demo_names, teacher_seed=args.seed * 100, result=result)
     print(f"segmenting {len(demo_names)} demonstrations ({args.chains} chains x {args.iters} sweeps)", file=sys.stderr)
     seg = h.segment(chains=args.chains, iters=args.iters, seed=args.seed, timeout_s=3600.0)

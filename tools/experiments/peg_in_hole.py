@@ -103,6 +103,11 @@ def register(parser: argparse.ArgumentParser) -> None:
              "a blocked peg less hard, so the guarded move stops it before it slides in the fingers",
     )  # fmt: skip
     parser.add_argument(
+        "--held-aim", action=argparse.BooleanOptionalAction, default=False,
+        help="the planner moves the tool so the peg, as perception sees it in the hand, follows the demonstration (default off: "
+             "the tool follows it; docs/algorithms.md 8.12): a peg that slid or tilted in the fingers at a miss is aimed anew",
+    )  # fmt: skip
+    parser.add_argument(
         "--classifier-frame", choices=("node", "torso"), default="node",
         help="the frame the transition classifiers see the observation in: 'node' (default: relative to the object the node's "
              "segments are framed in, the hole for the insertion) or 'torso' (the paper's)",
@@ -112,11 +117,12 @@ def register(parser: argparse.ArgumentParser) -> None:
 def service_env(args: argparse.Namespace) -> dict[str, str]:
     """The planner's classifier frame (``--classifier-frame``), the executor's guarded moves
     (``--contact-stop``, ``--contact-force``), the simulator's grip (``--gripper-squeeze-rad``)
-    and arm stiffness (``--arm-stiffness-scale``)."""
+    and arm stiffness (``--arm-stiffness-scale``), the planner's held-object aim (``--held-aim``)."""
     env = {"LFD_PLANNER_CLASSIFIER_FRAME": args.classifier_frame, "LFD_EXECUTOR_CONTACT_STOP": "1" if args.contact_stop else "0"}
     env["LFD_SIM_GRIPPER_SQUEEZE_RAD"] = "" if args.gripper_squeeze_rad is None else f"{args.gripper_squeeze_rad:g}"
     env["LFD_EXECUTOR_CONTACT_FORCE_N"] = "" if args.contact_force is None else f"{args.contact_force:g}"
     env["LFD_SIM_ARM_STIFFNESS_SCALE"] = "" if args.arm_stiffness_scale is None else f"{args.arm_stiffness_scale:g}"
+    env["LFD_PLANNER_HELD_AIM"] = "1" if args.held_aim else "0"
     return env
 
 
@@ -267,6 +273,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     demo_names = paper[: args.demos]
     result["task"] = TASK
     result["classifier_frame"] = args.classifier_frame
+    result["held_aim"] = args.held_aim
     result["contact_stop"] = bool(args.contact_stop)
     result["gripper_squeeze_rad"] = args.gripper_squeeze_rad
     result["arm_stiffness_scale"] = args.arm_stiffness_scale
