@@ -27,6 +27,11 @@ object, not the hand, follows the demonstration.
   ``max_offset_m`` or ``max_angle_deg`` is not made (the object is not in the hand as the
   demonstration's was: another grasp, or perception is wrong), nor one for the frame object
   itself.
+- **The approach** (:func:`approach_split`): an object can turn in the fingers as it is lifted
+  (seed 0's difficult-angle grasps: 1.5 degrees within half a second of the lift, after the
+  carry was decided), so a carry is sent in two parts: up to where its final approach begins
+  (the tool within ``approach_m`` of the goal from there on), then the approach, aimed again
+  with the grip perception sees when it begins.
 """
 
 from __future__ import annotations
@@ -60,6 +65,14 @@ class HeldAimConfig(BaseModel):
     max_still_step_m: float = Field(default=0.002, gt=0, description="the tool counts as still at a sample when it moves at most this far (m) from the sample before to the one after")
     max_state_gap_ns: int = Field(default=30_000_000, gt=0, description="a perception frame is matched to a robot state at most this far apart (ns)")
     grip_window: int = Field(default=5, ge=1, description="the current grip is the median of this many latest sightings (a mis-decoded frame is outvoted)")
+    approach_m: float = Field(
+        default=0.05, ge=0,
+        description=(
+            "a carry's last part, from where the tool stays within this distance (m) of its goal, is sent as a second skill "
+            "aimed again with the grip seen when it begins (an object turns in the fingers as it is lifted); 0: one skill"
+        ),
+    )  # fmt: skip
+    min_part_samples: int = Field(default=5, ge=3, description="fewest samples either part of a split carry may have")
 
 
 @dataclass(frozen=True)
@@ -234,3 +247,25 @@ def aim_request(
     correction = aimed @ invert_transform(goal)
     update = {"frame_pose_now": pose_from_matrix(correction @ frame_now)}
     return request.model_copy(update=update), Aim(held.name, offset, angle, stamp_ns - grip.stamp_ns), ""
+
+
+def approach_split(request: m.SkillRequest, *, config: HeldAimConfig) -> tuple[m.SkillRequest, m.SkillRequest] | None:
+    """A carry's request cut where its final approach begins (``approach_m``): the first part
+    (same request id) ends at the approach's first sample, the second (id ``<id>.approach``)
+    starts there; None when the cut would leave a part shorter than ``min_part_samples``."""
+    if config.approach_m <= 0:
+        return None
+    positions = np.asarray(request.trajectory, dtype=float)[:, :3]
+    far = np.flatnonzero(np.linalg.norm(positions - positions[-1], axis=1) > config.approach_m)
+    if far.size == 0:
+        return None
+    cut = int(far[-1]) + 1  # from here on the tool stays within approach_m of the goal
+    n = len(request.trajectory)
+    if cut + 1 < config.min_part_samples or n - cut < config.min_part_samples:
+        return None
+    times = request.times_s
+    first = request.model_copy(update={"times_s": times[: cut + 1], "trajectory": request.trajectory[: cut + 1]})
+    second = request.model_copy(
+        update={"request_id": f"{request.request_id}.approach", "times_s": [t - times[cut] for t in times[cut:]], "trajectory": request.trajectory[cut:]}
+    )  # fmt: skip
+    return first, second

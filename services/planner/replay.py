@@ -48,10 +48,11 @@ from dataclasses import dataclass, field, replace
 
 from schemas import messages as m
 from schemas import topics as T
+from services.planner.algorithm1 import with_current_frame
 from services.planner.config import ReplayConfig
 from services.planner.errors import PlannerError
 from services.planner.fsa.construction import END, START
-from services.planner.grip import GripTracker, aim_request
+from services.planner.grip import GripTracker, aim_request, approach_split, demo_grip
 from services.planner.policies import POLICIES, Choice, LearningData, Now, Policy, PolicyRun, exemplar_key
 
 log = logging.getLogger(__name__)
@@ -85,6 +86,8 @@ class _Run:
     #: exemplars the executor refused at this decision (retried with another, see the module docstring)
     refused: frozenset = frozenset()
     refusals: int = 0  #: refused requests in this replay (not counted as skills run)
+    #: a carry's final approach, sent (aimed anew) once its first part is done (``ReplayConfig.held_aim``)
+    continuation: m.SkillRequest | None = None
 
     @property
     def fsa_id(self) -> str:
@@ -261,6 +264,8 @@ class PlannerCore:
         cfg = self.config
         if (now.stamp_ns - run.started_ns) * 1e-9 > cfg.max_replay_s:
             return self._end("failed", f"time limit: {cfg.max_replay_s:.0f} s of sim time without reaching the end", now.stamp_ns, node_id=run.node_id)
+        if run.continuation is not None:
+            return self._continue(now)
         request_id = f"{run.replay_id}-{run.steps}"
         try:
             choice = run.policy_run.decide(run.node_id, now, request_id=request_id, refused=run.refused)
@@ -283,7 +288,7 @@ class PlannerCore:
         assert choice.request is not None
         aimed = ""
         if cfg.held_aim.enabled:
-            choice, aimed = self._aim(choice, now)
+            choice, aimed, run.continuation = self._aim(choice, now)
         out: list[Output] = [decision(True)]
         run.decided_from, run.decided_repeats, run.decided_now = run.node_id, run.repeats, now
         run.node_id, run.repeats, run.steps = choice.chosen, repeats, run.steps + 1
@@ -292,29 +297,67 @@ class PlannerCore:
         detail = f"{refusal}{self._skill_detail(run, choice)}{aimed}"
         return out + [self._status("running", detail, stamp_ns=now.stamp_ns, node_id=choice.chosen), (T.SKILL_REQUEST, choice.request)]
 
-    def _aim(self, choice: Choice, now: Now) -> tuple[Choice, str]:
-        """The choice with its request aimed for the object its arm carries (docs/algorithms.md
-        section 8.12), and a note for the status line ('' when no aim was made)."""
-        request = choice.request
-        assert request is not None and request.exemplar is not None and self.grips is not None
+    def _carry(self, request: m.SkillRequest) -> tuple[m.Demonstration, m.Segment] | None:
+        """The demonstration and segment of a request's exemplar, when its arm carries an object through it."""
         ex = request.exemplar
+        if ex is None:
+            return None
         demo = self.demos.get(ex.demo_id)
         segments = next(
             (d.segments for d in (self.segmentation.demos if self.segmentation else []) if d.demo_id == ex.demo_id and d.arm == ex.arm), None
         )  # fmt: skip
         if demo is None or segments is None or not 0 <= ex.segment_index < len(segments):
-            return choice, ""
+            return None
+        segment = segments[ex.segment_index]
+        exclude = () if request.frame is None else (request.frame,)
+        if demo_grip(demo, request.arm, segment.start, segment.end, exclude=exclude, config=self.config.held_aim) is None:
+            return None
+        return demo, segment
+
+    def _aimed(self, request: m.SkillRequest, carry: tuple[m.Demonstration, m.Segment], now: Now) -> tuple[m.SkillRequest, str]:
+        """The request aimed for the object its arm carries (docs/algorithms.md section 8.12) with
+        the grips seen up to ``now``'s observation, and a note for the status line."""
+        assert self.grips is not None
         stamps = [s.stamp_ns for s in (now.state, now.objects) if s is not None]
         until_ns = min(stamps) if stamps else now.stamp_ns
-        aimed, aim, why = aim_request(
-            request, demo, segments[ex.segment_index], self.grips.grips(until_ns), stamp_ns=until_ns, config=self.config.held_aim
-        )  # fmt: skip
+        aimed, aim, why = aim_request(request, *carry, self.grips.grips(until_ns), stamp_ns=until_ns, config=self.config.held_aim)
         if aim is None:
-            quiet = why in ("carries nothing", "not in an object's frame")
-            (log.debug if quiet else log.info)("request %s: no aim: %s", request.request_id, why)
-            return choice, "" if quiet else f"; not aimed: {why}"
+            log.info("request %s: no aim: %s", request.request_id, why)
+            return request, f"; not aimed: {why}"
         log.info("request %s: %s", request.request_id, aim.describe())
-        return replace(choice, request=aimed), f"; {aim.describe()}"
+        return aimed, f"; {aim.describe()}"
+
+    def _aim(self, choice: Choice, now: Now) -> tuple[Choice, str, m.SkillRequest | None]:
+        """For a carry: the choice with its request (its first part, when it has a final approach)
+        aimed, a note for the status line, and the approach to send once that part is done."""
+        request = choice.request
+        assert request is not None
+        carry = self._carry(request)
+        if carry is None:
+            return choice, "", None
+        parts = approach_split(request, config=self.config.held_aim)
+        first, approach = parts if parts is not None else (request, None)
+        aimed, note = self._aimed(first, carry, now)
+        if approach is not None:
+            note += f"; its final approach follows as {approach.request_id}"
+        return replace(choice, request=aimed), note, approach
+
+    def _continue(self, now: Now) -> list[Output]:
+        """Send a carry's final approach (its first part is done), aimed with the grip seen now."""
+        run = self.run
+        assert run is not None and run.continuation is not None
+        request, run.continuation = run.continuation, None
+        try:
+            request = with_current_frame(request, now.objects, stamp_ns=now.stamp_ns)
+        except PlannerError as exc:
+            return self._end("failed", f"the final approach {request.request_id}: {exc}", now.stamp_ns, node_id=run.node_id)
+        carry = self._carry(request)
+        note = ""
+        if carry is not None:
+            request, note = self._aimed(request, carry, now)
+        run.current, run.sent_ns = request, now.stamp_ns
+        detail = f"step {run.steps}: node {run.node_id}, the final approach ({request.request_id}){note}"
+        return [self._status("running", detail, stamp_ns=now.stamp_ns, node_id=run.node_id), (T.SKILL_REQUEST, request)]
 
     @staticmethod
     def _skill_detail(run: _Run, choice: Choice) -> str:
@@ -362,7 +405,7 @@ class PlannerCore:
         run.refusals += 1
         run.node_id, run.repeats = run.decided_from, run.decided_repeats
         run.history.pop()
-        run.current = None
+        run.current, run.continuation = None, None
         log.info("replay %s: %s", run.replay_id, refusal.rstrip("; "))
         then = run.decided_now
         return self._step(Now(state=then.state, objects=then.objects, stamp_ns=max(then.stamp_ns, status.stamp_ns)), refusal=refusal)

@@ -14,7 +14,7 @@ from schemas import topics as T
 from schemas.conversions import matrix_from_pose, pose_from_matrix
 from services.executor.dmp.frames import shift_goal_pose
 from services.planner.config import ReplayConfig
-from services.planner.grip import GripTracker, HeldAimConfig, aim_request, demo_grip
+from services.planner.grip import GripTracker, HeldAimConfig, aim_request, approach_split, demo_grip
 from services.planner.replay import PlannerCore
 
 CFG = HeldAimConfig(enabled=True)
@@ -221,15 +221,32 @@ def test_no_aim_without_a_current_grip_beyond_the_limits_or_outside_an_object_fr
     assert aim_request(torso, demo, seg, {("left", "leg"): _grip(NOW_GRIP)}, stamp_ns=0, config=CFG)[1:] == (None, "not in an object's frame")
 
 
-def test_the_planner_sends_the_aimed_request_and_says_so():
-    """Algorithm 1 replaying the carry: with the aim on, the request's frame pose is corrected
-    by the grip perception saw since the gripper settled; off, it is perception's pose of the top."""
+def test_a_carry_is_sent_in_two_parts_split_where_its_final_approach_begins():
+    demo = carry_demo()
+    request, _seg = carry_request(demo, top_now=TOP)
+    first, approach = approach_split(request, config=CFG)
+    # samples 3..17: the tool stays within 5 cm of the goal from sample 13 (3.3 cm) on
+    assert first.request_id == "r1" and approach.request_id == "r1.approach"
+    assert first.trajectory == demo.left[3:14] and approach.trajectory == demo.left[13:18]
+    assert approach.times_s[0] == 0.0 and approach.times_s[-1] == pytest.approx(0.4) and first.times_s == request.times_s[:11]
+    assert approach_split(request, config=HeldAimConfig(enabled=True, approach_m=0.0)) is None
+    assert approach_split(request, config=HeldAimConfig(enabled=True, approach_m=0.5)) is None, "no part of it is farther"
+    assert approach_split(request, config=HeldAimConfig(enabled=True, approach_m=0.02)) is None, "an approach of 4 samples is too short"
+
+
+def test_the_planner_sends_the_aimed_carry_then_its_approach_aimed_again_and_says_so():
+    """Algorithm 1 replaying the carry: with the aim on, the carry's first part is aimed with the
+    grip perception saw since the gripper settled, and its final approach, once that part is
+    done, with the grip seen then (the leg turned 3 degrees more in the fingers meanwhile); off,
+    the whole carry goes as one request in perception's frame pose of the top."""
     demo = carry_demo()
     seg = m.Segment(start=3, end=18, label=4, skill="left/4@top", frame="top")
     segmentation = m.Segmentation(
         stamp_ns=0, request_id="s1", demos=[m.DemoSegmentation(demo_id="d1", arm="left", labels=[], segments=[seg])], seed=0, chains=1,
         iterations=1, log_probability=0.0, chain_log_probabilities=[], object_poses_at_start={"d1": demo.first_seen_object_poses()},
     )  # fmt: skip
+    top = m.ObjectPose(name="top", torso_from_object=pose_from_matrix(TOP), visible=True)
+    turned = NOW_GRIP @ make_transform(Rotation.from_euler("y", 3, degrees=True).as_matrix(), np.zeros(3))
     sent = {}
     for enabled in (False, True):
         core = PlannerCore(ReplayConfig(held_aim=HeldAimConfig(enabled=enabled)))
@@ -237,14 +254,33 @@ def test_the_planner_sends_the_aimed_request_and_says_so():
         core.handle(segmentation)
         states, frames = stream()
         for msg in sorted([*states, *frames], key=lambda x: x.stamp_ns):
-            if isinstance(msg, m.ObjectPoses):
-                msg = msg.model_copy(update={"objects": [*msg.objects, m.ObjectPose(name="top", torso_from_object=pose_from_matrix(TOP), visible=True)]})
-            core.handle(msg)
+            core.handle(msg.model_copy(update={"objects": [*msg.objects, top]}) if isinstance(msg, m.ObjectPoses) else msg)
         out = core.handle(m.TeleopEvent(stamp_ns=2_000_000_000, kind="replay_task", method="sequence"))
         (request,) = [msg for topic, msg in out if topic is T.SKILL_REQUEST]
         status = [msg for topic, msg in out if isinstance(msg, m.PlannerStatus)][-1]
-        sent[enabled] = (request, status.detail)
-    plain, aimed = sent[False][0], sent[True][0]
-    assert matrix_from_pose(plain.frame_pose_now) == pytest.approx(TOP)
-    assert "aimed leg" in sent[True][1] and "aimed" not in sent[False][1]
-    np.testing.assert_allclose(executor_goal(aimed) @ NOW_GRIP, executor_goal(plain) @ DEMO_GRIP, atol=6e-4)
+        sent[enabled] = [(request, status.detail)]
+        # the part is done with the tool at its goal, the leg now turned in the fingers
+        tool = executor_goal(request)
+        out = []
+        for k in range(6):
+            t = 2_100_000_000 + k * 100_000_000
+            out += core.handle(state(t, tool))
+            leg = m.ObjectPose(name="leg", torso_from_object=pose_from_matrix(tool @ turned), visible=True)
+            out += core.handle(m.ObjectPoses(stamp_ns=t + 3_000_000, objects=[leg, top]))
+        out += core.handle(m.ExecutorStatus(stamp_ns=2_700_000_000, state="done", request_id=request.request_id, arm="left"))
+        out += core.handle(state(2_710_000_000, tool))
+        out += core.handle(m.ObjectPoses(stamp_ns=2_713_000_000, objects=[m.ObjectPose(name="leg", torso_from_object=pose_from_matrix(tool @ turned), visible=True), top]))
+        requests = [msg for topic, msg in out if topic is T.SKILL_REQUEST]
+        status = [msg for topic, msg in out if isinstance(msg, m.PlannerStatus)]
+        sent[enabled].append((requests, status[-1].detail if status else ""))
+    (plain, plain_note), (after_plain, _n) = sent[False]
+    (first, note), (after, approach_note) = sent[True]
+    assert matrix_from_pose(plain.frame_pose_now) == pytest.approx(TOP) and "aimed" not in plain_note
+    assert plain.trajectory == demo.left[3:18] and after_plain == [], "one request; the replay is done after it"
+    assert "aimed leg" in note and "its final approach follows as replay1-0.approach" in note
+    # the first part brings the leg where the demonstration's was when its approach began
+    np.testing.assert_allclose(executor_goal(first) @ NOW_GRIP, xyz_quat_to_matrix(demo.left[13][:7]) @ DEMO_GRIP, atol=6e-4)
+    (approach,) = after
+    assert approach.request_id == "replay1-0.approach" and "the final approach (replay1-0.approach); aimed leg" in approach_note
+    # the approach leaves the turned leg where the demonstration left its leg
+    np.testing.assert_allclose(executor_goal(approach) @ turned, executor_goal(plain) @ DEMO_GRIP, atol=6e-4)
