@@ -31,7 +31,8 @@ object, not the hand, follows the demonstration.
   (seed 0's difficult-angle grasps: 1.5 degrees within half a second of the lift, after the
   carry was decided), so a carry is sent in two parts: up to where its final approach begins
   (the tool within ``approach_m`` of the goal from there on), then the approach, aimed again
-  with the grip perception sees when it begins.
+  with the grip perception sees when it begins (or, when the object has not been seen in the
+  hand since, with the grip the first part was aimed with).
 """
 
 from __future__ import annotations
@@ -100,6 +101,7 @@ class Aim:
     offset_m: float
     angle_deg: float
     grip_age_ns: int
+    grip: Grip  #: the current grip it was made with
 
     def describe(self) -> str:
         return f"aimed {self.name}: goal moved {self.offset_m * 1000:.1f} mm, {self.angle_deg:.1f} deg (grip seen {self.grip_age_ns * 1e-9:.1f} s before)"
@@ -128,6 +130,8 @@ def demo_grip(demo: m.Demonstration, arm: m.Arm, start: int, end: int, *, exclud
     if float(np.linalg.norm(rows[start:end, :3].max(axis=0) - rows[start:end, :3].min(axis=0))) < config.min_travel_m:
         return None  # the tool does not travel: nothing is carried anywhere
     since, until = _grip_run(rows[:, 7], start, end)  # the grip is the same while the gripper does not move
+    if until < end:
+        return None  # the gripper opens or closes within the segment: nothing is carried to its goal
     skip = set(exclude)
     best: DemoGrip | None = None
     for name, series in sorted(demo.object_poses.items()):
@@ -246,7 +250,7 @@ def aim_request(
         return request, None, f"{held.name} sits {offset * 1000:.0f} mm, {angle:.0f} deg from the demonstration's grip: beyond the aim's limits"
     correction = aimed @ invert_transform(goal)
     update = {"frame_pose_now": pose_from_matrix(correction @ frame_now)}
-    return request.model_copy(update=update), Aim(held.name, offset, angle, stamp_ns - grip.stamp_ns), ""
+    return request.model_copy(update=update), Aim(held.name, offset, angle, stamp_ns - grip.stamp_ns, grip), ""
 
 
 def approach_split(request: m.SkillRequest, *, config: HeldAimConfig) -> tuple[m.SkillRequest, m.SkillRequest] | None:

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 from schemas import messages as m
@@ -52,7 +53,7 @@ from services.planner.algorithm1 import with_current_frame
 from services.planner.config import ReplayConfig
 from services.planner.errors import PlannerError
 from services.planner.fsa.construction import END, START
-from services.planner.grip import GripTracker, aim_request, approach_split, demo_grip
+from services.planner.grip import Aim, Grip, GripTracker, aim_request, approach_split, demo_grip
 from services.planner.policies import POLICIES, Choice, LearningData, Now, Policy, PolicyRun, exemplar_key
 
 log = logging.getLogger(__name__)
@@ -88,6 +89,8 @@ class _Run:
     refusals: int = 0  #: refused requests in this replay (not counted as skills run)
     #: a carry's final approach, sent (aimed anew) once its first part is done (``ReplayConfig.held_aim``)
     continuation: m.SkillRequest | None = None
+    #: the grips the carry's first part was aimed with: the approach's, when none has been seen since
+    continuation_grips: dict = field(default_factory=dict)
 
     @property
     def fsa_id(self) -> str:
@@ -314,32 +317,39 @@ class PlannerCore:
             return None
         return demo, segment
 
-    def _aimed(self, request: m.SkillRequest, carry: tuple[m.Demonstration, m.Segment], now: Now) -> tuple[m.SkillRequest, str]:
+    def _aimed(
+        self, request: m.SkillRequest, carry: tuple[m.Demonstration, m.Segment], now: Now, *, earlier: Mapping[tuple[str, str], Grip] | None = None
+    ) -> tuple[m.SkillRequest, str, Aim | None]:
         """The request aimed for the object its arm carries (docs/algorithms.md section 8.12) with
-        the grips seen up to ``now``'s observation, and a note for the status line."""
+        the grips seen up to ``now``'s observation (``earlier`` ones where none was), a note for the
+        status line, and the aim made."""
         assert self.grips is not None
         stamps = [s.stamp_ns for s in (now.state, now.objects) if s is not None]
         until_ns = min(stamps) if stamps else now.stamp_ns
-        aimed, aim, why = aim_request(request, *carry, self.grips.grips(until_ns), stamp_ns=until_ns, config=self.config.held_aim)
+        grips = {**(earlier or {}), **self.grips.grips(until_ns)}
+        aimed, aim, why = aim_request(request, *carry, grips, stamp_ns=until_ns, config=self.config.held_aim)
         if aim is None:
             log.info("request %s: no aim: %s", request.request_id, why)
-            return request, f"; not aimed: {why}"
+            return request, f"; not aimed: {why}", None
         log.info("request %s: %s", request.request_id, aim.describe())
-        return aimed, f"; {aim.describe()}"
+        return aimed, f"; {aim.describe()}", aim
 
     def _aim(self, choice: Choice, now: Now) -> tuple[Choice, str, m.SkillRequest | None]:
         """For a carry: the choice with its request (its first part, when it has a final approach)
         aimed, a note for the status line, and the approach to send once that part is done."""
         request = choice.request
-        assert request is not None
+        assert request is not None and self.run is not None
+        self.run.continuation_grips = {}
         carry = self._carry(request)
         if carry is None:
             return choice, "", None
         parts = approach_split(request, config=self.config.held_aim)
         first, approach = parts if parts is not None else (request, None)
-        aimed, note = self._aimed(first, carry, now)
+        aimed, note, aim = self._aimed(first, carry, now)
         if approach is not None:
             note += f"; its final approach follows as {approach.request_id}"
+            if aim is not None:
+                self.run.continuation_grips = {(request.arm, aim.name): aim.grip}
         return replace(choice, request=aimed), note, approach
 
     def _continue(self, now: Now) -> list[Output]:
@@ -354,7 +364,7 @@ class PlannerCore:
         carry = self._carry(request)
         note = ""
         if carry is not None:
-            request, note = self._aimed(request, carry, now)
+            request, note, _aim = self._aimed(request, carry, now, earlier=run.continuation_grips)
         run.current, run.sent_ns = request, now.stamp_ns
         detail = f"step {run.steps}: node {run.node_id}, the final approach ({request.request_id}){note}"
         return [self._status("running", detail, stamp_ns=now.stamp_ns, node_id=run.node_id), (T.SKILL_REQUEST, request)]

@@ -76,6 +76,16 @@ def test_nothing_is_carried_by_a_still_tool_or_past_a_still_object_or_in_the_fra
     assert demo_grip(demo, "right", 3, 18, config=CFG) is None
 
 
+def test_a_segment_in_which_the_gripper_opens_carries_nothing_to_its_goal():
+    demo = carry_demo()
+    rows = [list(r) for r in demo.left]
+    for k in (16, 17):
+        rows[k][7] = 0.08  # the fingers open at the end: the leg is let go before the goal
+    demo = demo.model_copy(update={"left": rows})
+    assert demo_grip(demo, "left", 3, 18, exclude=("top",), config=CFG) is None
+    assert demo_grip(demo, "left", 3, 16, exclude=("top",), config=CFG) is not None
+
+
 def test_a_grip_that_changes_along_the_carry_is_not_taken():
     demo = carry_demo()
     legs = list(demo.object_poses["leg"])
@@ -284,3 +294,35 @@ def test_the_planner_sends_the_aimed_carry_then_its_approach_aimed_again_and_say
     assert approach.request_id == "replay1-0.approach" and "the final approach (replay1-0.approach); aimed leg" in approach_note
     # the approach leaves the turned leg where the demonstration left its leg
     np.testing.assert_allclose(executor_goal(approach) @ turned, executor_goal(plain) @ DEMO_GRIP, atol=6e-4)
+
+
+def test_an_approach_without_a_new_sighting_is_aimed_with_the_first_parts_grip():
+    """The leg goes out of view during the carry and the gripper's reading moves by 4 mm (a
+    grip seen before that no longer counts): the approach keeps the first part's aim rather than
+    being sent unaimed, which would undo it."""
+    demo = carry_demo()
+    seg = m.Segment(start=3, end=18, label=4, skill="left/4@top", frame="top")
+    segmentation = m.Segmentation(
+        stamp_ns=0, request_id="s1", demos=[m.DemoSegmentation(demo_id="d1", arm="left", labels=[], segments=[seg])], seed=0, chains=1,
+        iterations=1, log_probability=0.0, chain_log_probabilities=[], object_poses_at_start={"d1": demo.first_seen_object_poses()},
+    )  # fmt: skip
+    top = m.ObjectPose(name="top", torso_from_object=pose_from_matrix(TOP), visible=True)
+    core = PlannerCore(ReplayConfig(held_aim=HeldAimConfig(enabled=True)))
+    core.handle(demo)
+    core.handle(segmentation)
+    states, frames = stream()
+    for msg in sorted([*states, *frames], key=lambda x: x.stamp_ns):
+        core.handle(msg.model_copy(update={"objects": [*msg.objects, top]}) if isinstance(msg, m.ObjectPoses) else msg)
+    out = core.handle(m.TeleopEvent(stamp_ns=2_000_000_000, kind="replay_task", method="sequence"))
+    (first,) = [msg for topic, msg in out if topic is T.SKILL_REQUEST]
+    tool = executor_goal(first)
+    out = core.handle(state(2_100_000_000, tool, opening=0.045))  # the reading moved: earlier sightings no longer count
+    out += core.handle(state(2_710_000_000, tool, opening=0.045))
+    out += core.handle(m.ObjectPoses(stamp_ns=2_713_000_000, objects=[top]))  # the leg out of view
+    assert ("left", "leg") not in core.grips.grips(2_710_000_000)
+    out += core.handle(m.ExecutorStatus(stamp_ns=2_720_000_000, state="done", request_id=first.request_id, arm="left"))
+    (approach,) = [msg for topic, msg in out if topic is T.SKILL_REQUEST]
+    status = [msg for topic, msg in out if isinstance(msg, m.PlannerStatus)][-1]
+    assert "the final approach (replay1-0.approach); aimed leg" in status.detail
+    request, _seg = carry_request(demo, top_now=TOP)  # the whole carry, unaimed
+    np.testing.assert_allclose(executor_goal(approach) @ NOW_GRIP, executor_goal(request) @ DEMO_GRIP, atol=6e-4)
