@@ -25,7 +25,8 @@ Algorithm 1 fail on a refusal as the paper's baselines would.
   rest, is a sequence of the automaton like any demonstration; its branch leaves the node
   where the person took over, whose classifier learns when to take it; the segment its
   takeover cut short is never run as a skill (a node of only such segments is passed
-  through: the decision goes on from it). The other methods leave corrections out.
+  through: the decision goes on from it; so is a node none of whose other exemplars can run,
+  to the node of the person's next segment). The other methods leave corrections out.
 """
 
 from __future__ import annotations
@@ -296,6 +297,15 @@ class _FsaRun(PolicyRun):
         chosen, per = learned.classifiers[node].classify(x if frame is None else _features(learned, observation, frame=frame))
         return chosen, "nearest-neighbour", tuple((c.label, c.distance) for c in per)
 
+    def _persons_next(self, cut_node: str, node: str) -> int | None:
+        """The exemplar after a cut-short segment of ``cut_node`` in its correction, when it is one of ``node``'s."""
+        graph, cut = self.learned.graph, self.learned.cut_exemplars
+        after = {seq[j]: seq[j + 1] for seq in graph.sequences for j in range(len(seq) - 1)}
+        for c in graph.members.get(cut_node, ()):
+            if c in cut and c in after and graph.node_of[after[c]] == node:
+                return after[c]
+        return None
+
     def _only_cut(self, node: str) -> bool:
         """Whether every exemplar of ``node`` is a segment a correction's takeover cut short."""
         members = self.learned.graph.members.get(node, ())
@@ -319,13 +329,27 @@ class _FsaRun(PolicyRun):
             return Choice(node_id=node, rule=rule, candidates=candidates, chosen=END, features=features, passed=tuple(passed))
         executable = _Executable(learned, self.data, now, refused=refused)
         assert learned.observations is not None
-        try:
-            k, dist, n_runnable = choose_exemplar(
-                graph, chosen, x, learned.observations.first, runnable=executable.reason, entered_from=passed[-1] if passed else node,
-                edge_only=bool(refused), tie=self.tie,
-            )  # fmt: skip
-        except FsaError as exc:
-            raise ReplayError(str(exc)) from None
+        while True:
+            # past a node where a correction's person took over, their own next segment comes first
+            person = self._persons_next(passed[-1], chosen) if passed else None
+            runnable = executable.reason
+            if person is not None and not executable.reason(person):
+                runnable = lambda k, p=person: "" if k == p else "not the person's next segment"  # noqa: E731
+            try:
+                k, dist, n_runnable = choose_exemplar(
+                    graph, chosen, x, learned.observations.first, runnable=runnable, entered_from=passed[-1] if passed else node,
+                    edge_only=bool(refused), tie=self.tie,
+                )  # fmt: skip
+                break
+            except FsaError as exc:
+                # none of the node's exemplars can run, and a correction's person took over in it:
+                # go on as that person did, from the node of their next segment (docs/algorithms.md 8.8)
+                onward = [graph.next(c) for c in graph.members[chosen] if c in learned.cut_exemplars]
+                onward = [n for n in onward if n != END and n != chosen and n not in passed]
+                if not onward:
+                    raise ReplayError(str(exc)) from None
+                passed.append(chosen)
+                chosen = onward[0]
         request = executable.request(k, request_id=request_id, stamp_ns=now.stamp_ns)
         return Choice(
             node_id=node, rule=rule, candidates=candidates, chosen=chosen, request=request, exemplar_distance=dist,

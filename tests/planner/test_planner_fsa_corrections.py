@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 
 from schemas import messages as m
+from schemas import topics as T
 from services.planner.fsa.corrections import attachments, takeover_sample
 from services.planner.fsa.export import to_dot
 from services.planner.fsa.learned import learn_fsa
 from services.planner.replay import PlannerCore
-from tests.planner.fsa_scenes import BLOCK, HOME, FakeExecutor, segmentation
+from tests.planner.fsa_scenes import BLOCK, HOME, FakeExecutor, objects, segmentation, state
 from tests.planner.fsa_scenes import core as make_core
 from tools.experiments.watched_replay import decision_path
 
@@ -266,3 +267,54 @@ def test_the_same_world_without_the_correction_runs_the_demonstrations_nodes():
     outputs = world.run(make_core(far_scene()), "fsa-split")
     assert all(not d.passed for d in _of(outputs, m.PlannerDecision))
     assert "left-4" not in _path(outputs)
+
+
+class FarWorld(GraspWorld):
+    """The far block: the executor refuses the demonstrations' reaches (their goal is out of the
+    arm's reach), as it refused the correction's robot, and runs everything else."""
+
+    def run(self, planner: PlannerCore, method: str) -> list:  # type: ignore[override]
+        stamp_ns, left = 10, HOME
+        pending = planner.handle(m.TeleopEvent(stamp_ns=stamp_ns, kind="replay_task", method=method))
+        pending += planner.handle(state(stamp_ns, left)) + planner.handle(objects(stamp_ns, self.block))
+        seen = []
+        while pending:
+            topic, msg = pending.pop(0)
+            seen.append((topic, msg))
+            if topic is not T.SKILL_REQUEST:
+                continue
+            self.requests.append(msg)
+            stamp_ns += 1_000_000_000
+            if msg.exemplar.demo_id in ("d1", "d2") and msg.exemplar.segment_index == 0:
+                pending += planner.handle(m.ExecutorStatus(stamp_ns=stamp_ns, state="refused", request_id=msg.request_id, arm="left",
+                                                           detail="goal unreachable"))  # fmt: skip
+                continue
+            left = self.tool_after(msg, left)
+            pending += planner.handle(state(stamp_ns, left))
+            pending += planner.handle(m.ExecutorStatus(stamp_ns=stamp_ns, state="done", request_id=msg.request_id, arm="left"))
+            pending += planner.handle(objects(stamp_ns, self.block))
+        return seen
+
+
+def test_a_node_whose_other_exemplars_cannot_run_goes_on_where_the_corrections_person_did():
+    """The correction's person took over two samples into the robot's first reach (one segment,
+    label 0, with the demonstrations' reaches): the node holds the demonstrations' reaches, which
+    the executor refuses for the far block, and the cut segment, which never runs. The replay
+    goes on from the node of the person's next segment instead of giving up."""
+    rows = scene(with_correction=False)
+    steps = [(reach(0.1), 5), (grasped(0.1), 5), (lifted(0.1), 5), (placed(0.1), 5)]
+    demo, bounds = chain("c1", steps, takeover=2, node="left-0")
+    demo = demo.model_copy(update={"object_poses": {"block": [FAR_BLOCK] * len(demo.times_ns)}})
+    rows["c1"] = (demo, bounds, [0, 1, 2, 3])
+    world = FarWorld()
+    world.block = FAR_BLOCK
+    outputs = world.run(make_core(rows), "fsa-ic")
+    (correction,) = _of(outputs, m.TaskFSA)[0].corrections
+    assert correction.cut_exemplar == m.ExemplarRef(demo_id="c1", arm="left", segment_index=0)
+    refused = [r for r in world.requests if r.exemplar.demo_id in ("d1", "d2")]
+    assert sorted((r.exemplar.demo_id, r.exemplar.segment_index) for r in refused) == [("d1", 0), ("d2", 0)]
+    ran = [(r.exemplar.demo_id, r.exemplar.segment_index) for r in world.requests if r not in refused]
+    assert ran == [("c1", 1), ("c1", 2), ("c1", 3)], "the person's grasp, lift and place; never the cut reach"
+    last = [d for d in _of(outputs, m.PlannerDecision) if d.node_id == "start"][-1]
+    assert last.passed == [correction.attach_node] and last.chosen == correction.next_node
+    assert world.delivered and _of(outputs, m.PlannerStatus)[-1].state == "done"
