@@ -244,28 +244,37 @@ def test_a_carry_is_sent_in_two_parts_split_where_its_final_approach_begins():
     assert approach_split(request, config=HeldAimConfig(enabled=True, approach_m=0.02)) is None, "an approach of 4 samples is too short"
 
 
+TOP_SEEN = m.ObjectPose(name="top", torso_from_object=pose_from_matrix(TOP), visible=True)
+
+
+def carry_planner(demo: m.Demonstration, *, enabled: bool) -> tuple[PlannerCore, list]:
+    """A planner that knows ``demo`` segmented into its carry (samples 3-18, framed in the top)
+    and has seen :func:`stream`'s 2 s (the top in every frame); the outputs of a sequence replay."""
+    seg = m.Segment(start=3, end=18, label=4, skill="left/4@top", frame="top")
+    segmentation = m.Segmentation(
+        stamp_ns=0, request_id="s1", demos=[m.DemoSegmentation(demo_id="d1", arm="left", labels=[], segments=[seg])], seed=0, chains=1,
+        iterations=1, log_probability=0.0, chain_log_probabilities=[], object_poses_at_start={"d1": demo.first_seen_object_poses()},
+    )  # fmt: skip
+    core = PlannerCore(ReplayConfig(held_aim=HeldAimConfig(enabled=enabled)))
+    core.handle(demo)
+    core.handle(segmentation)
+    states, frames = stream()
+    for msg in sorted([*states, *frames], key=lambda x: x.stamp_ns):
+        core.handle(msg.model_copy(update={"objects": [*msg.objects, TOP_SEEN]}) if isinstance(msg, m.ObjectPoses) else msg)
+    return core, core.handle(m.TeleopEvent(stamp_ns=2_000_000_000, kind="replay_task", method="sequence"))
+
+
 def test_the_planner_sends_the_aimed_carry_then_its_approach_aimed_again_and_says_so():
     """Algorithm 1 replaying the carry: with the aim on, the carry's first part is aimed with the
     grip perception saw since the gripper settled, and its final approach, once that part is
     done, with the grip seen then (the leg turned 3 degrees more in the fingers meanwhile); off,
     the whole carry goes as one request in perception's frame pose of the top."""
     demo = carry_demo()
-    seg = m.Segment(start=3, end=18, label=4, skill="left/4@top", frame="top")
-    segmentation = m.Segmentation(
-        stamp_ns=0, request_id="s1", demos=[m.DemoSegmentation(demo_id="d1", arm="left", labels=[], segments=[seg])], seed=0, chains=1,
-        iterations=1, log_probability=0.0, chain_log_probabilities=[], object_poses_at_start={"d1": demo.first_seen_object_poses()},
-    )  # fmt: skip
-    top = m.ObjectPose(name="top", torso_from_object=pose_from_matrix(TOP), visible=True)
+    top = TOP_SEEN
     turned = NOW_GRIP @ make_transform(Rotation.from_euler("y", 3, degrees=True).as_matrix(), np.zeros(3))
     sent = {}
     for enabled in (False, True):
-        core = PlannerCore(ReplayConfig(held_aim=HeldAimConfig(enabled=enabled)))
-        core.handle(demo)
-        core.handle(segmentation)
-        states, frames = stream()
-        for msg in sorted([*states, *frames], key=lambda x: x.stamp_ns):
-            core.handle(msg.model_copy(update={"objects": [*msg.objects, top]}) if isinstance(msg, m.ObjectPoses) else msg)
-        out = core.handle(m.TeleopEvent(stamp_ns=2_000_000_000, kind="replay_task", method="sequence"))
+        core, out = carry_planner(demo, enabled=enabled)
         (request,) = [msg for topic, msg in out if topic is T.SKILL_REQUEST]
         status = [msg for topic, msg in out if isinstance(msg, m.PlannerStatus)][-1]
         sent[enabled] = [(request, status.detail)]
@@ -301,19 +310,8 @@ def test_an_approach_without_a_new_sighting_is_aimed_with_the_first_parts_grip()
     grip seen before that no longer counts): the approach keeps the first part's aim rather than
     being sent unaimed, which would undo it."""
     demo = carry_demo()
-    seg = m.Segment(start=3, end=18, label=4, skill="left/4@top", frame="top")
-    segmentation = m.Segmentation(
-        stamp_ns=0, request_id="s1", demos=[m.DemoSegmentation(demo_id="d1", arm="left", labels=[], segments=[seg])], seed=0, chains=1,
-        iterations=1, log_probability=0.0, chain_log_probabilities=[], object_poses_at_start={"d1": demo.first_seen_object_poses()},
-    )  # fmt: skip
-    top = m.ObjectPose(name="top", torso_from_object=pose_from_matrix(TOP), visible=True)
-    core = PlannerCore(ReplayConfig(held_aim=HeldAimConfig(enabled=True)))
-    core.handle(demo)
-    core.handle(segmentation)
-    states, frames = stream()
-    for msg in sorted([*states, *frames], key=lambda x: x.stamp_ns):
-        core.handle(msg.model_copy(update={"objects": [*msg.objects, top]}) if isinstance(msg, m.ObjectPoses) else msg)
-    out = core.handle(m.TeleopEvent(stamp_ns=2_000_000_000, kind="replay_task", method="sequence"))
+    top = TOP_SEEN
+    core, out = carry_planner(demo, enabled=True)
     (first,) = [msg for topic, msg in out if topic is T.SKILL_REQUEST]
     tool = executor_goal(first)
     out = core.handle(state(2_100_000_000, tool, opening=0.045))  # the reading moved: earlier sightings no longer count
