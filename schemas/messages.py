@@ -506,8 +506,9 @@ class PlannerDecision(Message):
     chosen: str = Field(description="the next node ('end': the replay is done)")
     passed: list[str] = Field(
         default_factory=list,
-        description="nodes passed through on the way to ``chosen``, in order, without running: each holds only segments a "
-        "correction's takeover cut short, so the decision went on from it (``rule`` and ``candidates`` are the last one's)",
+        description="nodes passed through on the way to ``chosen``, in order, without running: where a correction's person took "
+        "over (only segments its takeover cut short, or none other that can run), so the decision went on as the person did "
+        "(``rule`` and ``candidates`` are those of the last choice among successors)",
         json_schema_extra={"since": "1.6"},
     )
     exemplar: ExemplarRef | None = Field(default=None, description="the exemplar to run (None at the end)")

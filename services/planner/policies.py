@@ -82,7 +82,7 @@ class Choice:
     exemplar_candidates: int = 0
     features: tuple[float, ...] = ()
     skill: str | None = None  #: the chosen node's skill name, for status lines
-    passed: tuple[str, ...] = ()  #: nodes passed through on the way to ``chosen`` (only cut-short exemplars)
+    passed: tuple[str, ...] = ()  #: nodes passed through on the way to ``chosen`` (where a correction's person took over)
 
     def message(self, *, fsa_id: str, method: m.SequencingMethod, replay_id: str, step: int, stamp_ns: int, sent: bool = True) -> m.PlannerDecision:
         """The decision as published; ``sent=False`` (a limit ended the replay) names no request."""
