@@ -233,11 +233,25 @@ def aim_request(
 ) -> tuple[m.SkillRequest, Aim | None, str]:
     """The request with its goal aimed for the object the arm carries (see the module
     docstring), the aim made (None when none), and why none was made ('' when one was)."""
-    if request.frame is None or request.frame == m.TORSO_FRAME or request.frame_pose_now is None or request.frame_pose_at_demo_start is None:
+    if not _in_object_frame(request):
         return request, None, "not in an object's frame"
-    held = demo_grip(demo, request.arm, segment.start, segment.end, exclude=(request.frame,), config=config)
+    held = demo_grip(demo, request.arm, segment.start, segment.end, exclude=(request.frame,), config=config)  # type: ignore[arg-type]
     if held is None:
         return request, None, "carries nothing"
+    return aim_held(request, held, grips, stamp_ns=stamp_ns, config=config)
+
+
+def _in_object_frame(request: m.SkillRequest) -> bool:
+    return not (request.frame is None or request.frame == m.TORSO_FRAME or request.frame_pose_now is None or request.frame_pose_at_demo_start is None)
+
+
+def aim_held(
+    request: m.SkillRequest, held: DemoGrip, grips: Mapping[tuple[str, str], Grip], *, stamp_ns: int, config: HeldAimConfig
+) -> tuple[m.SkillRequest, Aim | None, str]:
+    """:func:`aim_request` for a carry whose demonstrated grip ``held`` is already known."""
+    if not _in_object_frame(request):
+        return request, None, "not in an object's frame"
+    assert request.frame_pose_now is not None and request.frame_pose_at_demo_start is not None
     grip = grips.get((request.arm, held.name))
     if grip is None:
         return request, None, f"{held.name} not seen in the {request.arm} hand since its gripper last moved"

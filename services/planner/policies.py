@@ -283,6 +283,8 @@ class _FsaRun(PolicyRun):
 
     def __init__(self, learned: LearnedFsa, data: LearningData, fsa: m.TaskFSA, *, tie: float) -> None:
         self.learned, self.data, self.fsa, self.tie = learned, data, fsa, tie
+        #: exemplar -> the exemplar after it in its demonstration
+        self._after = {seq[j]: seq[j + 1] for seq in learned.graph.sequences for j in range(len(seq) - 1)}
 
     def _successor(self, node: str, observation: Observation, x: np.ndarray) -> tuple[str, str, tuple[tuple[str, float | None], ...]]:
         """(the successor of ``node`` to take, the rule, the candidates with their distances)."""
@@ -299,8 +301,7 @@ class _FsaRun(PolicyRun):
 
     def _persons_next(self, cut_node: str, node: str) -> int | None:
         """The exemplar after a cut-short segment of ``cut_node`` in its correction, when it is one of ``node``'s."""
-        graph, cut = self.learned.graph, self.learned.cut_exemplars
-        after = {seq[j]: seq[j + 1] for seq in graph.sequences for j in range(len(seq) - 1)}
+        graph, cut, after = self.learned.graph, self.learned.cut_exemplars, self._after
         for c in graph.members.get(cut_node, ()):
             if c in cut and c in after and graph.node_of[after[c]] == node:
                 return after[c]

@@ -53,7 +53,7 @@ from services.planner.algorithm1 import with_current_frame
 from services.planner.config import ReplayConfig
 from services.planner.errors import PlannerError
 from services.planner.fsa.construction import END, START
-from services.planner.grip import Aim, Grip, GripTracker, aim_request, approach_split, demo_grip
+from services.planner.grip import Aim, DemoGrip, Grip, GripTracker, aim_held, approach_split, demo_grip
 from services.planner.policies import POLICIES, Choice, LearningData, Now, Policy, PolicyRun, exemplar_key
 
 log = logging.getLogger(__name__)
@@ -129,11 +129,11 @@ class PlannerCore:
     #: the latest robot states and object poses, in arrival (= stamp) order: a waiting decision's observation is among them
     recent_states: deque = field(default_factory=lambda: deque(maxlen=400))
     recent_objects: deque = field(default_factory=lambda: deque(maxlen=50))
-    #: what each gripper holds, as perception sees it (aiming a carried object, ``ReplayConfig.held_aim``)
+    #: what each gripper holds, as perception sees it (aiming a carried object: only with ``ReplayConfig.held_aim`` on)
     grips: GripTracker | None = None
 
     def __post_init__(self) -> None:
-        if self.grips is None:
+        if self.grips is None and self.config.held_aim.enabled:
             self.grips = GripTracker(self.config.held_aim)
 
     def handle(self, msg: m.Message) -> list[Output]:
@@ -150,8 +150,8 @@ class PlannerCore:
         elif isinstance(msg, m.ObjectPoses):
             self.objects = msg
             self.recent_objects.append(msg)
-            assert self.grips is not None
-            self.grips.on_objects(msg)
+            if self.grips is not None:
+                self.grips.on_objects(msg)
             return self._observe()
         elif isinstance(msg, m.TeleopEvent):
             return self._on_event(msg)
@@ -160,8 +160,8 @@ class PlannerCore:
         elif isinstance(msg, m.RobotState):
             self.state = msg
             self.recent_states.append(msg)
-            assert self.grips is not None
-            self.grips.on_state(msg)
+            if self.grips is not None:
+                self.grips.on_state(msg)
             return self._observe() or self._check_timeout(msg.stamp_ns)
         elif isinstance(msg, m.Clock):
             return self._check_timeout(msg.stamp_ns)
@@ -300,8 +300,8 @@ class PlannerCore:
         detail = f"{refusal}{self._skill_detail(run, choice)}{aimed}"
         return out + [self._status("running", detail, stamp_ns=now.stamp_ns, node_id=choice.chosen), (T.SKILL_REQUEST, choice.request)]
 
-    def _carry(self, request: m.SkillRequest) -> tuple[m.Demonstration, m.Segment] | None:
-        """The demonstration and segment of a request's exemplar, when its arm carries an object through it."""
+    def _carry(self, request: m.SkillRequest) -> DemoGrip | None:
+        """What the request's arm carries through its exemplar in the demonstration, and how it held it."""
         ex = request.exemplar
         if ex is None:
             return None
@@ -313,12 +313,10 @@ class PlannerCore:
             return None
         segment = segments[ex.segment_index]
         exclude = () if request.frame is None else (request.frame,)
-        if demo_grip(demo, request.arm, segment.start, segment.end, exclude=exclude, config=self.config.held_aim) is None:
-            return None
-        return demo, segment
+        return demo_grip(demo, request.arm, segment.start, segment.end, exclude=exclude, config=self.config.held_aim)
 
     def _aimed(
-        self, request: m.SkillRequest, carry: tuple[m.Demonstration, m.Segment], now: Now, *, earlier: Mapping[tuple[str, str], Grip] | None = None
+        self, request: m.SkillRequest, carry: DemoGrip, now: Now, *, earlier: Mapping[tuple[str, str], Grip] | None = None
     ) -> tuple[m.SkillRequest, str, Aim | None]:
         """The request aimed for the object its arm carries (docs/algorithms.md section 8.12) with
         the grips seen up to ``now``'s observation (``earlier`` ones where none was), a note for the
@@ -327,7 +325,7 @@ class PlannerCore:
         stamps = [s.stamp_ns for s in (now.state, now.objects) if s is not None]
         until_ns = min(stamps) if stamps else now.stamp_ns
         grips = {**(earlier or {}), **self.grips.grips(until_ns)}
-        aimed, aim, why = aim_request(request, *carry, grips, stamp_ns=until_ns, config=self.config.held_aim)
+        aimed, aim, why = aim_held(request, carry, grips, stamp_ns=until_ns, config=self.config.held_aim)
         if aim is None:
             log.info("request %s: no aim: %s", request.request_id, why)
             return request, f"; not aimed: {why}", None
