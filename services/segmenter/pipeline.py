@@ -210,9 +210,13 @@ def _arm_frames(demos, arm: str, per_demo_arm, object_frames, common: list[str],
     # a correction's segments are framed by the demonstrations' clusters but do not change them (docs/algorithms.md 4)
     fa = assign_frames(all_labels, all_endpoints, names, frames, votes=all_votes)
     assignments = {(d, arm, run[0]): frame for (d, run), frame in zip(keys, fa.frames[len(fa.frames) - len(keys):])}
+    # labels from len(library.skills) up were born in these demonstrations, not recognised in the library
+    born_from = len(library.skills) if exemplars else None
     for k, (d, run) in enumerate(keys):
-        # a correction shows its new motions once: no cluster can frame them (docs/algorithms.md 4)
-        if not votes[k] and assignments[(d, arm, run[0])] == NO_FRAME:
+        # a correction shows its new motions once, and so does a demonstration segmented against a
+        # library for a skill the library lacks: no cluster can frame them (docs/algorithms.md 4)
+        shown_once = not votes[k] or (born_from is not None and labels[k] >= born_from)
+        if shown_once and assignments[(d, arm, run[0])] == NO_FRAME:
             assignments[(d, arm, run[0])] = nearest_object_frame(endpoints[k], frame_names, frames.correction_nearest_m)
     return assignments, keys, endpoints
 

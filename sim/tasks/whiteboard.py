@@ -8,8 +8,17 @@ glued a fiducial beside each box), so the marker follows the label and perceptio
 the "robot" box is; a pen (1.6 x 1.6 x 12 cm, 30 g) standing in a holder, with a marker on the
 table in front of it.
 
-Ink: after every control tick, while the pen touches the board, the pen tip's position in
-the board frame is recorded (``state["ink"]``). Success: inside the "robot" box the ink
+The pen has a spring-loaded tip, as pens in robot drawing rigs do: it stands ``TIP_TRAVEL_M``
+out of the pen's rigid body and is pushed in by the board, so a tip anywhere in that travel
+draws, and the pen only bears on the board with its body once the tip is all the way in. The
+tip's spring (about a newton on a real rig) is not simulated: the arm's drives and the grip are
+far stiffer. Without the travel a position-controlled arm draws only where the board is within
+a fraction of a millimetre of where perception put it and the pen sits in the fingers where it
+sat in the demonstration, and a fiducial's height is 1-2 mm off between sessions and a grasp
+about 1 mm (measured in the whiteboard experiment).
+
+Ink: after every control tick, while the tip is pushed in over the board, the tip's position
+in the board frame is recorded (``state["ink"]``). Success: inside the "robot" box the ink
 covers both diagonals (points within 8 mm of each diagonal spanning at least 60 % of it),
 and no ink lies in the other two boxes.
 
@@ -61,8 +70,11 @@ PEN_MASS_KG = 0.03
 HOLDER_INNER_HALF_M = 0.02
 HOLDER_WALL_M = 0.006
 HOLDER_HEIGHT_M = 0.04
-#: Ink: pen tip within this distance of the board surface while the pen touches it (m).
-INK_CONTACT_M = 0.004
+#: How far the spring-loaded tip stands out of the pen's body, and can be pushed in (m).
+TIP_TRAVEL_M = 0.008
+#: Ink also while the pen's body presses this far into the board's surface (m; the contact's
+#: penetration under a press).
+INK_CONTACT_M = 0.002
 DIAGONAL_TOLERANCE_M = 0.008
 #: A whiteboard is slippery: the pen tip drags (and tilts the pen in the grasp) much less.
 BOARD_FRICTION = 0.1
@@ -208,7 +220,7 @@ class WhiteboardTask(Task):
                 name="pen",
                 boxes=(
                     BoxPart(PEN_HALF_M),
-                    BoxPart((0.003, 0.003, 0.004), object_from_box=_tip_pose(), color_rgba=(0.05, 0.05, 0.6, 1.0),
+                    BoxPart(TIP_HALF_M, object_from_box=_tip_pose(), color_rgba=(0.05, 0.05, 0.6, 1.0),
                             collision=False),
                 ),
                 color_rgba=(0.1, 0.2, 0.8, 1.0),
@@ -224,14 +236,9 @@ class WhiteboardTask(Task):
         return {"ink": []}
 
     def on_tick(self, world: WorldView, config: TaskConfig, state: dict) -> None:
-        if not world.in_contact("pen", "board"):
-            return
-        pen = world.object_pose("pen")
-        tip = pen @ np.array([0.0, 0.0, -PEN_HALF_M[2], 1.0])
-        board = config.pose("board")
-        on_board = np.linalg.inv(board) @ tip
-        if abs(on_board[2] - BOARD_HALF_M[2]) <= INK_CONTACT_M:
-            state["ink"].append((float(on_board[0]), float(on_board[1])))
+        point = tip_on_board(world.object_pose("pen"), config.pose("board"))
+        if point is not None:
+            state["ink"].append(point)
 
     def success(self, world: WorldView, config: TaskConfig) -> bool:
         ink = np.asarray(world.task_state.get("ink", []), dtype=float).reshape(-1, 2)
@@ -258,7 +265,25 @@ class WhiteboardTask(Task):
         return True
 
 
+def tip_on_board(torso_from_pen: np.ndarray, torso_from_board: np.ndarray) -> tuple[float, float] | None:
+    """Where the pen draws on the board now: (x, y) in the board frame (m) while the tip is
+    pushed in over the board (its end at or below the surface, the pen's body not pressed
+    further into the board than a contact's penetration), else None."""
+    end = torso_from_pen @ np.array([0.0, 0.0, -PEN_HALF_M[2] - TIP_TRAVEL_M, 1.0])
+    x, y, z = (np.linalg.inv(torso_from_board) @ end)[:3]
+    pushed_in_m = BOARD_HALF_M[2] - z
+    if not 0.0 <= pushed_in_m <= TIP_TRAVEL_M + INK_CONTACT_M:
+        return None
+    if abs(x) > BOARD_HALF_M[0] or abs(y) > BOARD_HALF_M[1]:
+        return None
+    return float(x), float(y)
+
+
+#: the tip's visual: TIP_TRAVEL_M out of the body's end, the rest inside it
+TIP_HALF_M = (0.003, 0.003, 0.006)
+
+
 def _tip_pose() -> np.ndarray:
     pose = np.eye(4)
-    pose[2, 3] = -PEN_HALF_M[2] + 0.002
+    pose[2, 3] = -PEN_HALF_M[2] - TIP_TRAVEL_M + TIP_HALF_M[2]
     return pose

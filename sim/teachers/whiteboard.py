@@ -1,7 +1,12 @@
 """Scripted teacher of ``whiteboard``: pick the pen, draw an X in the "robot" box, put it back.
 
-The pen is grasped top-down near its top, so its tip sits ``tool_to_tip`` below the tool
-frame; strokes are drawn with the tip pressed ``PRESS_M`` into the board's surface. The
+The pen is grasped top-down near its top, so the end of its body sits ``tool_to_tip`` below
+the tool frame; strokes are drawn with the spring-loaded tip pushed ``PRESS_M`` into its travel
+(``TIP_TRAVEL_M``): the pen settles about 0.7 mm lower in the fingers than the grasp aims, so
+the tip is pushed in about 4.2 mm, and a replay of the strokes drawn up to 4 mm higher or lower
+still draws (lower still, the pen's body meets the board and slides up in the fingers). What a
+replay is off by, measured in the whiteboard experiment: perception's height of the box, 1-2 mm
+between sessions, and where the fingers close on the pen, about 1 mm. The
 steps name the skills of the paper's section 3.3.3: reach (above the pen), grasp-and-lift,
 draw X (the transit to the box and both strokes), then put back and return home. In the
 overhead configuration (the paper's seventh demonstration) the pen is lifted above the
@@ -13,12 +18,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.tasks.whiteboard import BOARD_HALF_M, BOX_HALF_M, HOLDER_HEIGHT_M, PEN_HALF_M, WhiteboardTask
+from sim.tasks.whiteboard import BOARD_HALF_M, BOX_HALF_M, HOLDER_HEIGHT_M, PEN_HALF_M, TIP_TRAVEL_M, WhiteboardTask
 from sim.teachers.base import CLOSED_M, OPEN_M, ObservedRobot, Segment, Teacher, register_teacher
 from sim.teachers.pick_place import top_down_pose
 
 GRASP_BELOW_TOP_M = 0.03
-PRESS_M = 0.001
+PRESS_M = 0.0035
 HOVER_M = 0.03
 #: Stroke half length along each box axis, as a fraction of the box half side.
 STROKE_FRACTION = 0.85
@@ -48,8 +53,9 @@ class WhiteboardTeacher(Teacher):
         a = STROKE_FRACTION * BOX_HALF_M * float(self.rng.uniform(0.9, 1.05))
 
         def on_board(u: float, v: float, tip_height: float) -> np.ndarray:
+            """The tool with the tip's end ``tip_height`` above the board (negative: pushed in)."""
             p = board @ np.array([centre[0] + u, centre[1] + v, 0.0, 1.0])
-            return top_down_pose(np.array([p[0], p[1], surface_z + tip_height + tool_to_tip]), 0.0)
+            return top_down_pose(np.array([p[0], p[1], surface_z + TIP_TRAVEL_M + tip_height + tool_to_tip]), 0.0)
 
         grasp = top_down_pose(np.array([pen[0, 3], pen[1, 3], grasp_z]), 0.0)
         above_pen = top_down_pose(grasp[:3, 3] + [0.0, 0.0, 0.08], 0.0)

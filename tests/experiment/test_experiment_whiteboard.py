@@ -10,9 +10,6 @@ from tests.experiment.cli_runs import experiment_result, run_experiment
 
 
 @pytest.mark.slow
-@pytest.mark.skip(reason="issue 13, open: the X is now grounded in checkbox_robot (the demonstrations interleave the "
-                         "configurations), but in the one run here the replayed strokes skimmed the board: the goal shift carries "
-                         "perception's height of the box, 0.9 mm higher in the trial than in the demonstration replayed")
 def test_whiteboard_survey_is_learned_and_replayed_in_a_novel_configuration(tmp_path):
     out = run_experiment("whiteboard", ["--demos", "4", "--trials", "1", "--chains", "4", "--iters", "300", "--seed", "0", "--no-figure"],
                          tmp_path, timeout_s=1200)

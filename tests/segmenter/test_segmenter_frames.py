@@ -127,6 +127,33 @@ def test_a_corrections_unclustered_segment_gets_the_nearest_objects_frame_and_a_
         assert assignments[(2, "left", 5)] == expected, (is_correction, assignments)
 
 
+def test_a_skill_born_in_a_demonstration_segmented_against_a_library_gets_the_nearest_objects_frame():
+    """The library experiment: one new demonstration, its label 0 the library's skill (the
+    exemplars end at their blocks: framed in the block), its label 1 born in it (shown once,
+    ending 2 cm beside the cup). Born, it is framed in the cup; had the library a skill 1 with
+    no exemplar there, it stays unframed as any demonstration's segment would."""
+    from types import SimpleNamespace
+
+    from services.segmenter.pipeline import _arm_frames
+
+    rng = np.random.default_rng(3)
+    blocks = [np.array([0.6, 0.0, -0.1]) + rng.uniform(-0.1, 0.1, 3) * [1, 1, 0] for _ in range(3)]
+    cup = np.array([0.5, -0.3, -0.1])
+    # the library's exemplars of skill 0, one per library demonstration: end points in (torso, block, cup)
+    ends = [[b + [0, 0, 0.05], [0.0, 0.0, 0.05], b + [0, 0, 0.05] - cup] for b in blocks[:2]]
+    exemplars = {"frame_names": ["torso", "block", "cup"], "labels": [0, 0], "endpoints": np.asarray(ends).ravel().tolist()}
+    new_block = blocks[2]
+    demos = [SimpleNamespace(left=[[*(new_block + [0, 0, 0.05]), 0, 0, 0, 1, 0.08]] * 5 + [[*(cup + [0.02, 0, 0]), 0, 0, 0, 1, 0.08]] * 5,
+                             is_correction=False)]
+    per_demo_arm = {(0, "left"): (None, [(0, 5, 0), (5, 10, 1)])}
+    object_frames = [{"block": _pose(new_block), "cup": _pose(cup)}]
+    for library_skills, expected in ((1, "cup"), (2, "none")):
+        library = SimpleNamespace(skills=(None,) * library_skills, meta={"exemplars": exemplars})
+        assignments, _k, _e = _arm_frames(demos, "left", per_demo_arm, object_frames, ["block", "cup"], FrameConfig(), library)
+        assert assignments[(0, "left", 0)] == "block", "the library skill, framed with the library's exemplars"
+        assert assignments[(0, "left", 5)] == expected, (library_skills, assignments)
+
+
 def test_a_corrections_end_point_does_not_reframe_the_demonstrations():
     """The assembly integration: eight grasps end within millimetres in the leg's frame and
     chain over 4 cm in the torso's (equally large clusters: the leg is tighter and wins). A

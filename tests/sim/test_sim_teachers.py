@@ -113,6 +113,30 @@ def test_whiteboard_teacher_draws_an_x_in_the_robot_box(physics_world, kinematic
     assert pen[2, 2] > 0.95  # put back upright in its holder
 
 
+def test_whiteboard_pen_draws_while_its_spring_loaded_tip_is_pushed_in_over_the_board():
+    """Ink is laid from the moment the tip's end reaches the surface until the pen's body is
+    pressed into it, and only over the board (pure geometry of sim.tasks.whiteboard.tip_on_board)."""
+    from sim.tasks.whiteboard import BOARD_HALF_M, INK_CONTACT_M, PEN_HALF_M, TIP_TRAVEL_M, tip_on_board
+
+    task = make_task("whiteboard")
+    board = task.configuration("demo-2").pose("board")  # turned 0.2 rad on the table
+    surface_z = BOARD_HALF_M[2]
+
+    def pen_at(x: float, y: float, tip_end_above_surface_m: float) -> np.ndarray:
+        on_board = np.eye(4)
+        on_board[:3, 3] = (x, y, surface_z + tip_end_above_surface_m + TIP_TRAVEL_M + PEN_HALF_M[2])
+        return board @ on_board
+
+    assert tip_on_board(pen_at(0.01, -0.02, 0.0005), board) is None  # hovering half a millimetre above
+    for pushed_in in (0.0001, 0.001, TIP_TRAVEL_M, TIP_TRAVEL_M + INK_CONTACT_M - 0.0001):
+        drawn = tip_on_board(pen_at(0.01, -0.02, -pushed_in), board)
+        assert drawn is not None and np.allclose(drawn, (0.01, -0.02))
+    assert tip_on_board(pen_at(0.01, -0.02, -(TIP_TRAVEL_M + INK_CONTACT_M + 0.001)), board) is None  # through the board
+    assert tip_on_board(pen_at(BOARD_HALF_M[0] + 0.002, 0.0, -0.002), board) is None  # beside the board
+    standing_in_holder = task.configuration("demo-2").pose("pen")
+    assert tip_on_board(standing_in_holder, board) is None
+
+
 def test_whiteboard_predicate_rejects_strokes_elsewhere(physics_world):
     from sim.tasks.whiteboard import BOX_HALF_M
 
