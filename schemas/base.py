@@ -14,8 +14,9 @@ from pydantic import BaseModel, ConfigDict, Field
 #: ``Demonstration.correction_start_ns`` and ``correction_node``, the topic ``teleop/ack``
 #: (``TeleopAck``), ``TeleopEvent.event_id``, ``TaskFSA.corrections`` and ``FsaEdge.corrections``; 1.3: the
 #: ``assist`` sim control with ``SimControl.object`` and ``offset_m``; 1.4: the ``camera_error`` sim control;
-#: 1.5: ``RobotState.joint_efforts_nm``; 1.6: ``PlannerDecision.passed``).
-SCHEMA_VERSION = "1.6"
+#: 1.5: ``RobotState.joint_efforts_nm``; 1.6: ``PlannerDecision.passed``; 1.7: the topic
+#: ``perception/control`` (``PerceptionControl``, the ``object_error``)).
+SCHEMA_VERSION = "1.7"
 SCHEMA_MAJOR = int(SCHEMA_VERSION.split(".")[0])
 
 

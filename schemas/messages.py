@@ -268,6 +268,42 @@ class SimControl(Message):
         return self
 
 
+# --------------------------------------------------------------------------- perception control
+
+
+#: The largest error an ``object_error`` perception control puts into one object's reported position (m).
+MAX_OBJECT_ERROR_M = 0.05
+
+
+def object_error_problem(offset_m) -> str | None:
+    """Why ``offset_m`` (3 floats, m) is no object error, or None when it is one (finite, at most MAX_OBJECT_ERROR_M)."""
+    error = math.hypot(*offset_m) if len(offset_m) == 3 else float("nan")
+    if math.isfinite(error) and error <= MAX_OBJECT_ERROR_M + 1e-9:
+        return None
+    return f"an object error is at most {MAX_OBJECT_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm"
+
+
+class PerceptionControl(Message):
+    """An experiment's error in what perception reports (since 1.7): ``object_error`` puts one
+    object's reported position ``offset_m`` off (torso frame, m; zero clears it), as a
+    mis-detected or mis-mapped marker would, while everything else is seen right. The
+    peg-in-hole experiment's missed first insertion uses it on the hole (the held peg stays
+    true, so aiming the peg cannot cancel it as it cancels a camera error)."""
+
+    command: Literal["object_error"]
+    object: str = Field(min_length=1, description="the object whose reported pose is off")
+    offset_m: tuple[float, float, float] = Field(
+        description=f"how far its reported position is off (torso frame, m; zero clears it; at most MAX_OBJECT_ERROR_M = {MAX_OBJECT_ERROR_M} m)"
+    )
+
+    @model_validator(mode="after")
+    def _offset_is_small(self) -> "PerceptionControl":
+        problem = object_error_problem(self.offset_m)
+        if problem:
+            raise ValueError(problem)
+        return self
+
+
 # --------------------------------------------------------------------------- demonstrations
 
 

@@ -101,6 +101,10 @@ TELEOP_ACTORS: dict[str, tuple[str, ...]] = {
 HEAD_IMAGE = Topic(
     _k("camera", "head"), m.CameraImage, ("simulator",), ("perception",), "head RGB-D frames, compressed", 32 * 1024 * 1024
 )
+PERCEPTION_CONTROL = Topic(
+    _k("perception", "control"), m.PerceptionControl, ("teleop",), ("perception",),
+    "an experiment's error in one object's reported pose (object_error)", since="1.7",
+)
 OBJECT_POSES = Topic(
     _k("perception", "objects"), m.ObjectPoses, ("perception",), ("segmenter", "planner"), "object poses from fiducials"
 )
@@ -165,6 +169,7 @@ TOPICS: tuple[Topic, ...] = (
     TELEOP_EVENT,
     TELEOP_ACK,
     HEAD_IMAGE,
+    PERCEPTION_CONTROL,
     OBJECT_POSES,
     GROUND_TRUTH,
     DEMONSTRATION,

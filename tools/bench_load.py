@@ -44,6 +44,7 @@ from tools.local_bus import REPO_ROOT, PrivateRouter
 NOMINAL_RATE_HZ: dict[str, float] = {
     T.CLOCK.key: 100.0,
     T.SIM_CONTROL.key: 0.1,
+    T.PERCEPTION_CONTROL.key: 0.1,
     T.ROBOT_STATE.key: 100.0,
     T.JOINT_COMMAND.key: 100.0,
     T.EE_TARGET.key: 100.0,
@@ -106,6 +107,7 @@ def sample_messages() -> dict[str, Callable[[int], m.Message]]:
     out: dict[str, Callable[[int], m.Message]] = {
         T.CLOCK.key: lambda s: m.Clock(stamp_ns=s, control_period_ns=10_000_000, real_time_factor=1.0),
         T.SIM_CONTROL.key: lambda s: m.SimControl(stamp_ns=s, command="reset", task="pick-place", config="c1"),
+        T.PERCEPTION_CONTROL.key: lambda s: m.PerceptionControl(stamp_ns=s, command="object_error", object="table", offset_m=(0.02, 0.0, 0.0)),
         T.ROBOT_STATE.key: lambda s: m.RobotState(
             stamp_ns=s, joint_names=_ARM_JOINTS, joint_positions_rad=[0.1] * 17, joint_velocities_rad_s=[0.0] * 17, left=arm, right=arm
         ),

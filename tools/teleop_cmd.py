@@ -5,6 +5,7 @@
     lfd teleop event replay_task --method fsa-split   # perform the learned task
     lfd teleop jog --arm left --dz 0.02 --gripper 0.08
     lfd teleop sim reset --task pick-place --config demo-1
+    lfd teleop perception object-error --object table --offset 0.02 0 0   # 0 0 0 clears it
     lfd teleop segment --chains 4 --iters 300
     lfd teleop keys --arm left                  # interactive jog on a live screen (tools/teleop_keys.py)
 
@@ -18,7 +19,7 @@ import argparse
 import sys
 import typing
 
-from schemas.messages import ARMS, SequencingMethod, SimControl, TeleopEventKind
+from schemas.messages import ARMS, PerceptionControl, SequencingMethod, SimControl, TeleopEventKind
 from services.bus.cli import add_bus_args, bus_config_from_args
 from services.bus.errors import BusError
 from services.teleop.acks import no_answer
@@ -63,6 +64,12 @@ def register(parser: argparse.ArgumentParser) -> None:
     sim.add_argument("--object", help="with assist: the object moved by hand")
     sim.add_argument("--offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"), help="with assist: metres, torso axes, at most 5 cm in all; with camera-error: how far the head "
                      "camera's reported position is off (0 0 0 clears it), at most 5 cm")
+
+    per = sub.add_parser("perception", help="put an experiment's error into perception")
+    per.add_argument("command", choices=["object-error"])
+    per.add_argument("--object", required=True, help="the object whose reported pose is off")
+    per.add_argument("--offset", type=float, nargs=3, required=True, metavar=("DX", "DY", "DZ"),
+                     help="how far its reported position is off: metres, torso axes, at most 5 cm (0 0 0 clears it)")
 
     seg = sub.add_parser("segment", help="ask the segmenter to segment every demonstration")
     seg.add_argument("--chains", type=int)
@@ -132,6 +139,17 @@ def _sim(client: TeleopClient, args: argparse.Namespace) -> int:
     return 0
 
 
+def _perception(client: TeleopClient, args: argparse.Namespace) -> int:
+    try:
+        msg = PerceptionControl(stamp_ns=0, command="object_error", object=args.object, offset_m=tuple(args.offset))
+    except ValueError as exc:  # pydantic's ValidationError: too large
+        print(f"lfd teleop: perception {args.command}: {exc.errors()[0]['msg'] if hasattr(exc, 'errors') else exc}", file=sys.stderr)
+        return 2
+    client.perception_control(msg)
+    print(f"sent perception object_error {msg.object} {list(msg.offset_m)}")
+    return 0
+
+
 def _segment(client: TeleopClient, args: argparse.Namespace) -> int:
     try:
         client.wait_for_clock(2.0)
@@ -146,4 +164,4 @@ def _keys(client: TeleopClient, args: argparse.Namespace) -> int:
     return run_keys(client, args)
 
 
-ACTIONS = {"event": _event, "jog": _jog, "sim": _sim, "segment": _segment, "keys": _keys}
+ACTIONS = {"event": _event, "jog": _jog, "sim": _sim, "perception": _perception, "segment": _segment, "keys": _keys}

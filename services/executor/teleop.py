@@ -5,7 +5,11 @@ solution (continuous joints unwrapped near it); every control tick the commanded
 toward the latest solution at a bounded joint speed. An unreachable target is refused (the
 arm keeps its last good goal) and reported. A stop event freezes both arms at their measured
 positions on the next tick and ignores targets until ``resume`` or the start of a
-demonstration (a correction is a ``stop`` then a ``demo_start``: the person takes over).
+demonstration (a correction is a ``stop`` then a ``demo_start``: the person takes over). The end
+of a demonstration forgets its targets: the arm stays where the last command put it (the robot
+holds it), and nothing drives it back there later. A simulator reset puts the robot at home, and
+the whiteboard's overhead demonstration, which ends with the pen above the head, had the first
+trial's arm driven back up there and the reach from it refused.
 """
 
 from __future__ import annotations
@@ -56,6 +60,10 @@ class TeleopTracker:
             for track in self._arms.values():
                 track.goal_rad = None
             return ExecutorStatus(stamp_ns=event.stamp_ns, state="stopped", detail="stop event")
+        if event.kind == "demo_end":
+            for track in self._arms.values():
+                track.goal_rad = track.command_rad = track.gripper_m = None
+            return None
         if event.kind == "resume" or (event.kind == "demo_start" and self.stopped):
             self._freeze_now()
             self.stopped = False

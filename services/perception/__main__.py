@@ -2,9 +2,10 @@
 
 ``python -m services.perception [--marker-map FILE] [--config FILE] [--connect ENDPOINT]``
 
-Images are taken from one ordered inbox and processed on this thread, one
-:class:`~schemas.messages.ObjectPoses` per image, stamped with the image's stamp: the output
-is a function of the ordered input stream, so replaying recorded images reproduces it.
+Images (and an experiment's :class:`~schemas.messages.PerceptionControl`) are taken from one
+ordered inbox and processed on this thread, one :class:`~schemas.messages.ObjectPoses` per
+image, stamped with the image's stamp: the output is a function of the ordered input stream,
+so replaying a recording's images and controls reproduces it.
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ def main(cfg: PerceptionConfig) -> None:
         for topic, message in inbox.messages(stop):
             if topic is topics.HEAD_IMAGE:
                 publisher.publish(pipeline.process(message))
+            elif topic is topics.PERCEPTION_CONTROL:
+                pipeline.control(message)
+                log.info("object error: %s %s m", message.object, list(message.offset_m))
     problems = dict(pipeline.problems.counts)
     log.info("stopped after %d images; bad input: %s", pipeline.frames, problems or "none")
 

@@ -8,12 +8,13 @@ The service (``__main__``), the benchmark and replay all run this same class.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import logging
 
 import numpy as np
 
 from schemas.conversions import matrix_from_pose
-from schemas.messages import CameraImage, ObjectPoses
+from schemas.messages import CameraImage, ObjectPoses, PerceptionControl
 from services.perception.config import PerceptionConfig
 from services.perception.detect import MarkerDetector, MarkerPose, decode_frame, estimate_marker_pose
 from services.perception.errors import BadImageError
@@ -65,6 +66,20 @@ class PerceptionPipeline:
         self.depth_fallbacks: collections.Counter[str] = collections.Counter()
         #: marker poses (camera frame) of the last frame, for the benchmark and the viewer
         self.last_marker_poses: list[MarkerPose] = []
+        #: an experiment's errors in objects' reported positions (torso frame, m), by object name
+        self.object_error_m: dict[str, np.ndarray] = {}
+
+    def control(self, msg: PerceptionControl) -> None:
+        """Apply a :class:`~schemas.messages.PerceptionControl` (validated by its model): an
+        ``object_error`` puts every later observation of ``msg.object`` that far off (zero clears
+        it). The tracker filters the observations as it filters true ones."""
+        offset = np.asarray(msg.offset_m, dtype=float)
+        if np.any(offset):
+            self.object_error_m[msg.object] = offset
+        else:
+            self.object_error_m.pop(msg.object, None)
+        if msg.object not in self.cfg.marker_map:
+            log.warning("object error for %r, which is on no marker of the marker map (it is never seen)", msg.object)
 
     def marker_poses(self, image: CameraImage) -> list[MarkerPose]:
         """The known markers' poses in the camera frame (bad input is counted, never raised)."""
@@ -123,4 +138,10 @@ class PerceptionPipeline:
             marker_owner=self.marker_owner,
             cfg=self.cfg.fusion,
         )
+        for name, offset in self.object_error_m.items():
+            seen = observations.get(name)
+            if seen is not None:
+                moved = seen.torso_from_object.copy()
+                moved[:3, 3] += offset
+                observations[name] = dataclasses.replace(seen, torso_from_object=moved)
         return ObjectPoses(stamp_ns=image.stamp_ns, objects=self.tracker.update(image.stamp_ns, observations))

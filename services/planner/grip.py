@@ -10,10 +10,13 @@ object, not the hand, follows the demonstration.
 
 - **In the demonstration** (:func:`demo_grip`): the object the segment's arm carries is one
   whose fresh perception samples (those whose pose changed since the sample before: while an
-  object is out of view its last pose is held, unchanged) all sit at one pose in the tool
-  frame (within ``max_spread_m``) while the tool travels at least ``min_travel_m``; its grip
-  ``tool_from_object`` is the average of those samples, taken where the tool moved slowest
-  (a carried object's image and the tool's sample are up to a frame apart).
+  object is out of view its last pose is held, unchanged) sit at a pose in the tool frame
+  while the tool travels at least ``min_travel_m``; its grip ``tool_from_object`` is the
+  average of those samples, taken where the tool stood still (a carried object's image and
+  the tool's sample are up to a frame apart). An object that moved in the fingers since the
+  grasp (the peg-in-hole teacher's misses press the peg onto the table, and it slides) has
+  the grip it had at the segment's end: the samples fall into runs wherever the grip changed
+  by more than ``max_spread_m``, and the last run before the segment's end is taken.
 - **Now** (:class:`GripTracker`): every perception frame in which an object is visible is
   paired with the robot state nearest its stamp (within ``max_state_gap_ns``), giving each
   arm's ``tool_from_object`` at that instant, a *sighting*. The current grip is the median of
@@ -120,6 +123,23 @@ def _grip_run(openings: np.ndarray, start: int, end: int) -> tuple[int, int]:
     return first, until
 
 
+def _grip_at_end(samples: list[int], grips: list[np.ndarray], end: int, max_spread_m: float) -> list[np.ndarray]:
+    """The grips (in time order, of ``samples``) of the object as it sat at the segment's end:
+    the grips fall into runs wherever the object moved in the fingers (a grip more than
+    ``max_spread_m`` from its run's median starts a new run); the last run that starts before
+    ``end``, else the first one (an object seen still only after the segment)."""
+    runs: list[list[np.ndarray]] = []
+    starts: list[int] = []
+    for k, grip in zip(samples, grips):
+        if runs and np.linalg.norm(grip[:3, 3] - np.median([g[:3, 3] for g in runs[-1]], axis=0)) <= max_spread_m:
+            runs[-1].append(grip)
+        else:
+            runs.append([grip])
+            starts.append(k)
+    before = [run for run, first in zip(runs, starts) if first < end]
+    return before[-1] if before else (runs[0] if runs else [])
+
+
 def demo_grip(demo: m.Demonstration, arm: m.Arm, start: int, end: int, *, exclude: Iterable[str] = (), config: HeldAimConfig) -> DemoGrip | None:
     """The object ``arm`` carries through samples [start, end) of ``demo`` (see the module
     docstring), or None; objects in ``exclude`` (the segment's frame) are not considered."""
@@ -152,8 +172,8 @@ def demo_grip(demo: m.Demonstration, arm: m.Arm, start: int, end: int, *, exclud
         if len(still) < config.min_fresh_samples:
             continue
         grips = [invert_transform(xyz_quat_to_matrix(rows[k, :7])) @ xyz_quat_to_matrix(series[k][:7]) for k in still]  # type: ignore[index]
-        offsets = np.array([g[:3, 3] for g in grips])
-        if float(np.max(np.linalg.norm(offsets - np.median(offsets, axis=0), axis=1))) > config.max_spread_m:
+        grips = _grip_at_end(still, grips, end, config.max_spread_m)
+        if len(grips) < config.min_fresh_samples:
             continue
         grip = DemoGrip(name=name, tool_from_object=average_transforms(grips), samples=len(grips))
         if best is None or np.linalg.norm(grip.tool_from_object[:3, 3]) < np.linalg.norm(best.tool_from_object[:3, 3]):

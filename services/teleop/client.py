@@ -19,6 +19,7 @@ from schemas.messages import (
     EndEffectorTarget,
     ExecutorStatus,
     ObjectPoses,
+    PerceptionControl,
     RobotState,
     SegmentRequest,
     SequencingMethod,
@@ -46,6 +47,7 @@ class TeleopClient:
         self._events = self.node.publisher(T.TELEOP_EVENT)
         self._targets = self.node.publisher(T.EE_TARGET)
         self._control = self.node.publisher(T.SIM_CONTROL)
+        self._perception = self.node.publisher(T.PERCEPTION_CONTROL)
         self._segment = self.node.publisher(T.SEGMENT_REQUEST)
         self._lock = threading.Lock()
         self._clock: Clock | None = None
@@ -160,6 +162,12 @@ class TeleopClient:
             raise TeleopError("no simulator listens to sim control (is the simulator running?)")
         msg.stamp_ns = self.now_ns
         return self._control.publish(msg)  # type: ignore[return-value]
+
+    def perception_control(self, msg: PerceptionControl, *, wait_s: float = 5.0) -> PerceptionControl:
+        if not self._perception.wait_for_subscribers(wait_s):
+            raise TeleopError("no perception service listens to perception control (is perception running?)")
+        msg.stamp_ns = self.now_ns
+        return self._perception.publish(msg)  # type: ignore[return-value]
 
     def segment(self, *, chains: int | None = None, iterations: int | None = None, seed: int | None = None, wait_s: float = 5.0,
                 demo_ids: list[str] | None = None, library_demo_ids: list[str] | None = None) -> SegmentRequest:

@@ -61,6 +61,25 @@ def test_commands_ramp_to_the_target_and_reach_it(kin):
     assert np.linalg.norm(T[:2, 3] - T0[:2, 3]) < 1e-3
 
 
+def test_the_end_of_a_demonstration_forgets_its_targets(kin):
+    """After demo_end nothing is commanded (the robot holds where it is), so a robot put
+    elsewhere (a simulator reset: home) is not driven back to the demonstration's last target,
+    gripper included; a new target is followed from the measured arm."""
+    q = {a: TOP_DOWN_SEED[a].copy() for a in ("left", "right")}
+    tracker = TeleopTracker(kin)
+    tracker.on_state(_state(kin, 0, q))
+    assert tracker.on_target(_target_at(kin, "left", q["left"], 0, dz=0.05)) is None
+    for tick in range(1, 100):
+        cmd = tracker.on_state(_state(kin, tick * 10_000_000, q))
+        q["left"] = np.array(cmd.joint_positions_rad)
+    assert tracker.on_event(m.TeleopEvent(stamp_ns=1_000_000_000, kind="demo_end")) is None
+    home = {a: TOP_DOWN_SEED[a].copy() for a in ("left", "right")}
+    assert tracker.on_state(_state(kin, 1_010_000_000, home)) is None, "nothing commanded: no arm, no gripper"
+    assert tracker.on_target(_target_at(kin, "left", home["left"], 1_020_000_000, dz=0.01)) is None
+    cmd = tracker.on_state(_state(kin, 1_020_000_000, home))
+    assert np.max(np.abs(np.array(cmd.joint_positions_rad) - home["left"])) <= 3.0 * 0.01 + 1e-9, "from the measured arm, not the old command"
+
+
 def test_unreachable_target_is_refused_and_arm_holds(kin):
     q = {a: TOP_DOWN_SEED[a].copy() for a in ("left", "right")}
     tracker = TeleopTracker(kin)

@@ -1,6 +1,6 @@
 """The peg-in-hole experiment, short, on the real stack: four of the paper's demonstrations
 (three of them with missed insertions), a quick segmentation, the automaton, and one trial in a
-novel configuration with the camera error of its first insertion; the result's layout."""
+novel configuration with perception's hole put off for its first insertion; the result's layout."""
 
 import numpy as np
 import pytest
@@ -26,10 +26,11 @@ def test_a_short_peg_in_hole_run_records_demonstrations_with_misses_and_a_trial_
     assert (tmp_path / "fsa-split" / "fsa.json").exists()
     assert result["trials"] == 1 and len(result["trial_results"]) == 1
     trial = result["trial_results"][0]
-    assert {"config", "method", "success", "attempts", "attempt_outcomes", "camera_error_m", "path"} <= set(trial)
-    assert MISS_ERROR_M[0] - 1e-4 <= float(np.hypot(*trial["camera_error_m"][:2])) <= MISS_ERROR_M[1] + 1e-4
+    assert {"config", "method", "success", "attempts", "attempt_outcomes", "miss", "miss_error_m", "path"} <= set(trial)
+    assert trial["miss"] == "hole" and result["miss"] == "hole" and result["held_aim"] is True, "the defaults"
+    assert MISS_ERROR_M[0] - 1e-4 <= float(np.hypot(*trial["miss_error_m"][:2])) <= MISS_ERROR_M[1] + 1e-4
     assert trial["attempts"] == len(trial["attempt_outcomes"]) and trial["path"][-1:] in (["end"], [])
     if trial["attempts"]:
-        assert not trial["attempt_outcomes"][0]["inserted"], "the first insertion, aimed with the camera error, misses"
+        assert not trial["attempt_outcomes"][0]["inserted"], "the first insertion, aimed at the hole perception put off, misses"
     assert trial["success"] or trial["reason"]
     assert result["methods"]["fsa-split"]["trials"] == 1

@@ -124,10 +124,10 @@ def test_the_experiments_settings_reach_the_services_through_their_environment()
     peg_in_hole.register(parser)
     env = peg_in_hole.service_env(parser.parse_args([]))
     assert env == {"LFD_PLANNER_CLASSIFIER_FRAME": "node", "LFD_EXECUTOR_CONTACT_STOP": "1", "LFD_EXECUTOR_CONTACT_FORCE_N": "",
-                   "LFD_SIM_GRIPPER_SQUEEZE_RAD": "", "LFD_SIM_ARM_STIFFNESS_SCALE": "", "LFD_PLANNER_HELD_AIM": "0"}  # fmt: skip
+                   "LFD_SIM_GRIPPER_SQUEEZE_RAD": "", "LFD_SIM_ARM_STIFFNESS_SCALE": "", "LFD_PLANNER_HELD_AIM": "1"}  # fmt: skip
     args = parser.parse_args(["--classifier-frame", "torso", "--no-contact-stop", "--gripper-squeeze-rad", "0.01", "--retry-style", "fluid",
-                              "--contact-force", "20", "--arm-stiffness-scale", "0.3", "--held-aim"])  # fmt: skip
+                              "--contact-force", "20", "--arm-stiffness-scale", "0.3", "--no-held-aim"])  # fmt: skip
     env = peg_in_hole.service_env(args)
     assert env == {"LFD_PLANNER_CLASSIFIER_FRAME": "torso", "LFD_EXECUTOR_CONTACT_STOP": "0", "LFD_EXECUTOR_CONTACT_FORCE_N": "20",
-                   "LFD_SIM_GRIPPER_SQUEEZE_RAD": "0.01", "LFD_SIM_ARM_STIFFNESS_SCALE": "0.3", "LFD_PLANNER_HELD_AIM": "1"}  # fmt: skip
+                   "LFD_SIM_GRIPPER_SQUEEZE_RAD": "0.01", "LFD_SIM_ARM_STIFFNESS_SCALE": "0.3", "LFD_PLANNER_HELD_AIM": "0"}  # fmt: skip
     assert args.retry_style == "fluid"

@@ -86,7 +86,10 @@ def test_a_segment_in_which_the_gripper_opens_carries_nothing_to_its_goal():
     assert demo_grip(demo, "left", 3, 16, exclude=("top",), config=CFG) is not None
 
 
-def test_a_grip_that_changes_along_the_carry_is_not_taken():
+def test_a_grip_that_changes_along_the_carry_is_the_one_at_its_end():
+    """The leg slid 2 cm in the fingers during the carry: it landed in the grip it had at the
+    end, so that one is the demonstration's; a segment that ends before the slide keeps the
+    grip from before it."""
     demo = carry_demo()
     legs = list(demo.object_poses["leg"])
     slid = xyz_quat_to_matrix(legs[16][:7])
@@ -94,7 +97,12 @@ def test_a_grip_that_changes_along_the_carry_is_not_taken():
     legs[16] = list(matrix_to_xyz_quat(slid))
     legs[17] = legs[16]
     demo = demo.model_copy(update={"object_poses": {**demo.object_poses, "leg": legs}})
-    assert demo_grip(demo, "left", 3, 18, exclude=("top",), config=CFG) is None
+    grip = demo_grip(demo, "left", 3, 18, exclude=("top",), config=CFG)
+    assert grip is not None
+    np.testing.assert_allclose(grip.tool_from_object[:3, 3], (np.linalg.inv(xyz_quat_to_matrix(demo.left[16][:7])) @ slid)[:3, 3], atol=1e-9)
+    before = demo_grip(demo, "left", 3, 15, exclude=("top",), config=CFG)
+    assert before is not None
+    np.testing.assert_allclose(before.tool_from_object[:3, 3], DEMO_GRIP[:3, 3], atol=1e-9)
 
 
 # --------------------------------------------------------------------------- the tracker

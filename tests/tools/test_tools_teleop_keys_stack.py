@@ -120,9 +120,15 @@ def test_keys_move_the_tool_and_the_screen_shows_the_pose_the_demonstration_and_
             time.sleep(0.1)
         moved_bus = np.array(states[-1].left.torso_from_tool.position.as_list())
         np.testing.assert_allclose(moved_bus, want, atol=3e-3, err_msg="the tool moved 3 cm forward and 2 cm up")
-        time.sleep(0.6)  # a redraw or two
-        moved_screen = _measured(term.screen())
-        np.testing.assert_allclose(moved_screen, moved_bus, atol=2e-3, err_msg="and the screen says so")
+        # and the screen says so: it redraws a few times a second with the latest state, while the
+        # arm may still be settling the last millimetres (under load the two are a redraw apart)
+        deadline = time.monotonic() + 10.0
+        while True:
+            time.sleep(0.3)
+            moved_screen, latest_bus = _measured(term.screen()), np.array(states[-1].left.torso_from_tool.position.as_list())
+            if np.abs(moved_screen - latest_bus).max() <= 2e-3 or time.monotonic() > deadline:
+                break
+        np.testing.assert_allclose(moved_screen, latest_bus, atol=2e-3, err_msg="and the screen says so")
         print(f"measured tool moved from {np.round(start_bus, 3)} m by {np.round((moved_bus - start_bus) * 100, 2)} cm (x, y, z)")
         term.press("e")
         screen = term.wait_for(r"segmenter: ok, demo-\d+ ended: published once perception has caught up")

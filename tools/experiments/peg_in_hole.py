@@ -4,15 +4,19 @@ The teacher demonstrates the paper's set (``paper-demos``: three insertions at t
 eight after one to three misses), the BP-AR-HMM segments the demonstrations, the automaton of
 each ``--method`` is built, then the task is replayed in novel configurations drawn from the
 seed. In every trial the first insertion is made to miss, and the miss is real in the physics:
-once the gripper closes on the peg, the head camera's reported position is put 1.5-2.5 cm off in a
-horizontal direction drawn from the seed (the ``camera_error`` sim control: perception places
-the hole, like everything it sees, that far off), so the first insertion is aimed beside the
-hole and the peg lands on the table top; the error is cleared the moment the peg first comes
-down near the hole (the experimenter watches the ground truth), so a retry is aimed right.
-Success is the task's predicate (the peg in the hole, upright, released, still).
+once the gripper closes on the peg, perception's pose of the hole is put 1.5-2.5 cm off in a
+horizontal direction drawn from the seed (``--miss hole``, the default: the ``object_error``
+perception control on the table with the hole, as a misread marker would; the peg in the hand
+is seen where it is), so the first insertion is aimed beside the hole and the peg lands on the
+table top; the error is cleared the moment the peg first comes down near the hole (the
+experimenter watches the ground truth), so a retry is aimed right. ``--miss camera`` puts the
+error into the head camera's reported position instead (the ``camera_error`` sim control:
+perception places everything it sees that far off, the held peg too, so with ``--held-aim``
+the first insertion is aimed at the hole anyway and goes in). Success is the task's predicate
+(the peg in the hole, upright, released, still).
 
     lfd experiment peg-in-hole [--demos 11] [--trials 10] [--seed S] [--method fsa-split[,...]] [--retry-style feel|fluid]
-                               [--classifier-frame node|torso] [--json OUT]
+                               [--classifier-frame node|torso] [--miss hole|camera] [--held-aim] [--json OUT]
 
 The transition classifiers see the observation relative to the object each node's segments are
 framed in (``--classifier-frame node``: the hole, for the insertion's exit), where "in" and "1 cm
@@ -21,7 +25,7 @@ the paper's frame.
 
 Each trial records ``config``, ``method``, ``success``, ``attempts`` (how often the peg came
 down near the hole, from the ground truth) with each attempt's outcome, the node path the
-planner took, the camera error, and the reason of a failure. Exit 0 when every trial succeeded.
+planner took, the miss's error, and the reason of a failure. Exit 0 when every trial succeeded.
 """
 
 from __future__ import annotations
@@ -52,9 +56,13 @@ from tools.experiments.watched_replay import decision_inbox, decision_path, deci
 
 TASK = "peg-in-hole"
 DESCRIPTION = "the paper's section 4.3.3: peg-in-hole from 3 clean and 8 retrying demonstrations, the first insertion made to miss"
-#: the camera error of the first insertion: its size (m) is drawn from this range
+#: the error of the first insertion (the hole's or the camera's): its size (m) is drawn from this range
 MISS_ERROR_M = (0.015, 0.025)
-#: the gripper closed on the peg (the camera error goes on): its opening falls below
+#: where the first insertion's error goes: perception's pose of the hole, or the head camera's reported position
+MISSES = ("hole", "camera")
+#: the object perception sees the hole by (the table top it is cut in carries the marker)
+HOLE_OBJECT = "table"
+#: the gripper closed on the peg (the error goes on): its opening falls below
 #: GRASPING_M after it was at least OPENED_M (m; the peg is 4 cm wide, the gripper opens to 8; a
 #: replayed reach may hold it near 6 cm, and the error must not be on before the grasp's own
 #: skill has been planned, or the grasp is aimed beside the peg)
@@ -103,9 +111,14 @@ def register(parser: argparse.ArgumentParser) -> None:
              "a blocked peg less hard, so the guarded move stops it before it slides in the fingers",
     )  # fmt: skip
     parser.add_argument(
-        "--held-aim", action=argparse.BooleanOptionalAction, default=False,
-        help="the planner moves the tool so the peg, as perception sees it in the hand, follows the demonstration (default off: "
-             "the tool follows it; docs/algorithms.md 8.12): a peg that slid or tilted in the fingers at a miss is aimed anew",
+        "--held-aim", action=argparse.BooleanOptionalAction, default=True,
+        help="the planner moves the tool so the peg, as perception sees it in the hand, follows the demonstration (default on; "
+             "off: the tool follows it; docs/algorithms.md 8.12): a peg that slid or tilted in the fingers at a miss is aimed anew",
+    )  # fmt: skip
+    parser.add_argument(
+        "--miss", choices=MISSES, default=MISSES[0],
+        help="the first insertion's error: 'hole' (default: perception's pose of the hole is off, the held peg is seen right) or "
+             "'camera' (the head camera's reported position is off, so everything perception sees is, the held peg too)",
     )  # fmt: skip
     parser.add_argument(
         "--classifier-frame", choices=("node", "torso"), default="node",
@@ -144,10 +157,10 @@ class Attempt:
 class InsertionWatch:
     """The experimenter at the table (pure: fed ground-truth peg poses in time order).
 
-    Puts the camera error on once the gripper closes on the peg (:meth:`gripper`; or once the
+    Puts the miss's error on once the gripper closes on the peg (:meth:`gripper`; or once the
     peg is lifted), before the robot asks where the hole is for the move over it; takes it off
     when the peg first comes down near the hole, and counts the attempts. :meth:`observe` and
-    :meth:`gripper` return the camera error to send now (``None``: nothing to send)."""
+    :meth:`gripper` return the error to send now (``None``: nothing to send)."""
 
     config: TaskConfig
     error_m: tuple[float, float, float]
@@ -159,7 +172,7 @@ class InsertionWatch:
     _gripper_opened: bool = False
 
     def gripper(self, opening_m: float) -> tuple[float, float, float] | None:
-        """The task arm's gripper opening now (m): the camera error goes on when it closes on the peg."""
+        """The task arm's gripper opening now (m): the error goes on when it closes on the peg."""
         self._gripper_opened = self._gripper_opened or opening_m >= OPENED_M
         if self._gripper_opened and opening_m < GRASPING_M and not self.error_on and not self.error_cleared:
             self.error_on = True
@@ -210,7 +223,7 @@ class InsertionWatch:
 
 
 def miss_error(seed: int, trial: int) -> tuple[float, float, float]:
-    """The camera error of trial ``trial``: horizontal, 1.5-2.5 cm, direction and size from the seed."""
+    """The miss's error of trial ``trial``: horizontal, 1.5-2.5 cm, direction and size from the seed."""
     rng = np.random.default_rng([int(seed), 16, int(trial)])
     angle = float(rng.uniform(0.0, 2.0 * np.pi))
     size = float(rng.uniform(*MISS_ERROR_M))
@@ -226,9 +239,17 @@ class InsertionOutcome:
     decisions: list[dict] = field(default_factory=list)
 
 
+def send_miss_error(h: Harness, miss: str, stamp_ns: int, offset_m) -> None:
+    """Put the first insertion's error on (or, zero, off): into perception's pose of the hole, or the head camera's."""
+    if miss == "hole":
+        h.client.perception_control(m.PerceptionControl(stamp_ns=stamp_ns, command="object_error", object=HOLE_OBJECT, offset_m=offset_m))
+    else:
+        h.client.sim_control(m.SimControl(stamp_ns=stamp_ns, command="camera_error", offset_m=offset_m))
+
+
 def insertion_replay(h: Harness, config: TaskConfig, *, decisions: Inbox, method: m.SequencingMethod, error_m, timeout_s: float,
-                     settle_s: float = 1.0) -> InsertionOutcome:  # fmt: skip
-    """Ask the planner to perform the task while the :class:`InsertionWatch` works the camera error."""
+                     miss: str = MISSES[0], settle_s: float = 1.0) -> InsertionOutcome:  # fmt: skip
+    """Ask the planner to perform the task while the :class:`InsertionWatch` works the miss's error."""
     h._drain(h.results)
     h._drain(decisions)
     event = h.client.event("replay_task", task=config.task, method=method)
@@ -244,7 +265,7 @@ def insertion_replay(h: Harness, config: TaskConfig, *, decisions: Inbox, method
         elif isinstance(msg, m.RobotState) and end_ns is None and msg.stamp_ns >= event.stamp_ns:
             send = watch.gripper(getattr(msg, config.arm).gripper_opening_m)
             if send is not None:
-                h.client.sim_control(m.SimControl(stamp_ns=msg.stamp_ns, command="camera_error", offset_m=send))
+                send_miss_error(h, miss, msg.stamp_ns, send)
         elif isinstance(msg, m.GroundTruthPoses) and msg.stamp_ns >= event.stamp_ns:
             peg = next((o for o in msg.objects if o.name == "peg"), None)
             if peg is None:
@@ -252,10 +273,10 @@ def insertion_replay(h: Harness, config: TaskConfig, *, decisions: Inbox, method
             if end_ns is None:
                 send = watch.observe(msg.stamp_ns, matrix_from_pose(peg.torso_from_object))
                 if send is not None:
-                    h.client.sim_control(m.SimControl(stamp_ns=msg.stamp_ns, command="camera_error", offset_m=send))
+                    send_miss_error(h, miss, msg.stamp_ns, send)
             elif msg.stamp_ns >= end_ns + int(settle_s * 1e9):
-                if watch.error_on:  # the replay ended before the peg came down: the next trial starts clean anyway (a reset clears it)
-                    h.client.sim_control(m.SimControl(stamp_ns=msg.stamp_ns, command="camera_error", offset_m=(0.0, 0.0, 0.0)))
+                if watch.error_on:  # the replay ended before the peg came down: the next trial must start clean
+                    send_miss_error(h, miss, msg.stamp_ns, (0.0, 0.0, 0.0))
                 taken = decisions_since(decisions, event.stamp_ns)
                 return InsertionOutcome(success=msg.success, detail=detail, watch=watch, path=decision_path(taken),
                                         decisions=[decision_record(d) for d in taken])  # fmt: skip
@@ -274,6 +295,7 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
     result["task"] = TASK
     result["classifier_frame"] = args.classifier_frame
     result["held_aim"] = args.held_aim
+    result["miss"] = args.miss
     result["contact_stop"] = bool(args.contact_stop)
     result["gripper_squeeze_rad"] = args.gripper_squeeze_rad
     result["arm_stiffness_scale"] = args.arm_stiffness_scale
@@ -292,14 +314,15 @@ def body(h: Harness, args: argparse.Namespace, result: dict) -> None:
         for method in args.method:
             h.reset_and_settle(TASK, name, args.perception_settle)
             out = insertion_replay(h, task.configuration(name), decisions=decisions, method=method, error_m=error_m,
-                                   timeout_s=args.trial_timeout)  # fmt: skip
+                                   timeout_s=args.trial_timeout, miss=args.miss)  # fmt: skip
             success = bool(out.success)
             detail = out.detail if success else out.watch.failure_reason(out.detail)
             record = trial_record(name, success, detail, method=method)
             record.update({
                 "attempts": len(out.watch.attempts),
                 "attempt_outcomes": [a.to_json() for a in out.watch.attempts],
-                "camera_error_m": [round(v, 4) for v in error_m],
+                "miss": args.miss,
+                "miss_error_m": [round(v, 4) for v in error_m],
                 "path": out.path,
                 "decisions": out.decisions,
             })  # fmt: skip
