@@ -215,20 +215,23 @@ MAX_ASSIST_M = 0.05
 MAX_CAMERA_ERROR_M = 0.05
 
 
+def _offset_beyond(offset_m, limit_m: float) -> float | None:
+    """The length (m) of ``offset_m`` (3 floats, m) when it is not a finite offset of at most
+    ``limit_m`` (NaN when it is not 3 numbers), else None."""
+    length = math.hypot(*offset_m) if len(offset_m) == 3 else float("nan")
+    return None if math.isfinite(length) and length <= limit_m + 1e-9 else length
+
+
 def assist_offset_problem(offset_m) -> str | None:
     """Why ``offset_m`` (3 floats, m) is no assist, or None when it is one (finite, at most MAX_ASSIST_M)."""
-    moved = math.hypot(*offset_m) if len(offset_m) == 3 else float("nan")
-    if math.isfinite(moved) and moved <= MAX_ASSIST_M + 1e-9:
-        return None
-    return f"an assist moves an object at most {MAX_ASSIST_M * 100:.0f} cm, not {moved * 100:.1f} cm"
+    moved = _offset_beyond(offset_m, MAX_ASSIST_M)
+    return None if moved is None else f"an assist moves an object at most {MAX_ASSIST_M * 100:.0f} cm, not {moved * 100:.1f} cm"
 
 
 def camera_error_problem(offset_m) -> str | None:
     """Why ``offset_m`` (3 floats, m) is no camera error, or None when it is one (finite, at most MAX_CAMERA_ERROR_M)."""
-    error = math.hypot(*offset_m) if len(offset_m) == 3 else float("nan")
-    if math.isfinite(error) and error <= MAX_CAMERA_ERROR_M + 1e-9:
-        return None
-    return f"a camera error is at most {MAX_CAMERA_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm"
+    error = _offset_beyond(offset_m, MAX_CAMERA_ERROR_M)
+    return None if error is None else f"a camera error is at most {MAX_CAMERA_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm"
 
 
 class SimControl(Message):
@@ -277,10 +280,8 @@ MAX_OBJECT_ERROR_M = 0.05
 
 def object_error_problem(offset_m) -> str | None:
     """Why ``offset_m`` (3 floats, m) is no object error, or None when it is one (finite, at most MAX_OBJECT_ERROR_M)."""
-    error = math.hypot(*offset_m) if len(offset_m) == 3 else float("nan")
-    if math.isfinite(error) and error <= MAX_OBJECT_ERROR_M + 1e-9:
-        return None
-    return f"an object error is at most {MAX_OBJECT_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm"
+    error = _offset_beyond(offset_m, MAX_OBJECT_ERROR_M)
+    return None if error is None else f"an object error is at most {MAX_OBJECT_ERROR_M * 100:.0f} cm, not {error * 100:.1f} cm"
 
 
 class PerceptionControl(Message):

@@ -123,6 +123,11 @@ def _jog(client: TeleopClient, args: argparse.Namespace) -> int:
     return 0
 
 
+def _invalid(exc: ValueError) -> str:
+    """The first reason a message was refused (pydantic's ValidationError lists them)."""
+    return exc.errors()[0]["msg"] if hasattr(exc, "errors") else str(exc)
+
+
 def _sim(client: TeleopClient, args: argparse.Namespace) -> int:
     command = {"mode": "set_mode", "camera-error": "camera_error"}.get(args.command, args.command)
     if command == "reset" and not args.task:
@@ -132,7 +137,7 @@ def _sim(client: TeleopClient, args: argparse.Namespace) -> int:
         msg = SimControl(stamp_ns=0, command=command, task=args.task, config=args.config, seed=args.seed, steps=args.steps,
                          mode=args.mode, object=args.object, offset_m=tuple(args.offset) if args.offset else None)  # fmt: skip
     except ValueError as exc:  # pydantic's ValidationError: an assist without its object or offset, or too large
-        print(f"lfd teleop: sim {args.command}: {exc.errors()[0]['msg'] if hasattr(exc, 'errors') else exc}", file=sys.stderr)
+        print(f"lfd teleop: sim {args.command}: {_invalid(exc)}", file=sys.stderr)
         return 2
     client.sim_control(msg)
     print(f"sent sim {command}")
@@ -143,7 +148,7 @@ def _perception(client: TeleopClient, args: argparse.Namespace) -> int:
     try:
         msg = PerceptionControl(stamp_ns=0, command="object_error", object=args.object, offset_m=tuple(args.offset))
     except ValueError as exc:  # pydantic's ValidationError: too large
-        print(f"lfd teleop: perception {args.command}: {exc.errors()[0]['msg'] if hasattr(exc, 'errors') else exc}", file=sys.stderr)
+        print(f"lfd teleop: perception {args.command}: {_invalid(exc)}", file=sys.stderr)
         return 2
     client.perception_control(msg)
     print(f"sent perception object_error {msg.object} {list(msg.offset_m)}")

@@ -157,17 +157,20 @@ class TeleopClient:
         )
         return self._targets.publish(msg)  # type: ignore[return-value]
 
-    def sim_control(self, msg: SimControl, *, wait_s: float = 5.0) -> SimControl:
-        if not self._control.wait_for_subscribers(wait_s):
-            raise TeleopError("no simulator listens to sim control (is the simulator running?)")
+    def _control_message(self, publisher, msg, wait_s: float, nobody: str):
+        """Stamp ``msg`` now and publish it once a subscriber listens (TeleopError ``nobody`` if none does within ``wait_s``)."""
+        if not publisher.wait_for_subscribers(wait_s):
+            raise TeleopError(nobody)
         msg.stamp_ns = self.now_ns
-        return self._control.publish(msg)  # type: ignore[return-value]
+        return publisher.publish(msg)
+
+    def sim_control(self, msg: SimControl, *, wait_s: float = 5.0) -> SimControl:
+        return self._control_message(self._control, msg, wait_s, "no simulator listens to sim control (is the simulator running?)")
 
     def perception_control(self, msg: PerceptionControl, *, wait_s: float = 5.0) -> PerceptionControl:
-        if not self._perception.wait_for_subscribers(wait_s):
-            raise TeleopError("no perception service listens to perception control (is perception running?)")
-        msg.stamp_ns = self.now_ns
-        return self._perception.publish(msg)  # type: ignore[return-value]
+        return self._control_message(
+            self._perception, msg, wait_s, "no perception service listens to perception control (is perception running?)"
+        )
 
     def segment(self, *, chains: int | None = None, iterations: int | None = None, seed: int | None = None, wait_s: float = 5.0,
                 demo_ids: list[str] | None = None, library_demo_ids: list[str] | None = None) -> SegmentRequest:

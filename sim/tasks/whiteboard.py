@@ -72,6 +72,8 @@ HOLDER_WALL_M = 0.006
 HOLDER_HEIGHT_M = 0.04
 #: How far the spring-loaded tip stands out of the pen's body, and can be pushed in (m).
 TIP_TRAVEL_M = 0.008
+#: the tip's visual (half extents, m): TIP_TRAVEL_M out of the body's end, the rest inside it
+TIP_HALF_M = (0.003, 0.003, 0.006)
 #: Ink also while the pen's body presses this far into the board's surface (m; the contact's
 #: penetration under a press).
 INK_CONTACT_M = 0.002
@@ -278,9 +280,6 @@ def tip_on_board(torso_from_pen: np.ndarray, torso_from_board: np.ndarray) -> tu
         return None
     return float(x), float(y)
 
-
-#: the tip's visual: TIP_TRAVEL_M out of the body's end, the rest inside it
-TIP_HALF_M = (0.003, 0.003, 0.006)
 
 
 def _tip_pose() -> np.ndarray:

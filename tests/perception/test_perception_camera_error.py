@@ -14,16 +14,9 @@ from services.simulator.core import SimulatorCore
 from sim.errors import SimError
 from sim.marker_map import marker_map_document
 from sim.world import World
+from tests.perception.sim_views import seen_positions
 
 ERROR_M = (0.02, -0.01, 0.0)
-
-
-def _seen(core: SimulatorCore, pipeline: PerceptionPipeline) -> dict[str, np.ndarray]:
-    out = {}
-    for _ in range(2):  # a first sighting is confirmed by the next frame
-        out = {o.name: np.array(o.torso_from_object.position.as_list()) for o in pipeline.process(core.camera_message()).objects if o.visible}
-        core.world.step(ticks=5)
-    return out
 
 
 def test_a_camera_error_moves_what_perception_sees_and_nothing_else():
@@ -32,17 +25,17 @@ def test_a_camera_error_moves_what_perception_sees_and_nothing_else():
         core = SimulatorCore(world)
         core.reset("peg-in-hole", config="demo-1")
         document = parse_marker_map(marker_map_document("peg-in-hole"))
-        true = _seen(core, PerceptionPipeline(PerceptionConfig(marker_map=document)))
+        true = seen_positions(core, PerceptionPipeline(PerceptionConfig(marker_map=document)))
         assert {"peg", "table"} <= set(true)
         tool = core.robot_state_message().left.torso_from_tool
         core.set_camera_error(ERROR_M)
-        off = _seen(core, PerceptionPipeline(PerceptionConfig(marker_map=document)))
+        off = seen_positions(core, PerceptionPipeline(PerceptionConfig(marker_map=document)))
         for name in ("peg", "table"):
             np.testing.assert_allclose(off[name] - true[name], ERROR_M, atol=0.004, err_msg=name)
         np.testing.assert_allclose(core.robot_state_message().left.torso_from_tool.position.as_list(), tool.position.as_list(), atol=1e-3)
         core.reset("peg-in-hole", config="demo-1")
         assert core.camera_error_m == (0.0, 0.0, 0.0), "a reset clears it"
-        again = _seen(core, PerceptionPipeline(PerceptionConfig(marker_map=document)))
+        again = seen_positions(core, PerceptionPipeline(PerceptionConfig(marker_map=document)))
         np.testing.assert_allclose(again["table"], true["table"], atol=0.004)
         with pytest.raises(SimError, match="at most 5 cm"):
             core.set_camera_error((0.06, 0.0, 0.0))

@@ -14,16 +14,9 @@ from services.perception.pipeline import PerceptionPipeline
 from services.simulator.core import SimulatorCore
 from sim.marker_map import marker_map_document
 from sim.world import World
+from tests.perception.sim_views import seen_positions
 
 ERROR_M = (0.02, -0.01, 0.0)
-
-
-def _seen(core: SimulatorCore, pipeline: PerceptionPipeline, frames: int = 3) -> dict[str, np.ndarray]:
-    out = {}
-    for _ in range(frames):  # a first sighting is confirmed by the next frame; a jump is followed within a frame or two
-        out = {o.name: np.array(o.torso_from_object.position.as_list()) for o in pipeline.process(core.camera_message()).objects if o.visible}
-        core.world.step(ticks=5)
-    return out
 
 
 def test_an_object_error_moves_that_object_and_nothing_else():
@@ -32,15 +25,15 @@ def test_an_object_error_moves_that_object_and_nothing_else():
         core = SimulatorCore(world)
         core.reset("peg-in-hole", config="demo-1")
         pipeline = PerceptionPipeline(PerceptionConfig(marker_map=parse_marker_map(marker_map_document("peg-in-hole"))))
-        true = _seen(core, pipeline)
+        true = seen_positions(core, pipeline, frames=3)
         assert {"peg", "table"} <= set(true)
         pipeline.control(PerceptionControl(stamp_ns=0, command="object_error", object="table", offset_m=ERROR_M))
-        off = _seen(core, pipeline)
+        off = seen_positions(core, pipeline, frames=3)
         np.testing.assert_allclose(off["table"] - true["table"], ERROR_M, atol=0.004)
         np.testing.assert_allclose(off["peg"], true["peg"], atol=0.004, err_msg="the other objects are seen where they are")
         pipeline.control(PerceptionControl(stamp_ns=0, command="object_error", object="table", offset_m=(0.0, 0.0, 0.0)))
         assert not pipeline.object_error_m, "zero clears it"
-        again = _seen(core, pipeline)
+        again = seen_positions(core, pipeline, frames=3)
         np.testing.assert_allclose(again["table"], true["table"], atol=0.004)
     finally:
         world.close()
